@@ -1,0 +1,34 @@
+# kflog: the two commands that matter are `make demo` and `make test`.
+# Each creates .venv and installs what it needs when missing.
+PY ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.kflog-installed
+
+.PHONY: demo test lint bench screenshots clean
+
+$(STAMP): pyproject.toml scripts/sysdeps.sh
+	bash scripts/sysdeps.sh
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e ".[test]"
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/python -m kflog.demo
+
+test: $(STAMP)
+	$(BIN)/ruff check kflog learners replay schemas tests benchmarks
+	$(BIN)/python -m pytest -q -p no:cacheprovider
+
+lint: $(STAMP)
+	$(BIN)/ruff check kflog learners replay schemas tests benchmarks
+
+bench: $(STAMP)
+	for b in benchmarks/bench_*.py; do $(BIN)/python $$b || exit 1; done
+
+screenshots: $(STAMP)
+	bash scripts/screenshots.sh
+
+clean:
+	rm -rf $(VENV) build *.egg-info

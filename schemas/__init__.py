@@ -1,0 +1,74 @@
+"""kflog's log format: one pydantic model per message type.
+
+``REGISTRY`` maps each MCAP schema name to its model. kflog's own messages get a
+protobuf description derived from the model at run time (``kflog.log``); poses,
+transforms and point clouds use the Foxglove well-known schemas.
+"""
+
+from schemas._types import QUAT_TOL, Finite, KflogMessage, Matrix, Pose
+from schemas.learning import (
+    DBNStateEstimate,
+    EpisodeSummary,
+    ModelSnapshot,
+    PolicyUpdate,
+    Rollout,
+    StepReward,
+    SubgoalFailure,
+    SubgoalPair,
+)
+from schemas.session import (
+    EndEffectorPose,
+    FrameNames,
+    FrameTransform,
+    GoalFeatures,
+    Keyframe,
+    ObjectGroundTruth,
+    PointCloud,
+    SessionInfo,
+)
+
+#: Every message type, by MCAP schema name.
+REGISTRY: dict[str, type[KflogMessage]] = {
+    m.schema_name: m
+    for m in (
+        SessionInfo,
+        Keyframe,
+        EndEffectorPose,
+        FrameTransform,
+        PointCloud,
+        GoalFeatures,
+        ObjectGroundTruth,
+        DBNStateEstimate,
+        StepReward,
+        Rollout,
+        PolicyUpdate,
+        SubgoalFailure,
+        EpisodeSummary,
+        ModelSnapshot,
+    )
+}
+
+__all__ = [
+    "QUAT_TOL",
+    "REGISTRY",
+    "DBNStateEstimate",
+    "EndEffectorPose",
+    "EpisodeSummary",
+    "Finite",
+    "FrameNames",
+    "FrameTransform",
+    "GoalFeatures",
+    "KflogMessage",
+    "Keyframe",
+    "Matrix",
+    "ModelSnapshot",
+    "ObjectGroundTruth",
+    "PointCloud",
+    "PolicyUpdate",
+    "Pose",
+    "Rollout",
+    "SessionInfo",
+    "StepReward",
+    "SubgoalFailure",
+    "SubgoalPair",
+]

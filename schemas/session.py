@@ -1,0 +1,176 @@
+"""Messages of a recording session: who, what, and what the robot saw.
+
+Units: positions in metres, orientations as unit quaternions (x, y, z, w), joint
+positions in radians (revolute) or metres (prismatic), times in integer nanoseconds
+of simulated (or robot) time since the session started.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from schemas._types import Finite, KflogMessage, NonNegInt, Pose, Quat, Vec3
+
+SessionKind = Literal["demonstration", "learn", "execute", "improve", "replay", "other"]
+
+
+class FrameNames(BaseModel):
+    """Names of the coordinate frames used in a session."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    world: str = "world"
+    object: str = "object"
+    end_effector: str = "panda_hand"
+    camera: str = "camera"
+
+
+class SessionInfo(KflogMessage):
+    """Who and what a log is about. Also stored in the MCAP metadata record ``kflog.session``."""
+
+    schema_name = "kflog.SessionInfo"
+
+    kind: SessionKind = "demonstration"
+    task: str
+    object_name: str
+    teacher: str = ""
+    robot: str = "franka_panda_sim"
+    seed: NonNegInt = 0
+    software_version: str
+    frames: FrameNames = FrameNames()
+    demo_index: NonNegInt | None = None
+    notes: str = ""
+
+
+class Keyframe(KflogMessage):
+    """One keyframe: the action pose (object frame) and, when known, the goal features."""
+
+    schema_name = "kflog.Keyframe"
+
+    index: NonNegInt
+    pose: Pose
+    frame_id: str = "object"
+    goal_features: list[Finite] = Field(
+        default_factory=list, description="empty when not yet computed"
+    )
+    label: str = Field("", description="teacher's name for the keyframe, e.g. 'approach'")
+
+
+class EndEffectorPose(KflogMessage):
+    """End-effector pose in ``frame_id`` (10 Hz stream). Encoded as ``foxglove.PoseInFrame``."""
+
+    schema_name = "foxglove.PoseInFrame"
+    encoding = "foxglove.PoseInFrame"
+
+    frame_id: str = "object"
+    pose: Pose
+
+
+class FrameTransform(KflogMessage):
+    """Pose of ``child_frame_id`` in ``parent_frame_id``. Encoded as ``foxglove.FrameTransform``."""
+
+    schema_name = "foxglove.FrameTransform"
+    encoding = "foxglove.FrameTransform"
+
+    parent_frame_id: str
+    child_frame_id: str
+    translation: Vec3
+    rotation: Quat
+
+
+class PointCloud(KflogMessage):
+    """A point cloud in ``frame_id`` with origin ``pose``. Encoded as ``foxglove.PointCloud``.
+
+    ``points`` is a float32 array of shape (n_points, 3) in metres; ``colors`` is None
+    or a uint8 array of shape (n_points, 4) (r, g, b, a). An organised cloud (a depth
+    image) keeps ``width``/``height``; points of invalid pixels are NaN only in
+    organised clouds, where ``height * width == n_points``.
+    """
+
+    schema_name = "foxglove.PointCloud"
+    encoding = "foxglove.PointCloud"
+
+    frame_id: str = "world"
+    pose: Pose = Pose(position=[0.0, 0.0, 0.0], orientation=[0.0, 0.0, 0.0, 1.0])
+    points: np.ndarray
+    colors: np.ndarray | None = None
+    width: NonNegInt = 0
+    height: NonNegInt = 0
+
+    @field_validator("points")
+    @classmethod
+    def _points_shape(cls, v: np.ndarray) -> np.ndarray:
+        v = np.ascontiguousarray(v, dtype=np.float32)
+        if v.ndim != 2 or v.shape[1] != 3:
+            raise ValueError(f"points must have shape (n_points, 3) (got {v.shape})")
+        return v
+
+    @field_validator("colors")
+    @classmethod
+    def _colors_shape(cls, v: np.ndarray | None) -> np.ndarray | None:
+        if v is None:
+            return None
+        v = np.ascontiguousarray(v, dtype=np.uint8)
+        if v.ndim != 2 or v.shape[1] != 4:
+            raise ValueError(f"colors must have shape (n_points, 4) uint8 rgba (got {v.shape})")
+        return v
+
+    @model_validator(mode="after")
+    def _consistent(self) -> PointCloud:
+        n = self.points.shape[0]
+        if self.colors is not None and self.colors.shape[0] != n:
+            raise ValueError(f"colors has {self.colors.shape[0]} rows but points has {n}")
+        organised = self.width * self.height > 0
+        if organised and self.width * self.height != n:
+            raise ValueError(f"width*height = {self.width * self.height} but points has {n} rows")
+        if not organised and not np.isfinite(self.points).all():
+            bad = int(np.argwhere(~np.isfinite(self.points))[0, 0])
+            raise ValueError(f"points must be finite in an unorganised cloud (row {bad})")
+        return self
+
+
+class GoalFeatures(KflogMessage):
+    """Goal features of the object (the DBN's goal observation y)."""
+
+    schema_name = "kflog.GoalFeatures"
+
+    values: list[Finite]
+    encoder: str = ""
+    keyframe_index: NonNegInt | None = None
+
+
+class ObjectGroundTruth(KflogMessage):
+    """Simulator ground truth of the object (never fed to the learners)."""
+
+    schema_name = "kflog.ObjectGroundTruth"
+
+    joint_names: list[str]
+    joint_positions: list[Finite]
+    progress: Finite = Field(description="task progress in [0, 1] (0 start, 1 goal)")
+    success: bool
+
+    @model_validator(mode="after")
+    def _lengths(self) -> ObjectGroundTruth:
+        if len(self.joint_names) != len(self.joint_positions):
+            raise ValueError(
+                f"joint_names has {len(self.joint_names)} entries but joint_positions has "
+                f"{len(self.joint_positions)}"
+            )
+        return self
+
+
+__all__ = [
+    "EndEffectorPose",
+    "FrameNames",
+    "FrameTransform",
+    "GoalFeatures",
+    "Keyframe",
+    "ObjectGroundTruth",
+    "PointCloud",
+    "SessionInfo",
+    "SessionKind",
+    "Vec3",
+]

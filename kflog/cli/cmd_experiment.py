@@ -1,0 +1,68 @@
+"""``kflog experiment``: the paper's protocol as one resumable, parallel sweep."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import time
+from pathlib import Path
+
+from kflog.errors import InputError
+
+EXAMPLE = """\
+example:
+  kflog experiment --suite expert --seeds 10 --jobs 2 --out results/
+  kflog experiment --suite naive --seeds 5 --tasks open-drawer close-box-2 --out results-naive/
+Re-running the same command resumes: finished runs are not redone.
+"""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``experiment`` subcommand."""
+    from kflog.experiment.config import ALL_TASKS
+
+    p = sub.add_parser(
+        "experiment", help="run the paper's experiments (demos, learn, perturb, repair)",
+        description="Record demonstrations, learn the skill, check it, perturb it (expert "
+        "suite) and repair it with BO-PI2 and PI2-ES-Cov on the same seeds; write "
+        "results.md, results.json, plots, every run's log and one .rrd.",
+        epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--suite", choices=["expert", "naive"], default="expert")
+    p.add_argument("--seeds", type=int, default=10, help="number of seeds, 0..N-1 (default 10)")
+    p.add_argument("--first-seed", type=int, default=0, help="first seed (default 0)")
+    p.add_argument("--tasks", nargs="+", choices=ALL_TASKS, default=list(ALL_TASKS))
+    p.add_argument("--jobs", type=int, default=2, help="parallel worker processes (default 2)")
+    p.add_argument("--backend", choices=["local", "ray"], default="local")
+    p.add_argument("--max-episodes", type=int, default=10)
+    p.add_argument("--demos", type=int, default=6, help="demonstrations per case (default 6)")
+    p.add_argument("--out", type=Path, required=True, help="results directory")
+    p.add_argument("--no-rrd", action="store_true", help="skip the combined .rrd")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the sweep and write the report."""
+    from kflog.experiment import ExperimentConfig, run_sweep, write_report
+
+    if args.seeds < 1 or args.jobs < 1:
+        raise InputError(f"--seeds and --jobs must be >= 1 (got {args.seeds}, {args.jobs})")
+    config = ExperimentConfig(
+        suite=args.suite, tasks=tuple(args.tasks),
+        seeds=tuple(range(args.first_seed, args.first_seed + args.seeds)),
+        n_demos=args.demos, max_episodes=args.max_episodes,
+    )
+    t0 = time.perf_counter()
+    outcomes = run_sweep(config, args.out, jobs=args.jobs, backend=args.backend)
+    crashed = [f"{o.case.name}: {o.detail}" for o in outcomes if o.status == "crashed"]
+    command = "kflog " + shlex.join(args.argv)
+    md = write_report(args.out, config, command, time.perf_counter() - t0, crashed)
+    if not args.no_rrd:
+        from kflog.pipeline import combine_rrd
+
+        rrd = combine_rrd(sorted(args.out.glob(f"runs/{config.suite}/*/s*/*.mcap")),
+                          args.out / f"all_runs_{config.suite}.rrd")
+        if rrd:
+            print(f"all runs in one recording: {rrd} (open with: rerun {rrd})")
+    print(md.read_text())
+    return 1 if crashed else 0

@@ -1,0 +1,110 @@
+"""One case of a sweep, run in its own process: demos -> skill -> check -> repair per method.
+
+``python -m kflog.experiment.worker OUT SUITE TASK SEED``. Files of the case (below
+``OUT/runs/SUITE/TASK/sNNN``): ``demos/*.mcap``, ``skill.json``, ``learn.mcap``,
+``case.json`` (skill check, exclusion), ``<method>.mcap`` (the improve log) and
+``<method>.json`` (the run's result; written last, atomically, so it marks the run done).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+import traceback
+from pathlib import Path
+
+from kflog.experiment.config import Case, ExperimentConfig
+
+
+def _write_json(path: Path, data: dict) -> None:
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=True))
+    os.replace(tmp, path)
+
+
+def _prepare_skill(case: Case, config: ExperimentConfig, d: Path) -> dict:
+    """Record, learn and check the skill of a case (once); return case.json's content."""
+    meta_path = d / "case.json"
+    if meta_path.exists():
+        return json.loads(meta_path.read_text())
+    from kflog.pipeline import check_skill, learn_skill_from_logs, record_demonstrations
+
+    t0 = time.perf_counter()
+    teacher = "expert" if case.suite == "expert" else "naive"
+    demos = record_demonstrations(
+        task=case.task, teacher=teacher, n_demos=config.n_demos, seed=case.seed,
+        out_dir=d / "demos", width=config.camera_width, height=config.camera_height,
+        progress=False,
+    )
+    learn_skill_from_logs(demos, out=d / "skill.json", learn_log=d / "learn.mcap",
+                          random_state=case.seed)
+    check = check_skill(d / "skill.json", task=case.task, seed=case.seed,
+                        width=config.camera_width, height=config.camera_height)
+    if case.suite == "expert":
+        excluded = not check["success"]
+        reason = "the learned skill fails before perturbation" if excluded else ""
+    else:
+        excluded = bool(check["success"])
+        reason = "the learned skill already succeeds (the paper kept only failures)"
+        reason = reason if excluded else ""
+    meta = {"case": case.name, "suite": case.suite, "skill_success": check["success"],
+            "skill_progress": check["progress"], "excluded": excluded, "reason": reason,
+            "prepare_seconds": time.perf_counter() - t0}
+    _write_json(meta_path, meta)
+    return meta
+
+
+def run_case(out: str | Path, suite: str, task: str, seed: int) -> None:
+    """Run one case of the sweep stored in ``out`` (see module docstring)."""
+    out = Path(out)
+    config = ExperimentConfig.from_json((out / "config.json").read_text())
+    case = Case(suite, task, int(seed))  # type: ignore[arg-type]
+    d = case.directory(out)
+    d.mkdir(parents=True, exist_ok=True)
+    meta = _prepare_skill(case, config, d)
+    if meta["excluded"]:
+        return
+    from kflog.pipeline import repair_skill
+
+    for method in config.methods:
+        result_path = d / f"{method}.json"
+        if result_path.exists():
+            continue
+        t0 = time.perf_counter()
+        result = repair_skill(
+            skill_path=d / "skill.json", task=task, method=method, seed=case.seed,
+            perturb="paper" if suite == "expert" else "none", out=d / f"{method}.mcap",
+            width=config.camera_width, height=config.camera_height,
+            max_episodes=config.max_episodes,
+        )
+        result.update(case=case.name, suite=suite, task=task, seed=case.seed, method=method,
+                      wall_seconds=time.perf_counter() - t0, log=f"{method}.mcap")
+        _write_json(result_path, result)
+
+
+def run_case_safely(out: str, suite: str, task: str, seed: int) -> str | None:
+    """Run a case; return None, or the traceback text when it failed (for Ray)."""
+    try:
+        run_case(out, suite, task, seed)
+    except Exception:  # noqa: BLE001 - reported to the sweep, which goes on
+        return traceback.format_exc()
+    return None
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry of the worker process."""
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) != 4:
+        print("usage: python -m kflog.experiment.worker OUT SUITE TASK SEED", file=sys.stderr)
+        return 2
+    err = run_case_safely(args[0], args[1], args[2], int(args[3]))
+    if err:
+        print(err, file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

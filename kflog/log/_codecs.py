@@ -1,0 +1,263 @@
+"""Encoders and decoders between kflog messages and protobuf bytes.
+
+Poses, transforms and point clouds use the Foxglove well-known schemas so Foxglove
+and Rerun show them as 3-D data; every other model is encoded with the description
+derived from it (``_proto``). Every schema is stored as a FileDescriptorSet, so any
+MCAP tool decodes every channel without kflog.
+
+``foxglove.PointCloud`` has no width/height, so an organised cloud carries them as
+two extra varint fields (numbers ``WIDTH_FIELD`` and ``HEIGHT_FIELD``) appended to
+the message. Protobuf readers skip unknown fields, so other tools see a plain cloud.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import cache
+
+import numpy as np
+from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform as PbFrameTransform
+from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
+from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud as PbPointCloud
+from foxglove_schemas_protobuf.Pose_pb2 import Pose as PbPose
+from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame as PbPoseInFrame
+from google.protobuf import unknown_fields
+from google.protobuf.descriptor_pb2 import FileDescriptorSet
+from google.protobuf.message import Message
+from mcap_protobuf.schema import build_file_descriptor_set
+
+import schemas as s
+from kflog.log import _proto
+
+WIDTH_FIELD = 1000
+HEIGHT_FIELD = 1001
+_XYZ = ("x", "y", "z")
+_RGBA = ("red", "green", "blue", "alpha")
+_F32 = PackedElementField.NumericType.FLOAT32
+_U8 = PackedElementField.NumericType.UINT8
+_NUMPY_OF = {
+    PackedElementField.NumericType.UINT8: np.uint8,
+    PackedElementField.NumericType.INT8: np.int8,
+    PackedElementField.NumericType.UINT16: np.uint16,
+    PackedElementField.NumericType.INT16: np.int16,
+    PackedElementField.NumericType.UINT32: np.uint32,
+    PackedElementField.NumericType.INT32: np.int32,
+    PackedElementField.NumericType.FLOAT32: np.float32,
+    PackedElementField.NumericType.FLOAT64: np.float64,
+}
+
+
+@dataclass(frozen=True)
+class Encoder:
+    """How messages of one model are written: the MCAP schema and a byte encoder."""
+
+    schema_name: str
+    schema_data: bytes  # serialised FileDescriptorSet
+    encode: Callable[[s.KflogMessage, int], bytes | bytearray]
+
+
+def _varint(n: int) -> bytes:
+    out = bytearray()
+    while True:
+        b = n & 0x7F
+        n >>= 7
+        if n:
+            out.append(b | 0x80)
+        else:
+            out.append(b)
+            return bytes(out)
+
+
+def _set_pose(pb: PbPose, pose: s.Pose) -> None:
+    pb.position.x, pb.position.y, pb.position.z = pose.position
+    o = pb.orientation
+    o.x, o.y, o.z, o.w = pose.orientation
+
+
+def _get_pose(pb: PbPose) -> s.Pose:
+    p, o = pb.position, pb.orientation
+    return s.Pose(position=[p.x, p.y, p.z], orientation=[o.x, o.y, o.z, o.w])
+
+
+def _encode_pose_in_frame(m: s.EndEffectorPose, t: int) -> bytes:
+    pb = PbPoseInFrame(frame_id=m.frame_id)
+    pb.timestamp.FromNanoseconds(t)
+    _set_pose(pb.pose, m.pose)
+    return pb.SerializeToString()
+
+
+def _decode_pose_in_frame(data: bytes) -> s.EndEffectorPose:
+    pb = PbPoseInFrame.FromString(data)
+    return s.EndEffectorPose(frame_id=pb.frame_id, pose=_get_pose(pb.pose))
+
+
+def _encode_transform(m: s.FrameTransform, t: int) -> bytes:
+    pb = PbFrameTransform(parent_frame_id=m.parent_frame_id, child_frame_id=m.child_frame_id)
+    pb.timestamp.FromNanoseconds(t)
+    tr, r = pb.translation, pb.rotation
+    tr.x, tr.y, tr.z = m.translation
+    r.x, r.y, r.z, r.w = m.rotation
+    return pb.SerializeToString()
+
+
+def _decode_transform(data: bytes) -> s.FrameTransform:
+    pb = PbFrameTransform.FromString(data)
+    tr, r = pb.translation, pb.rotation
+    return s.FrameTransform(
+        parent_frame_id=pb.parent_frame_id,
+        child_frame_id=pb.child_frame_id,
+        translation=[tr.x, tr.y, tr.z],
+        rotation=[r.x, r.y, r.z, r.w],
+    )
+
+
+@cache
+def _cloud_fields(with_colors: bool) -> tuple[PackedElementField, ...]:
+    fields = [PackedElementField(name=n, offset=4 * i, type=_F32) for i, n in enumerate(_XYZ)]
+    if with_colors:
+        fields += [PackedElementField(name=n, offset=12 + i, type=_U8) for i, n in enumerate(_RGBA)]
+    return tuple(fields)
+
+
+def _encode_cloud(m: s.PointCloud, t: int) -> bytearray:
+    """foxglove.PointCloud: x, y, z float32 (+ r, g, b, a uint8), stride 12 or 16 bytes."""
+    n = m.points.shape[0]
+    stride = 12 if m.colors is None else 16
+    fields = _cloud_fields(stride == 16)
+    head = PbPointCloud(frame_id=m.frame_id, point_stride=stride, fields=fields)
+    head.timestamp.FromNanoseconds(t)
+    _set_pose(head.pose, m.pose)
+    # The data field (number 6, length-delimited) is written by hand straight into the
+    # output buffer: one copy of the points instead of three.
+    prefix = head.SerializeToString() + b"\x32" + _varint(n * stride)
+    trailer = b""
+    if m.width * m.height:
+        trailer = (
+            _varint(WIDTH_FIELD << 3) + _varint(m.width)
+            + _varint(HEIGHT_FIELD << 3) + _varint(m.height)
+        )
+    out = bytearray(len(prefix) + n * stride + len(trailer))
+    out[: len(prefix)] = prefix
+    body = np.frombuffer(out, dtype=np.uint8, count=n * stride, offset=len(prefix))
+    body = body.reshape(n, stride)
+    body[:, :12] = m.points.view(np.uint8).reshape(n, 12)
+    if m.colors is not None:
+        body[:, 12:] = m.colors
+    out[len(out) - len(trailer) :] = trailer
+    return out
+
+
+def _cloud_arrays(pb: PbPointCloud) -> tuple[np.ndarray, np.ndarray | None]:
+    """Points (n, 3) float32 and colours (n, 4) uint8 or None from any packed layout."""
+    stride = pb.point_stride
+    if stride <= 0:
+        raise ValueError(f"point_stride must be positive (got {stride})")
+    n = len(pb.data) // stride
+    raw = np.frombuffer(pb.data, dtype=np.uint8, count=n * stride).reshape(n, stride)
+    by_name = {f.name: f for f in pb.fields}
+    if not all(c in by_name for c in _XYZ[:2]):
+        raise ValueError(f"a point cloud needs fields x and y (got {sorted(by_name)})")
+    points = np.zeros((n, 3), dtype=np.float32)
+    for i, c in enumerate(_XYZ):
+        if c in by_name:
+            f = by_name[c]
+            dt = np.dtype(_NUMPY_OF[f.type]).newbyteorder("<")
+            if f.offset + dt.itemsize > stride:
+                raise ValueError(f"field {c} at offset {f.offset} overruns stride {stride}")
+            col = np.ascontiguousarray(raw[:, f.offset : f.offset + dt.itemsize]).view(dt)
+            points[:, i] = col[:, 0]
+    colors = None
+    if all(c in by_name for c in _RGBA[:3]):
+        colors = np.full((n, 4), 255, dtype=np.uint8)
+        for i, c in enumerate(_RGBA):
+            f = by_name.get(c)
+            if f is not None and f.type == _U8 and f.offset < stride:
+                colors[:, i] = raw[:, f.offset]
+    return points, colors
+
+
+def _decode_cloud(data: bytes) -> s.PointCloud:
+    pb = PbPointCloud.FromString(data)
+    if (
+        pb.point_stride in (12, 16)
+        and tuple(pb.fields) == _cloud_fields(pb.point_stride == 16)
+        and len(pb.data) % pb.point_stride == 0
+    ):  # kflog's own layout: two slices instead of per-field gathers
+        n = len(pb.data) // pb.point_stride
+        raw = np.frombuffer(pb.data, dtype=np.uint8).reshape(n, pb.point_stride)
+        points = np.ascontiguousarray(raw[:, :12]).view(np.float32)
+        colors = np.ascontiguousarray(raw[:, 12:]) if pb.point_stride == 16 else None
+    else:
+        points, colors = _cloud_arrays(pb)
+    width = height = 0
+    for f in unknown_fields.UnknownFieldSet(pb):
+        if f.field_number == WIDTH_FIELD:
+            width = int(f.data)
+        elif f.field_number == HEIGHT_FIELD:
+            height = int(f.data)
+    return s.PointCloud(
+        frame_id=pb.frame_id,
+        pose=_get_pose(pb.pose),
+        points=points,
+        colors=colors,
+        width=width,
+        height=height,
+    )
+
+
+def _kflog_encoder(model: type[s.KflogMessage]) -> Callable[[s.KflogMessage, int], bytes]:
+    cls = _proto.message_class(model)
+
+    def encode(m: s.KflogMessage, t: int) -> bytes:
+        pb = cls()
+        _proto.fill(pb, m)
+        return pb.SerializeToString()
+
+    return encode
+
+
+_FOXGLOVE: dict[str, tuple[type[Message], Callable, Callable]] = {
+    "foxglove.PoseInFrame": (PbPoseInFrame, _encode_pose_in_frame, _decode_pose_in_frame),
+    "foxglove.FrameTransform": (PbFrameTransform, _encode_transform, _decode_transform),
+    "foxglove.PointCloud": (PbPointCloud, _encode_cloud, _decode_cloud),
+}
+
+
+@cache
+def encoder_for(model: type[s.KflogMessage]) -> Encoder:
+    """The encoder of a model registered in ``schemas.REGISTRY``."""
+    if model.encoding == "kflog":
+        fds = _proto.file_descriptor_set(model)
+        return Encoder(model.schema_name, fds.SerializeToString(), _kflog_encoder(model))
+    pb_cls, enc, _ = _FOXGLOVE[model.encoding]
+    fds = build_file_descriptor_set(pb_cls)
+    return Encoder(model.schema_name, fds.SerializeToString(), enc)
+
+
+def decoder_for(schema_name: str, schema_data: bytes) -> Callable[[bytes], s.KflogMessage]:
+    """A decoder of one protobuf channel whose schema name is in ``schemas.REGISTRY``.
+
+    kflog-encoded schemas are decoded with the description stored in the file (so a
+    log written by an older schema version still decodes), then validated by the model.
+
+    Raises
+    ------
+    KeyError
+        If ``schema_name`` is not a kflog schema.
+    ValueError
+        If ``schema_data`` is not a FileDescriptorSet describing ``schema_name``.
+    """
+    model = s.REGISTRY[schema_name]
+    if model.encoding != "kflog":
+        return _FOXGLOVE[model.encoding][2]
+    try:
+        fds = FileDescriptorSet.FromString(schema_data)
+        cls = _proto.message_class_from_fds(fds, schema_name)
+    except Exception as exc:  # protobuf raises several unrelated types here
+        raise ValueError(f"schema {schema_name!r} is no usable FileDescriptorSet: {exc}") from exc
+
+    def decode(data: bytes) -> s.KflogMessage:
+        return model.model_validate(_proto.to_dict(cls.FromString(data), model))
+
+    return decode

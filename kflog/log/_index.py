@@ -1,0 +1,225 @@
+"""Where things are in an MCAP file: from its summary, or by scanning a truncated one.
+
+A finalised file is indexed from its summary section (chunk indexes, statistics).
+A file without a usable footer (a crashed recording) is scanned record by record
+from the start; scanning stops at the first incomplete record (the truncated tail)
+and everything before it is kept. Every failure becomes a ``LogFormatError`` that
+names the path and the byte offset.
+"""
+
+from __future__ import annotations
+
+import io
+import struct
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import BinaryIO
+
+from mcap.data_stream import ReadDataStream
+from mcap.opcode import Opcode
+from mcap.reader import SeekingReader
+from mcap.records import Channel, Chunk, Message, Metadata, Schema
+from mcap.stream_reader import breakup_chunk
+
+from kflog.errors import LogFormatError
+
+MAGIC = b"\x89MCAP0\r\n"
+_FOOTER_TAIL = 1 + 8 + 20 + len(MAGIC)  # opcode, length, footer body, magic
+_RECORD_HEAD = struct.Struct("<BQ")
+
+
+@dataclass
+class Block:
+    """A chunk record (or one message outside any chunk) and what it holds."""
+
+    offset: int  # of the record's opcode byte
+    start_time: int
+    end_time: int
+    channel_ids: frozenset[int] | None  # None: unknown, may hold any channel
+    is_chunk: bool = True
+
+
+@dataclass
+class FileIndex:
+    """Everything the reader needs to know before reading messages."""
+
+    path: Path
+    size: int
+    finalised: bool
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    blocks: list[Block] = field(default_factory=list)
+    counts: dict[int, int] = field(default_factory=dict)
+    metadata: list[Metadata] = field(default_factory=list)
+    attachments: list[int] = field(default_factory=list)  # record offsets
+    start_time: int | None = None
+    end_time: int | None = None
+    valid_end: int = 0  # end of the last complete record kept
+    scanned_messages: int = 0  # messages found by scanning (0 when finalised)
+
+    @property
+    def bytes_dropped(self) -> int:
+        """Bytes after the last complete record (0 for a finalised file)."""
+        return 0 if self.finalised else self.size - self.valid_end
+
+
+def _fail(path: Path, offset: int | None, what: str, exc: BaseException | None = None) -> None:
+    reason = what if exc is None else f"{what}: {type(exc).__name__}: {exc}"
+    raise LogFormatError(path, offset, reason) from exc
+
+
+def build_index(path: Path) -> FileIndex:
+    """Index ``path`` from its summary when finalised, else by scanning it."""
+    try:
+        size = path.stat().st_size
+        fh = open(path, "rb")  # noqa: SIM115
+    except OSError as exc:
+        raise LogFormatError(path, None, f"cannot open: {exc}") from exc
+    with fh:
+        if fh.read(len(MAGIC)) != MAGIC:
+            _fail(path, 0, "not an MCAP file (bad magic)")
+        index = _from_summary(path, fh, size)
+        if index is None:
+            index = _scan(path, fh, size)
+    return index
+
+
+def _has_footer(fh: BinaryIO, size: int) -> bool:
+    if size < len(MAGIC) + _FOOTER_TAIL:
+        return False
+    fh.seek(size - _FOOTER_TAIL)
+    tail = fh.read(_FOOTER_TAIL)
+    return tail[0] == Opcode.FOOTER and tail[-len(MAGIC) :] == MAGIC
+
+
+def _from_summary(path: Path, fh: BinaryIO, size: int) -> FileIndex | None:
+    """Index from the summary; None when there is no footer (scan instead)."""
+    if not _has_footer(fh, size):
+        return None
+    fh.seek(0)
+    reader = SeekingReader(fh)
+    try:
+        summary = reader.get_summary()
+    except Exception as exc:  # mcap raises struct.error, McapError, ValueError, ...
+        _fail(path, fh.tell(), "unreadable summary section", exc)
+    if summary is None or summary.statistics is None or not summary.chunk_indexes:
+        return _scan(path, fh, size, finalised=True)
+    index = FileIndex(path=path, size=size, finalised=True, valid_end=size)
+    index.schemas = dict(summary.schemas)
+    index.channels = dict(summary.channels)
+    stats = summary.statistics
+    index.counts = dict(stats.channel_message_counts)
+    if stats.message_count:
+        index.start_time, index.end_time = stats.message_start_time, stats.message_end_time
+    for ci in summary.chunk_indexes:
+        ids = frozenset(ci.message_index_offsets) if ci.message_index_offsets else None
+        index.blocks.append(
+            Block(ci.chunk_start_offset, ci.message_start_time, ci.message_end_time, ids)
+        )
+    index.attachments = [a.offset for a in summary.attachment_indexes]
+    try:
+        index.metadata = list(reader.iter_metadata())
+    except Exception as exc:
+        _fail(path, fh.tell(), "unreadable metadata record", exc)
+    return index
+
+
+def _scan(path: Path, fh: BinaryIO, size: int, finalised: bool = False) -> FileIndex:
+    """Walk the records from the start; stop at the first incomplete one."""
+    index = FileIndex(path=path, size=size, finalised=finalised, valid_end=len(MAGIC))
+    pos = len(MAGIC)
+    fh.seek(pos)
+    while pos + _RECORD_HEAD.size <= size:
+        opcode, length = _RECORD_HEAD.unpack(fh.read(_RECORD_HEAD.size))
+        end = pos + _RECORD_HEAD.size + length
+        if opcode == 0 or end > size:
+            break  # truncated (or zero-filled) tail
+        if opcode in (Opcode.DATA_END, Opcode.FOOTER):
+            index.valid_end = end
+            break
+        body = fh.read(length) if opcode != Opcode.ATTACHMENT else b""
+        try:
+            _scan_record(index, pos, opcode, body)
+        except Exception as exc:
+            if finalised:
+                _fail(path, pos, f"unreadable record (opcode 0x{opcode:02x})", exc)
+            break  # a record cut short by the crash; keep what came before
+        if opcode == Opcode.ATTACHMENT:
+            fh.seek(end)
+        index.valid_end = pos = end
+    return index
+
+
+def _scan_record(index: FileIndex, pos: int, opcode: int, body: bytes) -> None:
+    stream = ReadDataStream(io.BytesIO(body))
+    if opcode == Opcode.SCHEMA:
+        schema = Schema.read(stream)
+        index.schemas[schema.id] = schema
+    elif opcode == Opcode.CHANNEL:
+        channel = Channel.read(stream)
+        index.channels[channel.id] = channel
+    elif opcode == Opcode.METADATA:
+        index.metadata.append(Metadata.read(stream))
+    elif opcode == Opcode.ATTACHMENT:
+        index.attachments.append(pos)
+    elif opcode == Opcode.MESSAGE:
+        msg = Message.read(stream, len(body))
+        _count(index, msg.channel_id, msg.log_time)
+        index.blocks.append(Block(pos, msg.log_time, msg.log_time, None, is_chunk=False))
+    elif opcode == Opcode.CHUNK:
+        ids: set[int] = set()
+        for rec in chunk_records(Chunk.read(stream)):
+            if isinstance(rec, Schema):
+                index.schemas[rec.id] = rec
+            elif isinstance(rec, Channel):
+                index.channels[rec.id] = rec
+            elif isinstance(rec, Message):
+                ids.add(rec.channel_id)
+                _count(index, rec.channel_id, rec.log_time)
+        if ids:
+            chunk = Chunk.read(ReadDataStream(io.BytesIO(body)))
+            index.blocks.append(
+                Block(pos, chunk.message_start_time, chunk.message_end_time, frozenset(ids))
+            )
+
+
+def _count(index: FileIndex, channel_id: int, t: int) -> None:
+    index.counts[channel_id] = index.counts.get(channel_id, 0) + 1
+    index.scanned_messages += 1
+    index.start_time = t if index.start_time is None else min(index.start_time, t)
+    index.end_time = t if index.end_time is None else max(index.end_time, t)
+
+
+def chunk_records(chunk: Chunk) -> list:
+    """Schema, Channel and Message records of a chunk, checking its CRC."""
+    if chunk.compression not in ("", "zstd", "lz4"):
+        raise ValueError(f"unsupported chunk compression {chunk.compression!r}")
+    return breakup_chunk(chunk, validate_crc=True)
+
+
+def read_block(index: FileIndex, fh: BinaryIO, block: Block) -> list:
+    """The records of one block (a chunk's records, or the one loose message)."""
+    try:
+        fh.seek(block.offset)
+        opcode, length = _RECORD_HEAD.unpack(fh.read(_RECORD_HEAD.size))
+        body = fh.read(length)
+        if len(body) != length:
+            raise EOFError(f"record needs {length} bytes, file has {len(body)}")
+        stream = ReadDataStream(io.BytesIO(body))
+        if not block.is_chunk:
+            return [Message.read(stream, length)]
+        if opcode != Opcode.CHUNK:
+            raise ValueError(f"expected a chunk record, found opcode 0x{opcode:02x}")
+        return chunk_records(Chunk.read(stream))
+    except Exception as exc:
+        _fail(index.path, block.offset, "unreadable chunk", exc)
+        raise  # unreachable
+
+
+def iter_attachments(index: FileIndex, fh: BinaryIO) -> Iterator[bytes]:
+    """Raw bodies of the attachment records (for copying them on recovery)."""
+    for offset in index.attachments:
+        fh.seek(offset)
+        _, length = _RECORD_HEAD.unpack(fh.read(_RECORD_HEAD.size))
+        yield fh.read(length)

@@ -1,0 +1,78 @@
+"""SIGINT/SIGTERM finalise every open LogWriter, then chain to the previous handler.
+
+Handlers are installed when the first writer opens (only from the main thread, the
+only place Python allows it) and the previous ones are restored when the last
+writer closes, unless someone else replaced ours in between.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import weakref
+from collections.abc import Callable
+from types import FrameType
+from typing import Any, Protocol
+
+
+class _Closable(Protocol):
+    def _close_from_signal(self) -> None: ...
+
+
+_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+_open: weakref.WeakSet[Any] = weakref.WeakSet()
+_previous: dict[int, Any] = {}
+_installed = False
+
+
+def _handler(signum: int, frame: FrameType | None) -> None:
+    for w in list(_open):
+        w._close_from_signal()
+    prev = _previous.get(signum, signal.SIG_DFL)
+    if callable(prev):
+        prev(signum, frame)
+    elif prev == signal.SIG_DFL:
+        # Re-deliver with the default action (terminate) now that files are finalised.
+        _uninstall()
+        signal.signal(signum, signal.SIG_DFL)
+        os.kill(os.getpid(), signum)
+    # SIG_IGN: ignore, as before.
+
+
+def _install() -> None:
+    global _installed
+    if _installed or threading.current_thread() is not threading.main_thread():
+        return
+    for sig in _SIGNALS:
+        _previous[sig] = signal.getsignal(sig)
+        signal.signal(sig, _handler)
+    _installed = True
+
+
+def _uninstall() -> None:
+    global _installed
+    if not _installed or threading.current_thread() is not threading.main_thread():
+        return
+    for sig in _SIGNALS:
+        if signal.getsignal(sig) is _handler:
+            prev = _previous.get(sig)
+            signal.signal(sig, prev if prev is not None else signal.SIG_DFL)
+    _previous.clear()
+    _installed = False
+
+
+def register(writer: _Closable) -> None:
+    """Track an open writer (installing the handlers if this is the first one)."""
+    _open.add(writer)
+    _install()
+
+
+def unregister(writer: _Closable) -> None:
+    """Forget a closed writer (restoring the previous handlers after the last one)."""
+    _open.discard(writer)
+    if not _open:
+        _uninstall()
+
+
+Handler = Callable[[int, FrameType | None], Any]

@@ -1,0 +1,321 @@
+"""``LogWriter``: typed, crash-safe recording of kflog messages to MCAP.
+
+Layout of a kflog log: an MCAP file (zstd chunks, message indexes, summary) whose
+channels are all protobuf with the FileDescriptorSet embedded in the schema record.
+The session is stored twice: as the metadata record ``kflog.session`` (key ``json``)
+and as the first message on ``/kflog/session`` at log time 0. Channel metadata holds
+``kflog.schema_version``.
+
+Crash safety: the chunk in progress is closed and handed to the OS at least every
+``flush_interval_s`` seconds and every ``flush_bytes`` bytes, so a crash loses at most
+that much. Encoding to protobuf happens on the caller's thread (the message is copied,
+so the caller may reuse its arrays); chunking, compression and file I/O happen on a
+background thread when ``threaded`` is true (the default).
+"""
+
+from __future__ import annotations
+
+import collections
+import os
+import threading
+import time
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType
+from mcap.writer import Writer as McapWriter
+
+import schemas as s
+from kflog import __version__
+from kflog.constants import MCAP_PROFILE, SESSION_METADATA, Topic
+from kflog.errors import InputError, KflogError, TopicSchemaError
+from kflog.log import _signals
+from kflog.log._codecs import encoder_for
+
+#: Key of the channel metadata entry holding the schema version.
+SCHEMA_VERSION_KEY = "kflog.schema_version"
+_MAX_TIME = 2**64 - 1
+_IDLE_SLEEP_S = 0.002
+
+
+class LogWriter:
+    """Write kflog messages to an MCAP file; a context manager that finalises on exit.
+
+    Parameters
+    ----------
+    path : str or Path
+        File to create (overwritten if it exists).
+    session : SessionInfo, optional
+        Who and what the log is about; written as metadata and on ``Topic.SESSION``.
+    threaded : bool
+        Chunk, compress and write on a background thread (default) or on the caller's.
+    flush_interval_s : float
+        Longest wall time between flushes of the chunk in progress to the OS.
+    flush_bytes : int
+        Largest uncompressed chunk; a chunk is flushed when it grows past this.
+    max_queue_bytes : int
+        In threaded mode, ``write`` blocks while more than this many encoded bytes
+        wait for the background thread (bounds memory when the disk is slow).
+    fsync : bool
+        Also ``os.fsync`` at every flush, so a power cut (not only a crash of this
+        process) loses at most ``flush_interval_s`` of data.
+
+    Examples
+    --------
+    >>> with LogWriter("demo.mcap", session=info) as w:          # doctest: +SKIP
+    ...     w.write(Topic.EE_POSE, pose, log_time_ns=100_000_000)
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        session: s.SessionInfo | None = None,
+        *,
+        threaded: bool = True,
+        flush_interval_s: float = 1.0,
+        flush_bytes: int = 4 << 20,
+        max_queue_bytes: int = 64 << 20,
+        fsync: bool = True,
+    ) -> None:
+        self.path = Path(path)
+        self._threaded = threaded
+        self._flush_interval_s = flush_interval_s
+        self._flush_bytes = flush_bytes
+        self._max_queue_bytes = max_queue_bytes
+        self._fsync = fsync
+        try:
+            self._fh = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        except OSError as exc:
+            raise InputError(f"cannot create log {self.path}: {exc}") from exc
+        self._mcap = McapWriter(self._fh, chunk_size=flush_bytes, compression=CompressionType.ZSTD)
+        self._mcap.start(profile=MCAP_PROFILE, library=f"kflog/{__version__} {LIBRARY_IDENTIFIER}")
+        self._topics: dict[str, tuple[type[s.KflogMessage], int]] = {}
+        self._schema_ids: dict[type[s.KflogMessage], int] = {}
+        self._ops: collections.deque[tuple[Any, ...]] = collections.deque()
+        self._enqueued = 0  # bytes, written only by the caller's thread
+        self._written = 0  # bytes, written only by the background thread
+        self._since_flush = 0
+        self._last_flush = time.monotonic()
+        self._stopping = False
+        self._closed = False
+        self._in_write = False
+        self._close_requested = False
+        self._error: BaseException | None = None
+        self._thread: threading.Thread | None = None
+        if session is not None:
+            meta = {
+                "json": session.model_dump_json(),
+                SCHEMA_VERSION_KEY: str(session.schema_version),
+            }
+            self._mcap.add_metadata(SESSION_METADATA, meta)
+        if threaded:
+            self._thread = threading.Thread(
+                target=self._run, name=f"kflog-writer:{self.path.name}", daemon=True
+            )
+            self._thread.start()
+        _signals.register(self)
+        if session is not None:
+            self.write(Topic.SESSION, session, 0)
+
+    # -- public API ------------------------------------------------------------------
+    def write(self, topic: str, message: s.KflogMessage, log_time_ns: int) -> None:
+        """Append one message.
+
+        Parameters
+        ----------
+        topic : str
+            Channel name (see ``kflog.constants.Topic``). One message type per topic.
+        message : KflogMessage
+            Any model in ``schemas.REGISTRY`` (validated when it was built).
+        log_time_ns : int
+            Log time in integer nanoseconds, 0 <= t < 2**64.
+
+        Raises
+        ------
+        TopicSchemaError
+            If ``topic`` already carries another message type.
+        InputError
+            If the writer is closed or the message, topic or time is not acceptable.
+        """
+        self._check_open()
+        model = type(message)
+        name = getattr(model, "schema_name", None)
+        if not isinstance(message, s.KflogMessage) or s.REGISTRY.get(name) is not model:
+            raise InputError(
+                f"cannot write a {model.__module__}.{model.__qualname__} on topic {topic!r} of "
+                f"{self.path}: messages must be one of the models in schemas.REGISTRY"
+            )
+        if not isinstance(topic, str) or not topic:
+            raise InputError(f"topic must be a non-empty string (got {topic!r}) in {self.path}")
+        if isinstance(log_time_ns, bool) or not isinstance(log_time_ns, int) or not (
+            0 <= log_time_ns <= _MAX_TIME
+        ):
+            raise InputError(
+                f"log_time_ns must be an integer in [0, 2**64) (got {log_time_ns!r}) for "
+                f"topic {topic!r} in {self.path}"
+            )
+        known = self._topics.get(topic)
+        if known is not None and known[0] is not model:
+            raise TopicSchemaError(
+                f"topic {topic!r} of {self.path} carries {known[0].__name__} "
+                f"({known[0].schema_name}); cannot write a {model.__name__} ({model.schema_name}) "
+                "on it: use another topic"
+            )
+        encoder = encoder_for(model)
+        try:
+            data = encoder.encode(message, log_time_ns)
+        except (ValueError, TypeError, OverflowError) as exc:
+            raise InputError(
+                f"cannot encode {model.__name__} for topic {topic!r} of {self.path}: {exc}"
+            ) from exc
+        self._in_write = True
+        try:
+            if known is None:
+                channel_id = self._new_channel(topic, model, encoder)
+            else:
+                channel_id = known[1]
+            self._submit(("message", channel_id, log_time_ns, data), len(data))
+        finally:
+            self._in_write = False
+        if self._close_requested:
+            self.close()
+
+    def close(self) -> None:
+        """Finalise the file (index, summary, footer). Calling it again does nothing."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self._thread is not None:
+                self._stopping = True
+                self._thread.join()
+            elif self._error is None:
+                self._guarded(self._finish)
+        finally:
+            self._fh.close()
+            _signals.unregister(self)
+        if self._error is not None:
+            raise KflogError(f"writing {self.path} failed: {self._error}") from self._error
+
+    @property
+    def closed(self) -> bool:
+        """True once the file is finalised."""
+        return self._closed
+
+    def __enter__(self) -> LogWriter:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    # -- internals --------------------------------------------------------------------
+    def _check_open(self) -> None:
+        if self._closed:
+            raise InputError(f"log {self.path} is closed; open a new LogWriter to write more")
+        if self._error is not None:
+            raise KflogError(f"writing {self.path} failed: {self._error}") from self._error
+
+    def _new_channel(self, topic: str, model: type[s.KflogMessage], encoder: Any) -> int:
+        schema_id = self._schema_ids.get(model)
+        if schema_id is None:
+            schema_id = len(self._schema_ids) + 1
+            self._schema_ids[model] = schema_id
+            self._submit(("schema", schema_id, encoder.schema_name, encoder.schema_data), 0)
+        channel_id = len(self._topics) + 1
+        self._topics[topic] = (model, channel_id)
+        meta = {SCHEMA_VERSION_KEY: str(model.schema_version)}
+        self._submit(("channel", channel_id, topic, schema_id, meta), 0)
+        return channel_id
+
+    def _submit(self, op: tuple[Any, ...], size: int) -> None:
+        if self._thread is None:
+            self._guarded(self._apply, op, size)
+            if self._error is not None:
+                self._check_open()
+            return
+        self._enqueued += size
+        self._ops.append(op)
+        # Back-pressure without locks (a signal handler may close us mid-call).
+        while self._enqueued - self._written > self._max_queue_bytes:
+            if not self._thread.is_alive():
+                self._check_open()
+                break
+            time.sleep(_IDLE_SLEEP_S)
+
+    def _apply(self, op: tuple[Any, ...], size: int) -> None:
+        kind = op[0]
+        if kind == "message":
+            _, channel_id, t, data = op
+            self._mcap.add_message(channel_id=channel_id, log_time=t, data=data, publish_time=t)
+            self._since_flush += size
+        elif kind == "schema":
+            got = self._mcap.register_schema(name=op[2], encoding="protobuf", data=op[3])
+            assert got == op[1], (got, op[1])
+        else:
+            got = self._mcap.register_channel(
+                topic=op[2], message_encoding="protobuf", schema_id=op[3], metadata=op[4]
+            )
+            assert got == op[1], (got, op[1])
+        self._written += size
+        self._maybe_flush()
+
+    def _maybe_flush(self) -> None:
+        now = time.monotonic()
+        due = now - self._last_flush >= self._flush_interval_s
+        if self._since_flush and (due or self._since_flush >= self._flush_bytes):
+            self._flush()
+
+    def _flush(self) -> None:
+        self._mcap.flush()
+        if self._fsync:
+            os.fsync(self._fh.fileno())
+        self._since_flush = 0
+        self._last_flush = time.monotonic()
+
+    def _finish(self) -> None:
+        self._mcap.finish()
+        self._fh.flush()
+        if self._fsync:
+            os.fsync(self._fh.fileno())
+
+    def _guarded(self, fn: Any, *args: Any) -> None:
+        try:
+            fn(*args)
+        except BaseException as exc:  # reported to the caller by write()/close()
+            self._error = exc
+
+    def _run(self) -> None:
+        """Background thread: apply queued operations, flush on time and size, finish."""
+        try:
+            while True:
+                try:
+                    op = self._ops.popleft()
+                except IndexError:
+                    if self._stopping:
+                        break
+                    self._maybe_flush()
+                    time.sleep(_IDLE_SLEEP_S)
+                    continue
+                size = len(op[3]) if op[0] == "message" else 0
+                self._apply(op, size)
+            self._finish()
+        except BaseException as exc:
+            self._error = exc
+
+    def _close_from_signal(self) -> None:
+        """Called by the SIGINT/SIGTERM handler on the main thread."""
+        if self._closed:
+            return
+        if self._in_write and self._thread is None:
+            self._close_requested = True  # write() finishes its record, then closes
+            return
+        try:
+            self.close()
+        except KflogError:
+            pass  # already recorded; the handler must not raise in the caller's frame

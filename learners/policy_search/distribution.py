@@ -1,0 +1,67 @@
+"""The immutable Gaussian search distribution over one action state's pose."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from learners.policy_search._quat import align_hemisphere, normalise_poses
+
+#: Dimension of a policy parameter: position (3, m) and quaternion (4, x y z w).
+POSE_DIM = 7
+
+#: Default initial exploration std of the position (m): see docs/repair.md. The DBN's
+#: action covariance (~5 mm expert noise) cannot reach 5-14 cm perturbations.
+POSITION_STD = 0.03
+#: Default initial exploration std of each quaternion component (~2.3 degrees).
+QUATERNION_STD = 0.02
+
+
+def initial_covariance(
+    position_std: float = POSITION_STD, quaternion_std: float = QUATERNION_STD
+) -> np.ndarray:
+    """Diagonal initial exploration covariance, array of shape (7, 7)."""
+    return np.diag([position_std**2] * 3 + [quaternion_std**2] * 4)
+
+
+@dataclass(frozen=True)
+class SearchDistribution:
+    """N(mean, covariance) over 7-D poses; samples have their quaternion re-normalised.
+
+    Attributes
+    ----------
+    mean : array of shape (7,)
+        Position and unit quaternion (x, y, z, w).
+    covariance : array of shape (7, 7)
+        Symmetric positive definite, in the 7-D pose coordinates.
+    """
+
+    mean: np.ndarray
+    covariance: np.ndarray
+
+    def __post_init__(self) -> None:
+        mean = normalise_poses(np.asarray(self.mean, dtype=float).reshape(POSE_DIM))
+        cov = np.asarray(self.covariance, dtype=float)
+        if cov.shape != (POSE_DIM, POSE_DIM):
+            raise ValueError(f"covariance must have shape (7, 7) (got {cov.shape})")
+        if not np.allclose(cov, cov.T, atol=1e-12):
+            raise ValueError("covariance must be symmetric")
+        mean.setflags(write=False)
+        cov = cov.copy()
+        cov.setflags(write=False)
+        object.__setattr__(self, "mean", mean)
+        object.__setattr__(self, "covariance", cov)
+
+    def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """Draw n poses, array of shape (n, 7), quaternions re-normalised and put in
+        the mean's hemisphere."""
+        raw = rng.multivariate_normal(self.mean, self.covariance, size=n, method="cholesky")
+        poses = normalise_poses(raw)
+        poses[:, 3:7] = align_hemisphere(poses[:, 3:7], self.mean[3:7])
+        return poses
+
+    @property
+    def position_std(self) -> np.ndarray:
+        """Per-axis position std (m), array of shape (3,)."""
+        return np.sqrt(np.diag(self.covariance)[:3])

@@ -1,0 +1,320 @@
+"""The policy-search loop shared by BO-PI2 and PI2-ES-Cov (ALGORITHMS.md §5, paper Alg. 2).
+
+The loop owns all learning state (search distributions, GP data, the switch rule)
+and talks to the world through a :class:`SegmentRunner` (executes rollouts and the
+mean skill, computes returns and the sub-goal assessment) and an optional
+:class:`SearchObserver` (logging). The sampler is the only method-specific piece.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from learners.policy_search._quat import angle_between
+from learners.policy_search.distribution import (
+    POSITION_STD,
+    QUATERNION_STD,
+    SearchDistribution,
+    initial_covariance,
+)
+from learners.policy_search.samplers import Proposal, Sampler
+from learners.policy_search.update import COVARIANCE_FLOOR, H, update
+from learners.subgoals import Assessment
+
+Pair = tuple[int, int]
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    """Hyper-parameters of the loop (reasons in docs/repair.md).
+
+    Attributes
+    ----------
+    rollouts_per_episode : int
+        K. Six rollouts give the weighted average a few distinct directions in 3-D
+        while keeping an episode short (the paper reaches success in ~4.5 episodes).
+    max_episodes : int
+        Episode budget per sub-goal. Eight: the paper's PI2-ES-Cov averages 5.7-6.4
+        episodes with 40-80% success, which implies a budget of about 7-8.
+    h : float
+        Eagerness of the weights (PI2 default 10).
+    cov_floor : float
+        Minimum variance of the search covariance along any direction.
+    switch_threshold : float
+        On the [0, 250] return scale: an episode whose mean-skill return improves by
+        less than this (2% of the range) counts as stalled.
+    patience : int
+        Stalled episodes in a row before the updated state switches (s <-> e).
+    position_std, quaternion_std : float
+        Initial exploration std (m; per quaternion component).
+    """
+
+    rollouts_per_episode: int = 6
+    max_episodes: int = 8
+    h: float = H
+    cov_floor: float = COVARIANCE_FLOOR
+    switch_threshold: float = 5.0
+    patience: int = 2
+    position_std: float = POSITION_STD
+    quaternion_std: float = QUATERNION_STD
+
+
+@dataclass(frozen=True)
+class RolloutContext:
+    """Where a rollout sits in the search (for the runner's logging)."""
+
+    episode: int
+    rollout_index: int
+    pair: Pair
+    state: int
+    proposal: Proposal
+    sampler: str
+
+
+@dataclass(frozen=True)
+class MeanExecution:
+    """What executing the current mean skill showed.
+
+    Attributes
+    ----------
+    assessment : Assessment
+        Sub-goal assessment (paper Alg. 1) of the executed keyframes.
+    segment_returns : dict
+        Normalised return of each segment (s, e) of the skill, keyed by pair.
+    skill_return : float
+        Normalised return of the whole execution.
+    """
+
+    assessment: Assessment
+    segment_returns: dict[Pair, float]
+    skill_return: float
+
+
+class SegmentRunner(Protocol):
+    """Executes rollouts of one segment and the whole mean skill."""
+
+    def rollout(self, context: RolloutContext, means: np.ndarray, theta: np.ndarray) -> float:
+        """Run segment context.pair with state context.state at pose theta (7,); means is
+        (l_A, 7); return the normalised return."""
+        ...
+
+    def execute_mean(self, episode: int, means: np.ndarray) -> MeanExecution:
+        """Execute the whole skill with action means (l_A, 7) (episode -1: initial)."""
+        ...
+
+
+@dataclass(frozen=True)
+class UpdateRecord:
+    """One policy update (for logging)."""
+
+    episode: int
+    pair: Pair
+    state: int
+    old: SearchDistribution
+    new: SearchDistribution
+    weights: np.ndarray
+    returns: np.ndarray
+    h: float
+    cov_floor: float
+
+
+@dataclass(frozen=True)
+class EpisodeRecord:
+    """End of one episode."""
+
+    episode: int
+    pair: Pair
+    state: int
+    mean_return: float
+    best_rollout_return: float
+    subgoal_success: bool
+    skill_success: bool
+    skill_return: float
+    euclidean_displacement: float
+    angular_displacement: float
+    assessment: Assessment
+
+
+class SearchObserver(Protocol):
+    """Receives every update and episode (e.g. to log them)."""
+
+    def on_update(self, record: UpdateRecord, means: np.ndarray) -> None:
+        """Called after each update with the new action means (l_A, 7)."""
+        ...
+
+    def on_episode(self, record: EpisodeRecord) -> None:
+        """Called at the end of each episode."""
+        ...
+
+
+@dataclass
+class SearchResult:
+    """Outcome of :func:`run_search`."""
+
+    success: bool
+    episodes: int
+    initial_means: np.ndarray
+    means: np.ndarray
+    final_return: float
+    initial_assessment: Assessment
+    final_assessment: Assessment
+    episode_records: list[EpisodeRecord] = field(default_factory=list)
+
+    @property
+    def euclidean_displacement(self) -> float:
+        """Sum over action states of the position change (m)."""
+        return displacement(self.initial_means, self.means)[0]
+
+    @property
+    def angular_displacement(self) -> float:
+        """Sum over action states of the orientation change (rad)."""
+        return displacement(self.initial_means, self.means)[1]
+
+
+def displacement(initial: np.ndarray, current: np.ndarray) -> tuple[float, float]:
+    """Summed Euclidean (m) and angular (rad) displacement of the means (l_A, 7)."""
+    euc = float(np.linalg.norm(current[:, :3] - initial[:, :3], axis=1).sum())
+    ang = float(sum(angle_between(a[3:], b[3:]) for a, b in zip(initial, current, strict=True)))
+    return euc, ang
+
+
+@dataclass
+class _PairState:
+    """Mutable per-sub-goal state of the loop."""
+
+    pair: Pair
+    state: int
+    last_return: float
+    stalled: int = 0
+
+
+def _next_pair(assessment: Assessment, tried: set[Pair]) -> Pair | None:
+    for pair in assessment.pairs:
+        if pair not in tried:
+            return pair
+    return None
+
+
+def _switch(ps: _PairState, mean_return: float, config: SearchConfig) -> None:
+    """Paper §IV-A: switch the updated state after `patience` stalled episodes."""
+    ps.stalled = ps.stalled + 1 if mean_return - ps.last_return < config.switch_threshold else 0
+    ps.last_return = mean_return
+    if ps.stalled >= config.patience:
+        s, e = ps.pair
+        ps.state = s if ps.state == e else e
+        ps.stalled = 0
+
+
+class _Search:
+    """One run of the loop; see :func:`run_search`."""
+
+    def __init__(self, runner: SegmentRunner, sampler: Sampler, config: SearchConfig,
+                 observer: SearchObserver | None, rng: np.random.Generator,
+                 means: np.ndarray) -> None:
+        self.runner, self.sampler, self.config = runner, sampler, config
+        self.observer, self.rng = observer, rng
+        self.means = np.array(means, dtype=float)
+        self.dists: dict[int, SearchDistribution] = {}
+        self.gp_data: dict[tuple[Pair, int], tuple[list[np.ndarray], list[float]]] = {}
+        self.episode = 0
+
+    def distribution(self, state: int) -> SearchDistribution:
+        if state not in self.dists:
+            cov = initial_covariance(self.config.position_std, self.config.quaternion_std)
+            self.dists[state] = SearchDistribution(self.means[state], cov)
+        return self.dists[state]
+
+    def rollouts(self, ps: _PairState) -> tuple[np.ndarray, np.ndarray]:
+        dist = self.distribution(ps.state)
+        xs, ys = self.gp_data.setdefault((ps.pair, ps.state), ([], []))
+        thetas, returns = [], []
+        for k in range(self.config.rollouts_per_episode):
+            pos = np.asarray(xs).reshape(-1, 3)
+            prop = self.sampler.propose(dist, pos, np.asarray(ys, dtype=float), self.rng)
+            ctx = RolloutContext(self.episode, k, ps.pair, ps.state, prop, self.sampler.name)
+            ret = float(self.runner.rollout(ctx, self.means, prop.theta))
+            xs.append(prop.theta[:3].copy())
+            ys.append(ret)  # paper Alg. 2 line 9: update GP
+            thetas.append(prop.theta)
+            returns.append(ret)
+        return np.asarray(thetas), np.asarray(returns)
+
+    def episode_step(self, ps: _PairState, initial: np.ndarray) -> EpisodeRecord:
+        cfg = self.config
+        thetas, returns = self.rollouts(ps)
+        old = self.distribution(ps.state)
+        new, weights = update(old, thetas, returns, cfg.h, cfg.cov_floor)
+        self.dists[ps.state] = new
+        self.means[ps.state] = new.mean  # the policy is the model
+        if self.observer is not None:
+            self.observer.on_update(
+                UpdateRecord(self.episode, ps.pair, ps.state, old, new, weights, returns,
+                             cfg.h, cfg.cov_floor), self.means.copy())
+        result = self.runner.execute_mean(self.episode, self.means.copy())
+        mean_ret = float(result.segment_returns.get(ps.pair, result.skill_return))
+        xs, ys = self.gp_data[(ps.pair, ps.state)]
+        xs.append(new.mean[:3].copy())
+        ys.append(mean_ret)  # paper Alg. 2 line 15
+        euc, ang = displacement(initial, self.means)
+        rec = EpisodeRecord(
+            self.episode, ps.pair, ps.state, mean_ret, float(returns.max()),
+            ps.pair not in result.assessment.pairs, result.assessment.success,
+            result.skill_return, euc, ang, result.assessment)
+        if self.observer is not None:
+            self.observer.on_episode(rec)
+        self.episode += 1
+        _switch(ps, mean_ret, cfg)
+        return rec
+
+
+def run_search(
+    runner: SegmentRunner,
+    sampler: Sampler,
+    initial_means: np.ndarray,
+    *,
+    config: SearchConfig | None = None,
+    observer: SearchObserver | None = None,
+    seed: int = 0,
+) -> SearchResult:
+    """Repair a skill: assess, then per failed sub-goal run episodes until it succeeds.
+
+    Parameters
+    ----------
+    runner : SegmentRunner
+    sampler : Sampler
+        :class:`GaussianSampler` (PI2-ES-Cov) or :class:`GPUCBSampler` (BO-PI2).
+    initial_means : array of shape (l_A, 7)
+        Action-state means of the (perturbed) skill.
+    config : SearchConfig, optional
+    observer : SearchObserver, optional
+    seed : int
+        Seeds the sampler's generator.
+
+    Returns
+    -------
+    SearchResult
+    """
+    cfg = config or SearchConfig()
+    initial = np.array(initial_means, dtype=float)
+    search = _Search(runner, sampler, cfg, observer, np.random.default_rng(seed), initial)
+    first = runner.execute_mean(-1, initial.copy())  # paper Alg. 2 line 1
+    latest, records, tried = first, [], set()
+    pair = _next_pair(first.assessment, tried)
+    while pair is not None:
+        tried.add(pair)
+        ps = _PairState(pair, pair[1], first.segment_returns.get(pair, first.skill_return))
+        for _ in range(cfg.max_episodes):
+            rec = search.episode_step(ps, initial)
+            records.append(rec)
+            latest = MeanExecution(rec.assessment, {}, rec.skill_return)
+            if rec.subgoal_success:
+                break
+        pair = _next_pair(latest.assessment, tried)
+    return SearchResult(
+        success=latest.assessment.success, episodes=search.episode, initial_means=initial,
+        means=search.means.copy(), final_return=latest.skill_return,
+        initial_assessment=first.assessment, final_assessment=latest.assessment,
+        episode_records=records)

@@ -1,0 +1,145 @@
+"""How a rollout's parameters are chosen: the one piece BO-PI2 and PI2-ES-Cov differ in.
+
+- :class:`GaussianSampler` (PI2-ES-Cov): theta ~ N(mu_u, Sigma_u).
+- :class:`GPUCBSampler` (BO-PI2): N candidates from the same Gaussian, the one with
+  the highest UCB of the return predicted by a Gaussian process on the 3-D position
+  (ALGORITHMS.md §5 step 2, paper Eqn. 2).
+
+Samplers are stateless: the GP data set (positions and returns seen so far for this
+sub-goal and state) is passed in, so the loop owns all state.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.gaussian_process import GaussianProcessRegressor
+from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+
+from learners.policy_search.distribution import SearchDistribution
+
+#: Default number of UCB candidates per rollout: cheap to score, dense enough that
+#: the best of them is near the best of the Gaussian's 2-sigma ball in 3-D.
+N_CANDIDATES = 64
+#: Default UCB exploration weight: mu + 2 sigma is the ~95% upper bound, the common
+#: GP-UCB choice for a handful of evaluations (returns are normalised to [0, 250]).
+ALPHA = 2.0
+
+
+def ucb(mu: np.ndarray, sigma: np.ndarray, alpha: float = ALPHA) -> np.ndarray:
+    """Upper confidence bound mu + alpha * sigma (paper Eqn. 2).
+
+    Parameters
+    ----------
+    mu, sigma : arrays of shape (n,)
+    alpha : float, >= 0
+
+    Returns
+    -------
+    array of shape (n,)
+    """
+    return np.asarray(mu, dtype=float) + alpha * np.asarray(sigma, dtype=float)
+
+
+@dataclass(frozen=True)
+class Proposal:
+    """A chosen rollout parameter and, for BO-PI2, the GP's prediction at it."""
+
+    theta: np.ndarray
+    gp_mean: float | None = None
+    gp_std: float | None = None
+
+
+class Sampler(Protocol):
+    """Chooses the parameter of the next rollout."""
+
+    name: str
+
+    def propose(
+        self, distribution: SearchDistribution, positions: np.ndarray, returns: np.ndarray,
+        rng: np.random.Generator,
+    ) -> Proposal:
+        """Return the next parameter given the data (positions (n, 3), returns (n,))."""
+        ...
+
+
+@dataclass(frozen=True)
+class GaussianSampler:
+    """PI2-ES-Cov: adaptive random sampling from the search distribution."""
+
+    name: str = "pi2-es-cov"
+
+    def propose(
+        self, distribution: SearchDistribution, positions: np.ndarray, returns: np.ndarray,
+        rng: np.random.Generator,
+    ) -> Proposal:
+        """Draw one theta ~ N(mu, Sigma); the data are ignored."""
+        return Proposal(distribution.sample(1, rng)[0])
+
+
+def make_gp(random_state: int) -> GaussianProcessRegressor:
+    """GP on 3-D positions: constant * squared-exponential + white noise.
+
+    Length scale starts at 5 cm (the size of the perturbations) within [5 mm, 1 m];
+    hyper-parameters by marginal likelihood with 2 restarts; targets normalised.
+    """
+    kernel = ConstantKernel(1.0, (1e-2, 1e2)) * RBF(0.05, (5e-3, 1.0)) + WhiteKernel(
+        1e-2, (1e-6, 1.0)
+    )
+    return GaussianProcessRegressor(
+        kernel=kernel, normalize_y=True, n_restarts_optimizer=2, random_state=random_state
+    )
+
+
+def gp_predict(
+    positions: np.ndarray, returns: np.ndarray, query: np.ndarray, random_state: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Fit the GP on (positions (n, 3), returns (n,)) and predict at query (q, 3).
+
+    Returns
+    -------
+    mu, sigma : arrays of shape (q,)
+    """
+    gp = make_gp(random_state)
+    with warnings.catch_warnings():
+        # a length scale or noise at its bound is expected with a handful of points
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        gp.fit(np.asarray(positions, dtype=float), np.asarray(returns, dtype=float))
+    mu, sigma = gp.predict(np.asarray(query, dtype=float), return_std=True)
+    return np.asarray(mu, dtype=float), np.asarray(sigma, dtype=float)
+
+
+@dataclass(frozen=True)
+class GPUCBSampler:
+    """BO-PI2: the best of N Gaussian candidates by UCB of a GP on the position."""
+
+    n_candidates: int = N_CANDIDATES
+    alpha: float = ALPHA
+    name: str = "bo-pi2"
+
+    def propose(
+        self, distribution: SearchDistribution, positions: np.ndarray, returns: np.ndarray,
+        rng: np.random.Generator,
+    ) -> Proposal:
+        """Score N candidates with UCB; with no data yet, take the first candidate."""
+        candidates = distribution.sample(self.n_candidates, rng)
+        y = np.asarray(returns, dtype=float)
+        if y.size == 0:
+            return Proposal(candidates[0])
+        seed = int(rng.integers(2**31 - 1))
+        mu, sigma = gp_predict(positions, y, candidates[:, :3], seed)
+        best = int(np.argmax(ucb(mu, sigma, self.alpha)))
+        return Proposal(candidates[best], float(mu[best]), float(max(sigma[best], 0.0)))
+
+
+def make_sampler(method: str, *, n_candidates: int = N_CANDIDATES, alpha: float = ALPHA) -> Sampler:
+    """Sampler for ``method`` in {"bo-pi2", "pi2-es-cov"}."""
+    if method == "bo-pi2":
+        return GPUCBSampler(n_candidates=n_candidates, alpha=alpha)
+    if method == "pi2-es-cov":
+        return GaussianSampler()
+    raise ValueError(f"unknown method {method!r}; use 'bo-pi2' or 'pi2-es-cov'")

@@ -1,0 +1,110 @@
+"""The PI2-ES-Cov update shared by both methods (ALGORITHMS.md §5 step 3).
+
+``update`` is a pure function of the old distribution, the rollout parameters and
+their returns (plus h and the floor), so an offline re-run on logged values gives
+bitwise the same result (``kflog reupdate``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from learners.policy_search._quat import align_hemisphere, weighted_mean_pose
+from learners.policy_search.distribution import POSE_DIM, SearchDistribution
+
+#: Eagerness of the reward-weighted average (ALGORITHMS.md §5; PI2 literature default).
+H = 10.0
+#: Covariance floor (variance, in pose coordinates): (5 mm)^2. About the expert noise
+#: of the demonstrations; below it rollouts differ less than the execution noise.
+COVARIANCE_FLOOR = 0.005**2
+
+
+def rollout_weights(returns: np.ndarray, h: float = H) -> np.ndarray:
+    """P_k = exp(h (R_k - min R) / (max R - min R)) / sum (uniform if all equal).
+
+    Parameters
+    ----------
+    returns : array of shape (K,)
+    h : float
+        Eagerness, > 0.
+
+    Returns
+    -------
+    array of shape (K,), summing to 1.
+    """
+    r = np.asarray(returns, dtype=float)
+    if r.ndim != 1 or r.size == 0:
+        raise ValueError(f"returns must be a non-empty 1-D array (got shape {r.shape})")
+    if not np.all(np.isfinite(r)):
+        raise ValueError(f"returns must be finite (got {r.tolist()})")
+    span = r.max() - r.min()
+    if span <= 0.0:
+        return np.full(r.size, 1.0 / r.size)
+    e = np.exp(h * (r - r.min()) / span)
+    return e / e.sum()
+
+
+def floor_covariance(cov: np.ndarray, floor: float) -> np.ndarray:
+    """Raise every eigenvalue of a symmetric matrix to at least ``floor``.
+
+    Parameters
+    ----------
+    cov : array of shape (d, d)
+    floor : float
+        Minimum variance along any direction, >= 0.
+
+    Returns
+    -------
+    array of shape (d, d), symmetric.
+    """
+    sym = 0.5 * (cov + cov.T)
+    vals, vecs = np.linalg.eigh(sym)
+    out = (vecs * np.maximum(vals, floor)) @ vecs.T
+    return 0.5 * (out + out.T)
+
+
+def update(
+    distribution: SearchDistribution,
+    samples: np.ndarray,
+    returns: np.ndarray,
+    h: float = H,
+    cov_floor: float = COVARIANCE_FLOOR,
+) -> tuple[SearchDistribution, np.ndarray]:
+    """One PI2-ES-Cov update.
+
+    mu <- sum_k P_k theta_k (quaternions hemisphere-aligned to the old mean, averaged,
+    re-normalised); Sigma <- sum_k P_k (theta_k - mu_old)(theta_k - mu_old)^T,
+    floored.
+
+    Parameters
+    ----------
+    distribution : SearchDistribution
+        The distribution the rollouts were drawn around.
+    samples : array of shape (K, 7)
+        Rollout parameters theta_k.
+    returns : array of shape (K,)
+        Their returns R_k.
+    h : float
+    cov_floor : float
+
+    Returns
+    -------
+    new_distribution : SearchDistribution
+    weights : array of shape (K,)
+    """
+    theta = np.asarray(samples, dtype=float)
+    if theta.ndim != 2 or theta.shape[1] != POSE_DIM:
+        raise ValueError(f"samples must have shape (K, 7) (got {theta.shape})")
+    if theta.shape[0] != np.asarray(returns).size:
+        raise ValueError(
+            f"{theta.shape[0]} samples but {np.asarray(returns).size} returns; need one each"
+        )
+    weights = rollout_weights(returns, h)
+    old = distribution.mean
+    aligned = theta.copy()
+    aligned[:, 3:7] = align_hemisphere(theta[:, 3:7], old[3:7])
+    new_mean = weighted_mean_pose(aligned, weights, old[3:7])
+    diff = aligned - old
+    cov = (diff * weights[:, None]).T @ diff
+    new = SearchDistribution(new_mean, floor_covariance(cov, cov_floor))
+    return new, weights

@@ -1,0 +1,325 @@
+"""POMRP reward learned from the goal chain of the DBN (ALGORITHMS.md §3).
+
+After Eteke, Kebude and Akgun (2021): the goal part of the DBN is read as a
+partially observable Markov reward process. Goal states where demonstrations end
+earn reward 1, state values come from an exact linear solve, and an executed
+rollout earns at each 10 Hz step the belief-weighted value of the goal states.
+
+Decisions (documented in docs/repair.md):
+
+- **Termination is absorbing.** The DBN stops after (a, g) with probability
+  tau(a, g); after a skill ends the object stays where it is, so the goal chain used
+  here is ``P(g -> g') = (1 - tau(g)) P_g(g, g') + tau(g) [g = g']`` with
+  ``tau(g) = sum_a w(a|g) tau(a, g)``. Without it the rows of final states are mostly
+  pseudo-counts and the value of a final state would leak to unrelated states.
+- **Exact values.** ``V = (I - gamma P)^-1 r`` by ``numpy.linalg.solve``, then min-max
+  normalised to [0, 1] (all zeros when V is constant).
+- **Stream-rate filter.** The chain moves once per keyframe but goal features arrive
+  at 10 Hz. With ``n`` expected stream samples per keyframe the filter uses
+  ``P_n = (1 - 1/n) I + (1/n) P``: a keyframe transition happens on average once
+  every ``n`` samples, so the expected dwell time matches the keyframe chain.
+- **Normalised return.** ``R = sum_t r_t`` with ``r_t = b_t . V`` in [0, 1];
+  the reported value is ``250 * R / T`` (T the number of steps), i.e. the mean
+  reward scaled to the paper's [0, 250] range; it does not depend on the length of
+  the segment.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import logsumexp
+
+#: Discount of the POMRP value (ALGORITHMS.md §3).
+GAMMA = 0.9
+#: Upper end of the reported return range (the paper's tables).
+RETURN_SCALE = 250.0
+
+
+def final_goal_states(goal_paths: Sequence[np.ndarray]) -> np.ndarray:
+    """Goal states where the demonstrations end (set F).
+
+    Parameters
+    ----------
+    goal_paths : sequence of int arrays of shape (m_i,)
+        Viterbi goal states of each demonstration.
+
+    Returns
+    -------
+    array of int, shape (n_final,)
+        Sorted unique last goal states.
+    """
+    if not goal_paths:
+        raise ValueError("need at least one decoded demonstration to find final goal states")
+    return np.unique([int(np.asarray(p)[-1]) for p in goal_paths])
+
+
+def occupancy_from_paths(
+    action_paths: Sequence[np.ndarray], goal_paths: Sequence[np.ndarray], n_action: int,
+    n_goal: int,
+) -> np.ndarray:
+    """Hard occupancy counts of (a, g) from Viterbi paths.
+
+    Use when the DBN's posteriors gamma_t(a, g) are not available; summing the
+    posteriors is the soft version of the same statistic.
+
+    Returns
+    -------
+    array of shape (n_action, n_goal)
+        Number of keyframes decoded as (a, g).
+    """
+    occ = np.zeros((n_action, n_goal))
+    for a_path, g_path in zip(action_paths, goal_paths, strict=True):
+        np.add.at(occ, (np.asarray(a_path, dtype=int), np.asarray(g_path, dtype=int)), 1.0)
+    return occ
+
+
+def action_given_goal(occupancy: np.ndarray, pseudo_count: float = 1e-3) -> np.ndarray:
+    """Posterior weights w(a|g) from occupancy of (a, g).
+
+    Parameters
+    ----------
+    occupancy : array of shape (n_action, n_goal)
+        Summed posterior (or hard) occupancy of each joint state in the demonstrations.
+    pseudo_count : float
+        Added to every cell so goal states never visited get uniform weights.
+
+    Returns
+    -------
+    array of shape (n_action, n_goal)
+        Columns sum to 1.
+    """
+    occ = np.asarray(occupancy, dtype=float) + pseudo_count
+    return occ / occ.sum(axis=0, keepdims=True)
+
+
+def goal_chain(
+    transmat_goal: np.ndarray, weights: np.ndarray, terminal: np.ndarray | None = None
+) -> np.ndarray:
+    """Goal-chain transition matrix P(g -> g') (absorbing at termination).
+
+    Parameters
+    ----------
+    transmat_goal : array of shape (n_action, n_goal, n_goal)
+        T_g[a, g, g'] of the DBN.
+    weights : array of shape (n_action, n_goal)
+        w(a|g), columns summing to 1 (:func:`action_given_goal`).
+    terminal : array of shape (n_action, n_goal), optional
+        tau(a, g); when given, the chain stays put with probability tau(g).
+
+    Returns
+    -------
+    array of shape (n_goal, n_goal)
+        Row-stochastic matrix.
+    """
+    t_g = np.asarray(transmat_goal, dtype=float)
+    w = np.asarray(weights, dtype=float)
+    chain = np.einsum("ag,agh->gh", w, t_g)
+    if terminal is not None:
+        tau = np.einsum("ag,ag->g", w, np.asarray(terminal, dtype=float))
+        chain = (1.0 - tau)[:, None] * chain + np.diag(tau)
+    return chain / chain.sum(axis=1, keepdims=True)
+
+
+def state_values(chain: np.ndarray, final_states: np.ndarray, gamma: float = GAMMA) -> np.ndarray:
+    """Values V = (I - gamma P)^-1 r, min-max normalised to [0, 1].
+
+    Parameters
+    ----------
+    chain : array of shape (n_goal, n_goal)
+        Goal-chain transition matrix.
+    final_states : int array of shape (n_final,)
+        States with reward 1 (all others 0).
+    gamma : float
+        Discount in [0, 1).
+
+    Returns
+    -------
+    array of shape (n_goal,)
+        Values in [0, 1]; zeros if all raw values are equal.
+    """
+    if not 0.0 <= gamma < 1.0:
+        raise ValueError(f"gamma must be in [0, 1) (got {gamma})")
+    n = chain.shape[0]
+    r = np.zeros(n)
+    r[np.asarray(final_states, dtype=int)] = 1.0
+    v = np.linalg.solve(np.eye(n) - gamma * chain, r)
+    span = v.max() - v.min()
+    return (v - v.min()) / span if span > 0 else np.zeros(n)
+
+
+def stream_transition(chain: np.ndarray, samples_per_keyframe: float) -> np.ndarray:
+    """Slow a keyframe-rate chain to the stream rate: (1 - 1/n) I + (1/n) P.
+
+    Parameters
+    ----------
+    chain : array of shape (n_goal, n_goal)
+    samples_per_keyframe : float
+        Expected number of 10 Hz samples between keyframes, >= 1.
+
+    Returns
+    -------
+    array of shape (n_goal, n_goal)
+    """
+    n = float(samples_per_keyframe)
+    if n < 1.0:
+        raise ValueError(f"samples_per_keyframe must be >= 1 (got {n})")
+    return (1.0 - 1.0 / n) * np.eye(chain.shape[0]) + chain / n
+
+
+def gaussian_loglik(y: np.ndarray, means: np.ndarray, covars: np.ndarray) -> np.ndarray:
+    """Log density of each observation under each full-covariance Gaussian.
+
+    Parameters
+    ----------
+    y : array of shape (T, d)
+    means : array of shape (k, d)
+    covars : array of shape (k, d, d)
+
+    Returns
+    -------
+    array of shape (T, k)
+    """
+    y = np.atleast_2d(np.asarray(y, dtype=float))
+    out = np.empty((y.shape[0], means.shape[0]))
+    d = y.shape[1]
+    for j, (mu, cov) in enumerate(zip(means, covars, strict=True)):
+        chol = np.linalg.cholesky(cov)
+        z = np.linalg.solve(chol, (y - mu).T)
+        logdet = 2.0 * np.log(np.diag(chol)).sum()
+        out[:, j] = -0.5 * (np.sum(z * z, axis=0) + logdet + d * np.log(2.0 * np.pi))
+    return out
+
+
+def forward_filter(
+    log_emission: np.ndarray, transition: np.ndarray, prior: np.ndarray
+) -> np.ndarray:
+    """Online forward filter b_t(g) = P(g_t | y_1..t) in log space.
+
+    Parameters
+    ----------
+    log_emission : array of shape (T, n_goal)
+        log p(y_t | g).
+    transition : array of shape (n_goal, n_goal)
+        Stream-rate transition matrix.
+    prior : array of shape (n_goal,)
+        Belief before the first observation (it is propagated once, then updated).
+
+    Returns
+    -------
+    array of shape (T, n_goal)
+        Filtered beliefs, rows sum to 1.
+    """
+    with np.errstate(divide="ignore"):
+        log_t = np.log(transition)
+        log_b = np.log(np.asarray(prior, dtype=float))
+    out = np.empty_like(log_emission, dtype=float)
+    for t, le in enumerate(log_emission):
+        log_b = logsumexp(log_b[:, None] + log_t, axis=0) + le
+        log_b = log_b - logsumexp(log_b)
+        out[t] = np.exp(log_b)
+    return out
+
+
+@dataclass(frozen=True)
+class POMRPReward:
+    """The learned reward: goal emissions, stream-rate goal chain and state values.
+
+    Attributes
+    ----------
+    values : array of shape (n_goal,)
+        V(g) in [0, 1].
+    transition : array of shape (n_goal, n_goal)
+        Stream-rate transition used by the filter.
+    startprob : array of shape (n_goal,)
+        Default belief before a rollout's first observation.
+    means : array of shape (n_goal, d)
+    covars : array of shape (n_goal, d, d)
+    """
+
+    values: np.ndarray
+    transition: np.ndarray
+    startprob: np.ndarray
+    means: np.ndarray
+    covars: np.ndarray
+
+    def beliefs(self, goal_obs: np.ndarray, prior: np.ndarray | None = None) -> np.ndarray:
+        """Filtered goal beliefs, array of shape (T, n_goal), for goal_obs (T, d)."""
+        prior = self.startprob if prior is None else prior
+        return forward_filter(
+            gaussian_loglik(goal_obs, self.means, self.covars), self.transition, prior
+        )
+
+    def rewards(self, beliefs: np.ndarray) -> np.ndarray:
+        """Dense rewards r_t = b_t . V, array of shape (T,)."""
+        return np.asarray(beliefs) @ self.values
+
+
+def normalised_return(rewards: np.ndarray) -> float:
+    """Return scaled to [0, 250]: ``250 * sum(r) / T`` (0 for an empty rollout)."""
+    r = np.asarray(rewards, dtype=float)
+    return float(RETURN_SCALE * r.sum() / r.size) if r.size else 0.0
+
+
+def fit_pomrp_reward(
+    *,
+    transmat_goal: np.ndarray,
+    occupancy: np.ndarray,
+    goal_paths: Sequence[np.ndarray],
+    means_goal: np.ndarray,
+    covars_goal: np.ndarray,
+    startprob_goal: np.ndarray,
+    terminal: np.ndarray | None = None,
+    samples_per_keyframe: float = 10.0,
+    gamma: float = GAMMA,
+) -> POMRPReward:
+    """Build the POMRP reward from a fitted DBN's goal part (ALGORITHMS.md §3).
+
+    Parameters
+    ----------
+    transmat_goal : array of shape (n_action, n_goal, n_goal)
+    occupancy : array of shape (n_action, n_goal)
+        Posterior (or Viterbi) occupancy of (a, g) in the demonstrations.
+    goal_paths : sequence of int arrays
+        Viterbi goal paths of the demonstrations (their last states form F).
+    means_goal : array of shape (n_goal, d)
+    covars_goal : array of shape (n_goal, d, d)
+    startprob_goal : array of shape (n_goal,)
+    terminal : array of shape (n_action, n_goal), optional
+    samples_per_keyframe : float
+        Expected 10 Hz samples per keyframe segment (see :func:`stream_transition`).
+    gamma : float
+
+    Returns
+    -------
+    POMRPReward
+    """
+    w = action_given_goal(occupancy)
+    chain = goal_chain(transmat_goal, w, terminal)
+    values = state_values(chain, final_goal_states(goal_paths), gamma)
+    return POMRPReward(
+        values=values,
+        transition=stream_transition(chain, samples_per_keyframe),
+        startprob=np.asarray(startprob_goal, dtype=float),
+        means=np.asarray(means_goal, dtype=float),
+        covars=np.asarray(covars_goal, dtype=float),
+    )
+
+
+__all__ = [
+    "GAMMA",
+    "RETURN_SCALE",
+    "POMRPReward",
+    "action_given_goal",
+    "final_goal_states",
+    "fit_pomrp_reward",
+    "forward_filter",
+    "gaussian_loglik",
+    "goal_chain",
+    "normalised_return",
+    "occupancy_from_paths",
+    "state_values",
+    "stream_transition",
+]

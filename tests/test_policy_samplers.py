@@ -1,0 +1,66 @@
+"""Samplers: UCB on a known GP and the PI2-ES-Cov Gaussian sampler."""
+
+import numpy as np
+
+from learners.policy_search import (
+    GaussianSampler,
+    GPUCBSampler,
+    SearchDistribution,
+    gp_predict,
+    initial_covariance,
+    make_sampler,
+    ucb,
+)
+
+
+def test_ucb_hand_values():
+    np.testing.assert_allclose(ucb(np.array([1.0, 2.0]), np.array([0.5, 0.0]), 2.0), [2.0, 2.0])
+    np.testing.assert_allclose(ucb(np.array([1.0]), np.array([3.0]), 0.0), [1.0])
+
+
+def _data():
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-0.05, 0.05, size=(12, 3))
+    x[:, 0] = np.abs(x[:, 0]) * 0.5  # nothing observed far out at negative x
+    y = 250.0 * np.exp(-np.sum((x - [0.02, 0.0, 0.0]) ** 2, axis=1) / (2 * 0.03**2))
+    return x, y
+
+
+def _dist():
+    return SearchDistribution(np.array([0, 0, 0, 0, 0, 0, 1.0]), initial_covariance(0.05, 0.01))
+
+
+def test_ucb_selection_is_the_argmax_on_the_fitted_gp():
+    x, y = _data()
+    for alpha in (0.0, 2.0, 50.0):
+        sampler = GPUCBSampler(n_candidates=32, alpha=alpha)
+        prop = sampler.propose(_dist(), x, y, np.random.default_rng(7))
+        # replay the generator: same candidates, same GP seed
+        rng = np.random.default_rng(7)
+        cands = _dist().sample(32, rng)
+        mu, sigma = gp_predict(x, y, cands[:, :3], int(rng.integers(2**31 - 1)))
+        best = int(np.argmax(mu + alpha * sigma))
+        np.testing.assert_array_equal(prop.theta, cands[best])
+        assert prop.gp_mean == mu[best] and prop.gp_std == max(sigma[best], 0.0)
+
+
+def test_alpha_trades_predicted_mean_for_uncertainty():
+    x, y = _data()
+    greedy = GPUCBSampler(n_candidates=64, alpha=0.0).propose(
+        _dist(), x, y, np.random.default_rng(1))
+    explore = GPUCBSampler(n_candidates=64, alpha=100.0).propose(
+        _dist(), x, y, np.random.default_rng(1))
+    assert np.linalg.norm(greedy.theta[:3] - [0.02, 0, 0]) < 0.03  # near the known peak
+    assert explore.gp_std > greedy.gp_std
+    assert greedy.gp_mean > explore.gp_mean
+
+
+def test_no_data_takes_first_candidate_and_gaussian_sampler_ignores_data():
+    prop = GPUCBSampler(n_candidates=8).propose(
+        _dist(), np.zeros((0, 3)), np.zeros(0), np.random.default_rng(2))
+    np.testing.assert_array_equal(prop.theta, _dist().sample(8, np.random.default_rng(2))[0])
+    assert prop.gp_mean is None
+    g = GaussianSampler().propose(_dist(), *_data(), np.random.default_rng(2))
+    np.testing.assert_array_equal(g.theta, _dist().sample(1, np.random.default_rng(2))[0])
+    assert make_sampler("pi2-es-cov").name == "pi2-es-cov"
+    assert make_sampler("bo-pi2", alpha=1.0).alpha == 1.0

@@ -1,0 +1,119 @@
+"""Initialisation of the DBN from Gaussian mixtures (ALGORITHMS.md §2, "Initialisation").
+
+Mixtures (``n_init`` restarts, best kept) are fitted on the pooled action and the
+pooled goal observations; their hard assignments give counts for the priors,
+transitions and terminal probabilities, plus Dirichlet pseudo-counts. States are
+relabelled by the mean relative time at which their members occur, so state 0 is
+the one seen first on average (a deterministic, readable order).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.mixture import GaussianMixture
+
+
+def mixture_labels(
+    x: np.ndarray,
+    n_components: int,
+    covariance_type: str,
+    reg_covar: float,
+    n_init: int,
+    seed: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Fit a Gaussian mixture and return its parameters and hard labels.
+
+    Parameters
+    ----------
+    x : array of shape (N, d)
+    n_components : int, <= N
+    covariance_type : "full" or "diag"
+    reg_covar : float
+    n_init : int
+    seed : int
+
+    Returns
+    -------
+    means : array of shape (K, d)
+    covars : array of shape (K, d, d) or (K, d)
+    labels : int array of shape (N,)
+    """
+    gm = GaussianMixture(
+        n_components=n_components,
+        covariance_type=covariance_type,
+        reg_covar=reg_covar,
+        n_init=n_init,
+        random_state=seed,
+        max_iter=200,
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        labels = gm.fit(x).predict(x)
+    return gm.means_.copy(), gm.covariances_.copy(), labels
+
+
+def time_order(labels: np.ndarray, rel_time: np.ndarray, n_states: int) -> np.ndarray:
+    """Permutation that sorts states by the mean relative time of their members.
+
+    Parameters
+    ----------
+    labels : int array of shape (N,)
+    rel_time : array of shape (N,), in [0, 1]
+    n_states : int
+
+    Returns
+    -------
+    order : int array of shape (n_states,): ``order[new] = old``; empty states go last.
+    """
+    counts = np.bincount(labels, minlength=n_states)
+    sums = np.bincount(labels, weights=rel_time, minlength=n_states)
+    mean_t = np.where(counts > 0, sums / np.maximum(counts, 1), 2.0)
+    return np.argsort(mean_t, kind="stable")
+
+
+def count_params(
+    a_labels: list[np.ndarray],
+    g_labels: list[np.ndarray],
+    n_action: int,
+    n_goal: int,
+    pseudo_count: float,
+) -> dict[str, np.ndarray]:
+    """Priors, transitions and terminal probabilities from hard state sequences.
+
+    Parameters
+    ----------
+    a_labels, g_labels : lists of int arrays of shape (m_i,)
+    n_action, n_goal : int
+    pseudo_count : float, > 0
+
+    Returns
+    -------
+    dict with startprob_action (l_A,), startprob_goal (l_G,), transmat_action
+    (l_A, l_G, l_A), transmat_goal (l_A, l_G, l_G), terminal (l_A, l_G).
+    """
+    pa = np.full(n_action, pseudo_count)
+    pg = np.full(n_goal, pseudo_count)
+    ta = np.full((n_action, n_goal, n_action), pseudo_count)
+    tg = np.full((n_action, n_goal, n_goal), pseudo_count)
+    ends = np.full((n_action, n_goal), pseudo_count)
+    occ = np.full((n_action, n_goal), 2.0 * pseudo_count)
+    for a, g in zip(a_labels, g_labels, strict=True):
+        pa[a[0]] += 1
+        pg[g[0]] += 1
+        np.add.at(ta, (a[:-1], g[:-1], a[1:]), 1.0)
+        np.add.at(tg, (a[:-1], g[:-1], g[1:]), 1.0)
+        np.add.at(occ, (a, g), 1.0)
+        ends[a[-1], g[-1]] += 1
+    return {
+        "startprob_action": pa / pa.sum(),
+        "startprob_goal": pg / pg.sum(),
+        "transmat_action": ta / ta.sum(axis=2, keepdims=True),
+        "transmat_goal": tg / tg.sum(axis=2, keepdims=True),
+        "terminal": ends / occ,
+    }
+
+
+__all__ = ["count_params", "mixture_labels", "time_order"]

@@ -1,0 +1,549 @@
+"""KeyframeDBN: two coupled hidden chains (action, goal) learned by EM (ALGORITHMS.md §2).
+
+Joint state index: z = a * l_G + g, for a in [0, l_A), g in [0, l_G). Multiple
+sequences are given as a list of ``(X, Y)`` pairs, X of shape (m_i, 7) (position,
+quaternion x, y, z, w in the object frame), Y of shape (m_i, d) (goal features).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal, NamedTuple
+
+import numpy as np
+
+from learners import quaternion as quat
+from learners.dbn import _gaussian as gauss
+from learners.dbn import _kernels as k
+from learners.dbn._generate import first_occurrences, no_revisit, sample_paths
+from learners.dbn._init import count_params, mixture_labels, time_order
+from learners.dbn._validate import ACTION_DIM, check_demos, check_sequence
+
+Demo = tuple[np.ndarray, np.ndarray]
+
+#: Names of the fitted arrays, as saved by ``get_params_arrays``.
+PARAM_NAMES = (
+    "startprob_action_", "startprob_goal_", "transmat_action_", "transmat_goal_",
+    "means_action_", "covars_action_", "means_goal_", "covars_goal_", "terminal_",
+    "goal_occupancy_", "quat_reference_",
+)
+
+
+class Posteriors(NamedTuple):
+    """State posteriors of one sequence of m keyframes."""
+
+    joint: np.ndarray  #: (m, l_A, l_G)
+    action: np.ndarray  #: (m, l_A)
+    goal: np.ndarray  #: (m, l_G)
+
+
+class Trajectory(NamedTuple):
+    """A generated keyframe trajectory (ALGORITHMS.md §2, trajectory generation)."""
+
+    poses: np.ndarray  #: (m, 7) action-state means, unit quaternions
+    action_states: np.ndarray  #: (m,) int
+    goal_states: np.ndarray  #: (m,) int, the expected goal state at each keyframe
+    log_prob: float  #: log P(joint state path), emissions excluded
+    valid: bool  #: False when no sampled path avoided revisits (fallback used)
+
+
+@dataclass
+class ConvergenceMonitor:
+    """Log-likelihood history of one EM run."""
+
+    tol: float
+    n_iter: int
+    history: list[float] = field(default_factory=list)
+
+    def report(self, ll: float) -> bool:
+        """Record ``ll``; return True when EM should stop."""
+        self.history.append(ll)
+        if len(self.history) >= self.n_iter:
+            return True
+        return len(self.history) > 1 and self.history[-1] - self.history[-2] < self.tol
+
+    @property
+    def converged(self) -> bool:
+        """True if the last improvement was below ``tol``."""
+        h = self.history
+        return len(h) > 1 and h[-1] - h[-2] < self.tol
+
+
+class _Batch:
+    """Observations of several sequences pooled (N, .) plus their padded layout."""
+
+    def __init__(self, xs: list[np.ndarray], ys: list[np.ndarray]) -> None:
+        self.x = np.concatenate(xs)
+        self.y = np.concatenate(ys)
+        self.lengths = np.array([len(x) for x in xs], dtype=np.intp)
+        self.t_max = int(self.lengths.max())
+        starts = np.concatenate([[0], np.cumsum(self.lengths)[:-1]])
+        self.seq = np.repeat(np.arange(len(xs)), self.lengths)
+        self.t = np.arange(len(self.x)) - np.repeat(starts, self.lengths)
+        self.flat = self.seq * self.t_max + self.t
+        self.rel_time = self.t / np.maximum(np.repeat(self.lengths, self.lengths) - 1, 1)
+
+    def padded(self, frames: np.ndarray) -> np.ndarray:
+        """(N, S) -> (n, T, S) with zero padding."""
+        out = np.zeros((len(self.lengths) * self.t_max, frames.shape[1]))
+        out[self.flat] = frames
+        return out.reshape(len(self.lengths), self.t_max, -1)
+
+
+class KeyframeDBN:
+    """Two-chain keyframe DBN (action chain a, goal chain g), scikit-learn style.
+
+    Parameters
+    ----------
+    n_action_states : int or None
+        l_A; None takes the largest number of keyframes in a demonstration.
+    n_goal_states : int or "auto"
+        l_G; "auto" picks the lowest BIC over ``goal_state_range``.
+    covariance_type : "full" or "diag"
+    reg_covar : float
+        Added to every covariance's diagonal (m^2 for positions; the goal features
+        share it). A state may see only ~5 points in 7 or 8 dimensions.
+    n_init : int
+        Gaussian-mixture restarts for the initialisation (best kept).
+    n_iter : int
+        Maximum EM iterations.
+    tol : float
+        EM stops when the log-likelihood gains less than this.
+    pseudo_count : float
+        Dirichlet pseudo-count added to prior, transition and terminal counts.
+    goal_state_range : tuple of int
+        Inclusive (low, high) range searched when ``n_goal_states="auto"``.
+    random_state : int, np.random.Generator or None
+    """
+
+    def __init__(
+        self,
+        *,
+        n_action_states: int | None = None,
+        n_goal_states: int | Literal["auto"] = "auto",
+        covariance_type: Literal["full", "diag"] = "full",
+        reg_covar: float = 1e-4,
+        n_init: int = 10,
+        n_iter: int = 100,
+        tol: float = 1e-3,
+        pseudo_count: float = 1e-2,
+        goal_state_range: tuple[int, int] = (2, 6),
+        random_state: int | np.random.Generator | None = None,
+    ) -> None:
+        self.n_action_states = n_action_states
+        self.n_goal_states = n_goal_states
+        self.covariance_type = covariance_type
+        self.reg_covar = reg_covar
+        self.n_init = n_init
+        self.n_iter = n_iter
+        self.tol = tol
+        self.pseudo_count = pseudo_count
+        self.goal_state_range = goal_state_range
+        self.random_state = random_state
+
+    # ------------------------------------------------------------------ fitting
+    def fit(self, demos: Sequence[Demo]) -> KeyframeDBN:
+        """Learn the DBN from demonstrations by EM.
+
+        Parameters
+        ----------
+        demos : list of (X, Y), X of shape (m_i, 7), Y of shape (m_i, d), m_i >= 2
+
+        Returns
+        -------
+        self
+
+        Raises
+        ------
+        ValueError
+            Empty list or bad hyper-parameters; ``DemoError`` (a ValueError whose
+            ``index`` names the demo) for a bad demonstration.
+        """
+        xs, ys = check_demos(demos)
+        self._check_hyper()
+        self.quat_reference_ = quat.average(np.concatenate(xs)[:, 3:])
+        batch = _Batch([self._align(x) for x in xs], ys)
+        n_obs = len(batch.x)
+        l_a = self.n_action_states or int(batch.lengths.max())
+        if l_a > n_obs:
+            raise ValueError(f"n_action_states={l_a} exceeds the {n_obs} keyframes given")
+        rng = np.random.default_rng(self.random_state)
+        act = mixture_labels(batch.x, l_a, self.covariance_type, self.reg_covar, self.n_init,
+                             int(rng.integers(2**31)))
+        goal_seed = int(rng.integers(2**31))
+        if self.n_goal_states == "auto":
+            lo, hi = self.goal_state_range
+            cands = [g for g in range(lo, hi + 1) if g <= max(1, n_obs // 2)] or [1]
+        else:
+            cands = [int(self.n_goal_states)]
+        self.bic_ = {}
+        best = None
+        for l_g in cands:
+            params, monitor = self._fit_one(batch, act, l_g, goal_seed)
+            self._set_params(params)
+            bic = -2.0 * monitor.history[-1] + self.n_parameters() * np.log(n_obs)
+            self.bic_[l_g] = float(bic)
+            if best is None or bic < best[0]:
+                best = (bic, params, monitor)
+        _, params, self.monitor_ = best
+        self._set_params(params)
+        stats, ll = self._estep(batch)
+        self.goal_occupancy_ = stats["occupancy"].reshape(self.n_action_states_, -1)
+        self.log_likelihood_ = ll
+        return self
+
+    def _check_hyper(self) -> None:
+        if self.covariance_type not in gauss.COVARIANCE_TYPES:
+            raise ValueError(
+                f"covariance_type must be one of {sorted(gauss.COVARIANCE_TYPES)} "
+                f"(got {self.covariance_type!r})"
+            )
+        if not (self.n_goal_states == "auto" or int(self.n_goal_states) >= 1):
+            raise ValueError(f"n_goal_states must be 'auto' or >= 1 (got {self.n_goal_states!r})")
+        if self.reg_covar < 0 or self.pseudo_count <= 0:
+            raise ValueError("reg_covar must be >= 0 and pseudo_count > 0")
+
+    def _fit_one(
+        self, batch: _Batch, act: tuple, l_g: int, seed: int
+    ) -> tuple[dict[str, np.ndarray], ConvergenceMonitor]:
+        """Initialise from mixtures and run EM for one l_G."""
+        means_a, covars_a, a_lab = act
+        means_g, covars_g, g_lab = mixture_labels(
+            batch.y, l_g, self.covariance_type, self.reg_covar, self.n_init, seed
+        )
+        oa = time_order(a_lab, batch.rel_time, len(means_a))
+        og = time_order(g_lab, batch.rel_time, l_g)
+        a_lab, g_lab = np.argsort(oa)[a_lab], np.argsort(og)[g_lab]
+        split = np.cumsum(batch.lengths)[:-1]
+        params = count_params(np.split(a_lab, split), np.split(g_lab, split), len(means_a),
+                              l_g, self.pseudo_count)
+        params.update(means_action=means_a[oa], covars_action=covars_a[oa],
+                      means_goal=means_g[og], covars_goal=covars_g[og])
+        self._set_params(params)
+        monitor = ConvergenceMonitor(self.tol, self.n_iter)
+        while True:
+            stats, ll = self._estep(batch)
+            if monitor.report(ll):
+                break
+            self._mstep(stats, batch)
+        return self._get_params(), monitor
+
+    def _estep(self, batch: _Batch) -> tuple[dict[str, np.ndarray], float]:
+        """Forward-backward on the joint chain; returns sufficient statistics and log P."""
+        log_start, log_trans, log_end = self._log_joint()
+        lfp = batch.padded(self._log_frameprob(batch.x, batch.y))
+        alpha, log_prob = k.forward(log_start, log_trans, log_end, lfp, batch.lengths)
+        beta = k.backward(log_trans, log_end, lfp, batch.lengths)
+        gamma = k.posteriors(alpha, beta, log_prob, batch.lengths)
+        n = len(batch.lengths)
+        flat = gamma.reshape(n * batch.t_max, -1)[batch.flat]
+        stats = {
+            "start": gamma[:, 0].sum(axis=0),
+            "end": gamma[np.arange(n), batch.lengths - 1].sum(axis=0),
+            "occupancy": flat.sum(axis=0),
+            "gamma": flat,
+            "xi": k.xi_sum(alpha, beta, log_trans, lfp, log_prob, batch.lengths),
+        }
+        return stats, float(log_prob.sum())
+
+    def _mstep(self, stats: dict[str, np.ndarray], batch: _Batch) -> None:
+        """Closed-form updates of ALGORITHMS.md §2 (M-step), with pseudo-counts."""
+        l_a, l_g, pc = self.n_action_states_, self.n_goal_states_, self.pseudo_count
+        xi = stats["xi"].reshape(l_a, l_g, l_a, l_g)
+        ta = xi.sum(axis=3) + pc
+        tg = xi.sum(axis=2) + pc
+        start = stats["start"].reshape(l_a, l_g)
+        pa, pg = start.sum(axis=1) + pc, start.sum(axis=0) + pc
+        self.startprob_action_, self.startprob_goal_ = pa / pa.sum(), pg / pg.sum()
+        self.transmat_action_ = ta / ta.sum(axis=2, keepdims=True)
+        self.transmat_goal_ = tg / tg.sum(axis=2, keepdims=True)
+        occ = stats["occupancy"].reshape(l_a, l_g)
+        self.terminal_ = (stats["end"].reshape(l_a, l_g) + pc) / (occ + 2 * pc)
+        gamma = stats["gamma"].reshape(-1, l_a, l_g)
+        self.means_action_, self.covars_action_ = gauss.weighted_fit(
+            batch.x, gamma.sum(axis=2), self.covariance_type, self.reg_covar,
+            self.means_action_, self.covars_action_)
+        self.means_goal_, self.covars_goal_ = gauss.weighted_fit(
+            batch.y, gamma.sum(axis=1), self.covariance_type, self.reg_covar,
+            self.means_goal_, self.covars_goal_)
+
+    # ------------------------------------------------------------- parameters
+    def _set_params(self, p: dict[str, np.ndarray]) -> None:
+        for name, value in p.items():
+            setattr(self, name.rstrip("_") + "_", np.array(value, dtype=float))
+        self.n_action_states_ = len(self.startprob_action_)
+        self.n_goal_states_ = len(self.startprob_goal_)
+
+    def _get_params(self) -> dict[str, np.ndarray]:
+        return {n: np.array(getattr(self, n)) for n in PARAM_NAMES[:9]}
+
+    def n_parameters(self) -> int:
+        """Number of free parameters (for BIC)."""
+        l_a, l_g = self.n_action_states_, self.n_goal_states_
+        d = self.means_goal_.shape[1]
+        ct = self.covariance_type
+        return int(
+            (l_a - 1) + (l_g - 1) + l_a * l_g * ((l_a - 1) + (l_g - 1) + 1)
+            + l_a * (ACTION_DIM + gauss.n_covariance_params(ACTION_DIM, ct))
+            + l_g * (d + gauss.n_covariance_params(d, ct))
+        )
+
+    def joint_transmat(self) -> np.ndarray:
+        """Row-stochastic A(z, z') = T_a[a,g,a'] T_g[a,g,g'], shape (S, S), S = l_A l_G."""
+        a = self.transmat_action_[:, :, :, None] * self.transmat_goal_[:, :, None, :]
+        s = self.n_action_states_ * self.n_goal_states_
+        return a.reshape(s, s)
+
+    def joint_startprob(self) -> np.ndarray:
+        """pi(z) = pi_a(a) pi_g(g), shape (S,)."""
+        return np.outer(self.startprob_action_, self.startprob_goal_).reshape(-1)
+
+    def _log_joint(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        tau = self.terminal_.reshape(-1)
+        log_trans = k.safe_log(self.joint_transmat()) + k.safe_log(1.0 - tau)[:, None]
+        return k.safe_log(self.joint_startprob()), log_trans, k.safe_log(tau)
+
+    def _log_frameprob(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """log b(x, y | z), shape (N, S): action and goal log densities added."""
+        la = self.action_log_likelihood(x, aligned=True)
+        lg = self.goal_log_likelihood(y)
+        return (la[:, :, None] + lg[:, None, :]).reshape(len(x), -1)
+
+    def _align(self, x: np.ndarray) -> np.ndarray:
+        x = np.array(x, dtype=float)
+        x[:, 3:] = quat.align_hemisphere(x[:, 3:], self.quat_reference_)
+        return x
+
+    def align_actions(self, x: np.ndarray) -> np.ndarray:
+        """Normalise and hemisphere-align the quaternions of poses (shape (m, 7)) as in fit."""
+        return self._align(np.atleast_2d(x))
+
+    def set_action_mean(self, state: int, mean: np.ndarray) -> None:
+        """Replace the emission mean of action state ``state`` (policy search, §5 step 3).
+
+        Parameters
+        ----------
+        state : int in [0, l_A)
+        mean : array of shape (7,); the quaternion is normalised and hemisphere-aligned.
+        """
+        if not 0 <= state < self.n_action_states_:
+            raise ValueError(f"action state must be in [0, {self.n_action_states_}) (got {state})")
+        self.means_action_[state] = self._align(np.asarray(mean, dtype=float).reshape(1, 7))[0]
+
+    def get_params_arrays(self) -> dict[str, np.ndarray]:
+        """Fitted arrays (names of ``PARAM_NAMES``) plus hyper-parameters, for a skill file.
+
+        Returns
+        -------
+        dict: each name in PARAM_NAMES -> float array; "covariance_type" -> str;
+        "reg_covar", "pseudo_count", "log_likelihood" -> float.
+        """
+        out: dict = {n: np.array(getattr(self, n), dtype=float) for n in PARAM_NAMES}
+        out.update(covariance_type=self.covariance_type, reg_covar=float(self.reg_covar),
+                   pseudo_count=float(self.pseudo_count),
+                   log_likelihood=float(getattr(self, "log_likelihood_", np.nan)))
+        return out
+
+    @classmethod
+    def from_arrays(cls, params: dict) -> KeyframeDBN:
+        """Rebuild a fitted model from ``get_params_arrays()`` output (no refit)."""
+        model = cls(covariance_type=params["covariance_type"],
+                    reg_covar=float(params["reg_covar"]),
+                    pseudo_count=float(params.get("pseudo_count", 1e-2)))
+        model._set_params({n: params[n] for n in PARAM_NAMES})
+        model.n_goal_states = model.n_goal_states_
+        model.n_action_states = model.n_action_states_
+        model.log_likelihood_ = float(params.get("log_likelihood", np.nan))
+        return model
+
+    # -------------------------------------------------------------- inference
+    def _check(self, x: np.ndarray, y: np.ndarray, index: int = 0) -> tuple[np.ndarray, ...]:
+        x, y = check_sequence(x, y, index, self.means_goal_.shape[1])
+        return self._align(x), y
+
+    def action_log_likelihood(self, x: np.ndarray, aligned: bool = False) -> np.ndarray:
+        """log N(x_t; mu_a, S_a), shape (m, l_A), for poses x of shape (m, 7)."""
+        x = x if aligned else self._align(np.atleast_2d(x))
+        return gauss.log_density(x, self.means_action_, self.covars_action_,
+                                 self.covariance_type)
+
+    def goal_log_likelihood(self, y: np.ndarray) -> np.ndarray:
+        """log N(y_t; mu_g, S_g), shape (m, l_G), for goal features y of shape (m, d)."""
+        return gauss.log_density(np.atleast_2d(np.asarray(y, dtype=float)), self.means_goal_,
+                                 self.covars_goal_, self.covariance_type)
+
+    def score(self, demos: Sequence[Demo]) -> float:
+        """Total log-likelihood of the demonstrations (terminal term included)."""
+        xs, ys = check_demos(demos, self.means_goal_.shape[1])
+        return self._estep(_Batch([self._align(x) for x in xs], ys))[1]
+
+    def decode(self, x: np.ndarray, y: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """Viterbi decoding of one sequence.
+
+        Parameters
+        ----------
+        x : array of shape (m, 7)
+        y : array of shape (m, d)
+
+        Returns
+        -------
+        log_prob : float, log P(O, best path)
+        action_states : int array of shape (m,)
+        goal_states : int array of shape (m,)
+        """
+        x, y = self._check(x, y)
+        lp, path = k.viterbi(*self._log_joint(), self._log_frameprob(x, y))
+        return lp, path // self.n_goal_states_, path % self.n_goal_states_
+
+    def predict_proba(self, x: np.ndarray, y: np.ndarray) -> Posteriors:
+        """Posteriors of one sequence (x (m, 7), y (m, d)) over joint, action and goal states."""
+        x, y = self._check(x, y)
+        batch = _Batch([x], [y])
+        log_start, log_trans, log_end = self._log_joint()
+        lfp = batch.padded(self._log_frameprob(x, y))
+        alpha, lp = k.forward(log_start, log_trans, log_end, lfp, batch.lengths)
+        beta = k.backward(log_trans, log_end, lfp, batch.lengths)
+        joint = k.posteriors(alpha, beta, lp, batch.lengths)[0]
+        joint = joint.reshape(len(x), self.n_action_states_, self.n_goal_states_)
+        return Posteriors(joint, joint.sum(axis=2), joint.sum(axis=1))
+
+    # -------------------------------------------------------------- goal chain
+    def goal_transmat(self) -> np.ndarray:
+        """P_g(g -> g') = sum_a w(a|g) T_g[a, g, g'] with w from ``goal_occupancy_`` (§3).
+
+        Returns
+        -------
+        array of shape (l_G, l_G), row-stochastic.
+        """
+        occ = self.goal_occupancy_ + 1e-12
+        w = occ / occ.sum(axis=0, keepdims=True)  # (l_A, l_G): w(a | g)
+        p = np.einsum("ag,agh->gh", w, self.transmat_goal_)
+        return p / p.sum(axis=1, keepdims=True)
+
+    def filter_goal(
+        self,
+        y: np.ndarray,
+        transmat: np.ndarray | None = None,
+        startprob: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Forward-filtered goal beliefs b_t(g) = p(g_t | y_1..t) over a stream.
+
+        Parameters
+        ----------
+        y : array of shape (n, d)
+        transmat : array of shape (l_G, l_G), default ``goal_transmat()``
+        startprob : array of shape (l_G,), default ``startprob_goal_``
+
+        Returns
+        -------
+        array of shape (n, l_G), rows summing to one.
+        """
+        f = GoalFilter(self, transmat, startprob)
+        return np.stack([f.update(row) for row in np.atleast_2d(y)])
+
+    # ------------------------------------------------------------- generation
+    def sample(
+        self,
+        n_keyframes: int | None = None,
+        random_state: int | np.random.Generator | None = None,
+        max_keyframes: int = 100,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Draw one sequence from the generative story.
+
+        Parameters
+        ----------
+        n_keyframes : int or None
+            Fixed length (terminal probabilities ignored); None: stop by tau, capped at
+            ``max_keyframes``.
+        random_state : seed or Generator
+
+        Returns
+        -------
+        x : array of shape (m, 7), raw Gaussian draws (quaternions not normalised)
+        y : array of shape (m, d)
+        action_states, goal_states : int arrays of shape (m,)
+        """
+        rng = np.random.default_rng(random_state)
+        tau = np.zeros(self.terminal_.size) if n_keyframes else self.terminal_.reshape(-1)
+        length = n_keyframes or max_keyframes
+        paths, lengths, _ = sample_paths(self.joint_startprob(), self.joint_transmat(), tau, 1,
+                                         length, rng)
+        z = paths[0, : lengths[0]]
+        a, g = z // self.n_goal_states_, z % self.n_goal_states_
+        ca = gauss.full_covars(self.covars_action_, self.covariance_type)
+        cg = gauss.full_covars(self.covars_goal_, self.covariance_type)
+        x = np.stack([rng.multivariate_normal(self.means_action_[i], ca[i]) for i in a])
+        y = np.stack([rng.multivariate_normal(self.means_goal_[j], cg[j]) for j in g])
+        return x, y, a, g
+
+    def generate_trajectory(
+        self, random_state: int | np.random.Generator | None = None, n_paths: int = 2000
+    ) -> Trajectory:
+        """Keyframe trajectory: most probable sampled path that never revisits an action state.
+
+        ALGORITHMS.md §2: sample ``n_paths`` joint paths, drop those revisiting an
+        action state, keep the most probable (first one on ties). If none is valid,
+        the most probable ended path is used with repeated action states removed, and
+        ``valid`` is False. Deterministic for a seed.
+
+        Returns
+        -------
+        Trajectory
+        """
+        rng = np.random.default_rng(random_state)
+        l_g = self.n_goal_states_
+        paths, lengths, lp = sample_paths(
+            self.joint_startprob(), self.joint_transmat(), self.terminal_.reshape(-1), n_paths,
+            self.n_action_states_ + 1, rng)
+        a_paths = np.where(paths >= 0, paths // l_g, -1)
+        ok = no_revisit(a_paths, lengths) & np.isfinite(lp)
+        pool = ok if ok.any() else np.isfinite(lp)
+        if not pool.any():
+            pool = np.ones(n_paths, dtype=bool)
+        best = int(np.argmax(np.where(pool, lp, -np.inf)))
+        z = paths[best, : lengths[best]]
+        if not ok.any():
+            z = z[first_occurrences(z // l_g)]
+        a, g = z // l_g, z % l_g
+        return Trajectory(quat.normalize_poses(self.means_action_[a]), a, g, float(lp[best]),
+                          bool(ok.any()))
+
+
+class GoalFilter:
+    """Online forward filter over the goal chain only (ALGORITHMS.md §3).
+
+    Parameters
+    ----------
+    model : fitted KeyframeDBN
+    transmat : array of shape (l_G, l_G), default ``model.goal_transmat()`` (e.g. pass
+        a transition slowed to the 10 Hz stream rate)
+    startprob : array of shape (l_G,), default ``model.startprob_goal_``
+    """
+
+    def __init__(
+        self,
+        model: KeyframeDBN,
+        transmat: np.ndarray | None = None,
+        startprob: np.ndarray | None = None,
+    ) -> None:
+        self.model = model
+        p = model.goal_transmat() if transmat is None else np.asarray(transmat, dtype=float)
+        s = model.startprob_goal_ if startprob is None else np.asarray(startprob, dtype=float)
+        self.log_transmat = k.safe_log(p)
+        self.log_startprob = k.safe_log(s)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget all observations."""
+        self.log_belief: np.ndarray | None = None
+
+    def update(self, y: np.ndarray) -> np.ndarray:
+        """Add one goal observation y (shape (d,)); return the belief, shape (l_G,)."""
+        lfp = self.model.goal_log_likelihood(np.asarray(y, dtype=float).reshape(1, -1))[0]
+        self.log_belief = k.filter_step(self.log_belief, self.log_startprob,
+                                        self.log_transmat, lfp)
+        return np.exp(self.log_belief)
+
+
+__all__ = ["ConvergenceMonitor", "GoalFilter", "KeyframeDBN", "Posteriors", "Trajectory"]

@@ -1,0 +1,218 @@
+"""LogReader: selection, truncated and corrupt files, foreign channels, old schema versions."""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+from mcap.writer import Writer as McapWriter
+from mcap_protobuf.writer import Writer as ProtobufWriter
+
+import schemas as s
+from kflog.cli import main as cli_main
+from kflog.constants import Topic
+from kflog.errors import LogFormatError
+from kflog.log import SCHEMA_VERSION_KEY, LogReader, LogWriter, RecoveredLogWarning, recover
+from kflog.log._proto import file_descriptor_set, message_class
+
+
+def _ee(x: float) -> s.EndEffectorPose:
+    return s.EndEffectorPose(pose=s.Pose(position=[x, 0, 0], orientation=[0, 0, 0, 1]))
+
+
+@pytest.fixture(scope="module")
+def multi_chunk_log(tmp_path_factory):
+    """A finalised log with many small chunks: poses, keyframes and clouds."""
+    path = tmp_path_factory.mktemp("logs") / "multi.mcap"
+    rng = np.random.default_rng(0)
+    session = s.SessionInfo(task="t", object_name="o", software_version="x")
+    with LogWriter(path, session=session, flush_bytes=2048, threaded=False, fsync=False) as w:
+        for i in range(120):
+            t = 1_000 + 100 * i
+            w.write(Topic.EE_POSE, _ee(float(i)), t)
+            if i % 10 == 0:
+                kf = s.Keyframe(index=i // 10, pose=_ee(0.0).pose)
+                w.write(Topic.KEYFRAME, kf, t + 1)
+                pts = rng.normal(size=(30, 3))
+                w.write(Topic.OBJECT_CLOUD, s.PointCloud(points=pts), t + 2)
+    return path
+
+
+def test_topics_time_range_and_selection(multi_chunk_log):
+    r = LogReader(multi_chunk_log)
+    assert r.finalised and r.recovered_messages == 0
+    assert {t: i.count for t, i in r.topics.items()} == {
+        Topic.SESSION: 1, Topic.EE_POSE: 120, Topic.KEYFRAME: 12, Topic.OBJECT_CLOUD: 12
+    }
+    assert r.topics[Topic.OBJECT_CLOUD].schema_name == "foxglove.PointCloud"
+    assert r.time_range == (0, 1_000 + 100 * 119)
+    times = [m.log_time_ns for m in r.messages()]
+    assert times == sorted(times) and len(times) == 145
+    sel = list(r.messages([Topic.KEYFRAME, Topic.OBJECT_CLOUD], start_ns=2_000, end_ns=5_001))
+    assert [m.log_time_ns for m in sel] == [2_001, 2_002, 3_001, 3_002, 4_001, 4_002]
+    assert list(r.messages("/not/there")) == []
+    cloud = next(r.messages(Topic.OBJECT_CLOUD)).message
+    assert cloud.points.shape == (30, 3) and cloud.points.dtype == np.float32
+
+
+def test_truncation_at_random_offsets_never_raises_anything_else(multi_chunk_log, tmp_path):
+    data = multi_chunk_log.read_bytes()
+    full = [(m.topic, m.log_time_ns) for m in LogReader(multi_chunk_log).messages()]
+    rng = np.random.default_rng(1)
+    cut = tmp_path / "cut.mcap"
+    for offset in sorted(rng.integers(0, len(data), 60)) + [len(data) - 1, 8, 9]:
+        cut.write_bytes(data[:offset])
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RecoveredLogWarning)
+                r = LogReader(cut)
+                got = [(m.topic, m.log_time_ns) for m in r.messages()]
+        except LogFormatError as exc:
+            assert str(cut) in str(exc)
+            continue
+        assert not r.finalised
+        assert set(got) <= set(full)  # only whole, real messages
+        assert len(got) == r.recovered_messages
+
+
+def test_truncated_log_warns_and_recover_makes_it_valid(multi_chunk_log, tmp_path):
+    data = multi_chunk_log.read_bytes()
+    cut, fixed = tmp_path / "cut.mcap", tmp_path / "fixed.mcap"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    with pytest.warns(RecoveredLogWarning, match=r"recovered \d+ messages"):
+        r = LogReader(cut)
+    assert r.session is not None and r.bytes_dropped > 0
+    rep = recover(cut, fixed)
+    assert rep.messages == r.recovered_messages > 50 and not rep.was_finalised
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        r2 = LogReader(fixed)
+    assert r2.finalised and r2.session == r.session
+    assert [m.log_time_ns for m in r2.messages()] == [m.log_time_ns for m in r.messages()]
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_corrupt_bytes_raise_log_format_error_with_offset(multi_chunk_log, tmp_path, seed):
+    data = bytearray(multi_chunk_log.read_bytes())
+    rng = np.random.default_rng(seed)
+    bad = tmp_path / "bad.mcap"
+    raised = 0
+    for pos in rng.integers(8, len(data) - 40, 25):
+        corrupt = bytearray(data)
+        corrupt[pos : pos + 4] = rng.integers(0, 256, 4, dtype=np.uint8).tobytes()
+        bad.write_bytes(bytes(corrupt))
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RecoveredLogWarning)
+                for _ in LogReader(bad).messages():
+                    pass
+        except LogFormatError as exc:
+            raised += 1
+            assert str(bad) in str(exc) and exc.offset is not None
+    assert raised > 0  # CRCs catch most corruption
+
+
+def test_not_an_mcap_file(tmp_path):
+    p = tmp_path / "x.mcap"
+    p.write_text("hello, this is not an mcap file")
+    with pytest.raises(LogFormatError, match=r"x\.mcap at byte offset 0: not an MCAP"):
+        LogReader(p)
+
+
+def test_foreign_channels_listed_and_skipped(tmp_path):
+    path = tmp_path / "foreign.mcap"
+    with open(path, "wb") as fh:
+        w = McapWriter(fh)
+        w.start(profile="", library="someone-else")
+        js = w.register_schema("Thing", "jsonschema", b'{"type": "object"}')
+        cj = w.register_channel("/json", "json", js)
+        cs = w.register_channel("/raw", "application/octet-stream", 0)
+        pb = w.register_schema("kflog.Keyframe", "protobuf", b"not a descriptor set")
+        cbad = w.register_channel("/bad_pb", "protobuf", pb, {SCHEMA_VERSION_KEY: "1"})
+        kf = w.register_schema(
+            "kflog.Keyframe", "protobuf", file_descriptor_set(s.Keyframe).SerializeToString()
+        )
+        ck = w.register_channel(Topic.KEYFRAME, "protobuf", kf, {SCHEMA_VERSION_KEY: "1"})
+        pb_msg = message_class(s.Keyframe)(index=3)
+        pb_msg.pose.orientation.extend([0, 0, 0, 1])
+        pb_msg.pose.position.extend([1, 2, 3])
+        for i in range(3):
+            w.add_message(cj, i, json.dumps({"i": i}).encode(), i)
+            w.add_message(cs, i, b"\x00\x01", i)
+            w.add_message(cbad, i, b"\xff", i)
+        w.add_message(ck, 5, pb_msg.SerializeToString(), 5)
+        w.add_attachment(0, 0, "calib.txt", "text/plain", b"fx=1")
+        w.add_metadata("other", {"k": "v"})
+        w.finish()
+    r = LogReader(path)
+    assert list(r.topics) == [Topic.KEYFRAME]
+    assert {(i.topic, i.encoding, i.count) for i in r.foreign_channels} == {
+        ("/json", "json", 3), ("/raw", "application/octet-stream", 3), ("/bad_pb", "protobuf", 3)
+    }
+    (m,) = list(r.messages())
+    assert m.message.index == 3 and m.message.pose.position == [1.0, 2.0, 3.0]
+    assert r.session is None
+    rep = recover(path, tmp_path / "copy.mcap")
+    assert (rep.messages, rep.attachments, rep.metadata) == (10, 1, 1)
+    assert len(LogReader(tmp_path / "copy.mcap").foreign_channels) == 3
+
+
+def test_foxglove_data_from_other_tools_is_foreign(tmp_path):
+    from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+
+    path = tmp_path / "fox.mcap"
+    with open(path, "wb") as fh, ProtobufWriter(fh) as w:
+        w.write_message("/pose", PoseInFrame(frame_id="map"), log_time=1, publish_time=1)
+    r = LogReader(path)
+    assert r.topics == {} and [i.schema_name for i in r.foreign_channels] == [
+        "foxglove.PoseInFrame"
+    ]
+
+
+def test_old_schema_version_reads_with_defaults(tmp_path):
+    class Keyframe(s.KflogMessage):  # version 0: before `label` and `goal_features`
+        schema_name = "kflog.Keyframe"
+        index: int
+        pose: s.Pose
+        frame_id: str = "object"
+
+    path = tmp_path / "old.mcap"
+    with open(path, "wb") as fh:
+        w = McapWriter(fh)
+        w.start()
+        sid = w.register_schema(
+            "kflog.Keyframe", "protobuf", file_descriptor_set(Keyframe).SerializeToString()
+        )
+        cid = w.register_channel(Topic.KEYFRAME, "protobuf", sid, {SCHEMA_VERSION_KEY: "0"})
+        old = message_class(Keyframe)(index=4, frame_id="world")
+        old.pose.position.extend([0, 0, 1])
+        old.pose.orientation.extend([0, 0, 0, 1])
+        w.add_message(cid, 1, old.SerializeToString(), 1)
+        w.finish()
+    r = LogReader(path)
+    assert r.topics[Topic.KEYFRAME].schema_version == 0
+    (m,) = [m.message for m in r.messages()]
+    assert (m.index, m.frame_id, m.label, m.goal_features) == (4, "world", "", [])
+
+
+def test_cli_info_reports_session_topics_and_state(multi_chunk_log, tmp_path, capsys):
+    assert cli_main(["info", str(multi_chunk_log)]) == 0
+    out = capsys.readouterr().out
+    assert "finalised:  yes" in out and "task: t" in out
+    assert "/robot/ee_pose" in out and "120  foxglove.PoseInFrame v1" in out
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(multi_chunk_log.read_bytes()[:3000])
+    assert cli_main(["info", str(cut)]) == 0
+    assert "finalised:  NO" in capsys.readouterr().out
+    cut.write_bytes(b"garbage")
+    assert cli_main(["info", str(cut)]) == 1
+    assert "not an MCAP" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("cmd", ["info", "recover"])
+def test_cli_help_has_example(cmd, capsys):
+    with pytest.raises(SystemExit):
+        cli_main([cmd, "--help"])
+    assert f"Example: kflog {cmd}" in capsys.readouterr().out

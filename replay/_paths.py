@@ -1,0 +1,84 @@
+"""Entity paths, timeline names and colours shared by the Rerun logging code and the blueprint.
+
+Layout (``run`` is one log's label, e.g. ``bo_pi2`` or the file stem)::
+
+    /{run}/world/...                 3D scene, frames nested as entities (world -> object)
+    /{run}/world/object/keyframes/i  keyframe poses (Transform3D + axes)
+    /{run}/world/object/ee           end-effector pose over time, ``ee_path`` its path
+    /{run}/world/object/dbn/...      action emissions (ellipsoids), failed states
+    /{run}/world/object/policy/...   rollout candidates, chosen mean, search distribution
+    /{run}/events                    text log (assessments, updates, episodes)
+    /{run}/plots/...                 per-log series (belief, goal states, reward, progress)
+    /returns/{run}/...               returns, one sub-tree per log so methods share a plot
+    /foreign                         channels the reader could not decode
+"""
+
+from __future__ import annotations
+
+import re
+from enum import StrEnum
+
+#: Axis length (m) of keyframe and end-effector frames.
+AXIS_LENGTH = 0.04
+
+
+class Timeline(StrEnum):
+    """Timelines every logged row may carry."""
+
+    SIM_TIME = "sim_time"
+    KEYFRAME = "keyframe"
+    EPISODE = "episode"
+    ROLLOUT = "rollout"
+
+
+#: RGBA colours (uint8).
+COLOR_CLOUD = (150, 150, 160, 255)
+COLOR_EE = (30, 144, 255, 255)
+COLOR_KEYFRAME = (255, 165, 0, 255)
+COLOR_EMISSION = (70, 180, 110, 90)
+COLOR_FAILED = (230, 30, 30, 255)
+COLOR_CHOSEN = (255, 215, 0, 255)
+COLOR_EXPECTED = (70, 180, 110, 255)
+COLOR_OBSERVED = (230, 30, 30, 255)
+
+#: Colours per run label, cycled, so methods are told apart on shared plots.
+RUN_COLORS = (
+    (31, 119, 180, 255),
+    (255, 127, 14, 255),
+    (44, 160, 44, 255),
+    (214, 39, 40, 255),
+    (148, 103, 189, 255),
+    (140, 86, 75, 255),
+)
+
+FOREIGN = "/foreign"
+
+
+def sanitize(label: str) -> str:
+    """Return ``label`` as one entity-path part: lower case, ``[a-z0-9_]`` only.
+
+    >>> sanitize("BO-PI2 run 1")
+    'bo_pi2_run_1'
+    """
+    out = re.sub(r"[^a-z0-9_]+", "_", label.lower()).strip("_")
+    return out or "log"
+
+
+def world(run: str) -> str:
+    """Root entity of a run's 3D scene."""
+    return f"/{run}/world"
+
+
+def events(run: str) -> str:
+    """Text-log entity of a run."""
+    return f"/{run}/events"
+
+
+def plots(run: str) -> str:
+    """Root of a run's own time series."""
+    return f"/{run}/plots"
+
+
+def returns(run: str) -> str:
+    """Root of a run's returns (under the shared ``/returns``)."""
+    return f"/returns/{run}"

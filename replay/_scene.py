@@ -1,0 +1,154 @@
+"""3D content of one run: object clouds, end-effector path, keyframe frames."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import rerun as rr
+
+from replay import _paths
+from replay._clock import Clock
+from replay._frames import FrameTree
+from replay._geometry import transform_points
+from schemas import EndEffectorPose, Keyframe, PointCloud
+
+
+def log_clouds(
+    rec: rr.RecordingStream,
+    tree: FrameTree,
+    clock: Clock,
+    clouds: Sequence[tuple[int, str, PointCloud]],
+) -> dict[str, int]:
+    """Log point clouds, one entity per (topic, frame), as one column batch each.
+
+    Non-finite points (invalid pixels of organised clouds) are dropped and the origin
+    ``pose`` is applied, so points are in ``frame_id``.
+
+    Returns
+    -------
+    dict
+        Entity path -> number of clouds logged.
+    """
+    groups: dict[str, list[tuple[int, PointCloud]]] = {}
+    for t, topic, cloud in clouds:
+        leaf = _paths.sanitize(topic.strip("/").replace("/", "_")) or "cloud"
+        groups.setdefault(f"{tree.entity(cloud.frame_id)}/{leaf}", []).append((t, cloud))
+    counts = {}
+    for entity, rows in groups.items():
+        pts, cols, lengths = [], [], []
+        for _, c in rows:
+            keep = np.isfinite(c.points).all(axis=1)
+            pts.append(transform_points(c.points[keep], c.pose.to_array()))
+            cols.append(c.colors[keep] if c.colors is not None else None)
+            lengths.append(int(keep.sum()))
+        positions = np.concatenate(pts) if pts else np.zeros((0, 3), np.float32)
+        if all(c is not None for c in cols):
+            colors = np.concatenate(cols)
+        else:
+            colors = np.tile(np.asarray(_paths.COLOR_CLOUD, np.uint8), (positions.shape[0], 1))
+        rec.send_columns(
+            entity,
+            indexes=clock.columns([t for t, _ in rows]),
+            columns=rr.Points3D.columns(
+                positions=positions, colors=colors, radii=np.full(positions.shape[0], 0.002)
+            ).partition(lengths),
+        )
+        counts[entity] = len(rows)
+    return counts
+
+
+def log_ee(
+    rec: rr.RecordingStream,
+    tree: FrameTree,
+    clock: Clock,
+    poses: Sequence[tuple[int, EndEffectorPose]],
+) -> None:
+    """Log the end-effector pose over time and its path.
+
+    The moving frame is ``.../ee`` (Transform3D columns + static axes). The path is
+    ``.../ee_path``: a static line when the log has no rollouts, otherwise one strip per
+    rollout logged at the rollout's start so the rollout timeline shows each in turn.
+    """
+    by_frame: dict[str, list[tuple[int, EndEffectorPose]]] = {}
+    for t, p in poses:
+        by_frame.setdefault(p.frame_id, []).append((t, p))
+    for frame, rows in by_frame.items():
+        base = tree.entity(frame)
+        times = np.asarray([t for t, _ in rows], dtype=np.int64)
+        arr = np.asarray([p.pose.to_array() for _, p in rows])
+        rec.log(f"{base}/ee", rr.TransformAxes3D(_paths.AXIS_LENGTH), static=True)
+        rec.send_columns(
+            f"{base}/ee",
+            indexes=clock.columns(times),
+            columns=rr.Transform3D.columns(translation=arr[:, :3], quaternion=arr[:, 3:]),
+        )
+        _log_path(rec, f"{base}/ee_path", clock, times, arr[:, :3])
+
+
+def _log_path(
+    rec: rr.RecordingStream, entity: str, clock: Clock, times: np.ndarray, xyz: np.ndarray
+) -> None:
+    if not clock.has_rollouts:
+        rec.log(
+            entity,
+            rr.LineStrips3D([xyz], colors=[_paths.COLOR_EE], radii=0.002),
+            static=True,
+        )
+        return
+    counter = clock.rollout_counter(times)
+    starts, strips = [], []
+    for k in np.unique(counter):
+        sel = counter == k
+        if sel.sum() >= 2:
+            starts.append(int(times[sel][0]))
+            strips.append(xyz[sel])
+    if strips:
+        rec.send_columns(
+            entity,
+            indexes=clock.columns(starts),
+            columns=rr.LineStrips3D.columns(strips=strips, colors=[_paths.COLOR_EE] * len(strips)),
+        )
+
+
+def log_keyframes(
+    rec: rr.RecordingStream,
+    tree: FrameTree,
+    clock: Clock,
+    keyframes: Sequence[tuple[int, Keyframe]],
+) -> None:
+    """Log each keyframe as a frame (Transform3D + axes) and all of them as labelled points.
+
+    A frame appears at the keyframe's log time; ``.../keyframes/points`` grows as keyframes
+    arrive, with a line through them in order.
+    """
+    rows = sorted(keyframes, key=lambda p: p[0])
+    acc: list[tuple[int, Keyframe]] = []
+    for t, kf in rows:
+        base = f"{tree.entity(kf.frame_id)}/keyframes"
+        idx = clock.columns([t], keyframe=[kf.index])
+        rec.send_columns(
+            f"{base}/{kf.index}",
+            indexes=idx,
+            columns=[
+                *rr.Transform3D.columns(
+                    translation=[kf.pose.position], quaternion=[kf.pose.orientation]
+                ),
+                *rr.TransformAxes3D.columns(axis_length=[_paths.AXIS_LENGTH * 1.5]),
+            ],
+        )
+        acc = [(i, k) for i, k in acc if k.index != kf.index and k.frame_id == kf.frame_id]
+        acc.append((t, kf))
+        acc.sort(key=lambda p: p[1].index)
+        xyz = np.asarray([k.pose.position for _, k in acc])
+        labels = [f"kf {k.index}" + (f" {k.label}" if k.label else "") for _, k in acc]
+        points = rr.Points3D(
+            xyz,
+            colors=_paths.COLOR_KEYFRAME,
+            radii=0.006,
+            labels=labels,
+            class_ids=[k.index for _, k in acc],
+        )
+        clock.log_at(rec, f"{base}/points", t, points, keyframe=kf.index)
+        path = rr.LineStrips3D([xyz], colors=_paths.COLOR_KEYFRAME, radii=0.001)
+        clock.log_at(rec, f"{base}/path", t, path, keyframe=kf.index)

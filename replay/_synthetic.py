@@ -1,0 +1,290 @@
+"""Synthetic kflog sessions for tests and screenshots (deterministic for a seed).
+
+They exercise every message type the viewer shows; real sessions come from
+``kflog record`` / ``kflog improve``. The "object" is a box whose lid closes as progress
+goes from 0 to 1.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from kflog.constants import STREAM_PERIOD_NS, Topic
+from schemas import (
+    DBNStateEstimate,
+    EndEffectorPose,
+    EpisodeSummary,
+    FrameTransform,
+    GoalFeatures,
+    Keyframe,
+    Matrix,
+    ModelSnapshot,
+    ObjectGroundTruth,
+    PointCloud,
+    PolicyUpdate,
+    Pose,
+    Rollout,
+    SessionInfo,
+    StepReward,
+    SubgoalFailure,
+    SubgoalPair,
+)
+
+Triple = tuple[str, int, object]
+KEYFRAMES = np.array(
+    [[0.00, -0.20, 0.25], [0.00, -0.12, 0.16], [0.00, -0.05, 0.12], [0.00, 0.02, 0.13],
+     [0.00, 0.08, 0.10]]
+)  # fmt: skip
+DOWN = Rotation.from_euler("x", 180, degrees=True)
+
+
+def box_cloud(progress: float, rng: np.random.Generator, n: int = 600) -> np.ndarray:
+    """Points (n, 3) of a 0.2 m box (object frame) with its lid at ``progress`` closed."""
+    body = rng.uniform([-0.1, -0.1, 0.0], [0.1, 0.1, 0.1], (n // 2, 3))
+    body[np.arange(body.shape[0]) % 2 == 0, 0] = rng.choice([-0.1, 0.1], (body.shape[0] + 1) // 2)
+    angle = (1.0 - progress) * np.pi / 2  # open lid stands up
+    u = rng.uniform(0, 0.2, n - n // 2)
+    v = rng.uniform(-0.1, 0.1, n - n // 2)
+    lid = np.stack([v, -0.1 + u * np.cos(angle), 0.1 + u * np.sin(angle)], axis=1)
+    return np.concatenate([body, lid]).astype(np.float32)
+
+
+def _pose(xyz: np.ndarray, rot: Rotation = DOWN) -> Pose:
+    return Pose(position=[float(v) for v in xyz], orientation=[float(v) for v in rot.as_quat()])
+
+
+def _segment(a: np.ndarray, b: np.ndarray, steps: int) -> np.ndarray:
+    return a + (b - a) * np.linspace(0, 1, steps, endpoint=False)[:, None]
+
+
+def _stream(
+    t0: int, path: np.ndarray, progress: np.ndarray, rng: np.random.Generator
+) -> Iterator[Triple]:
+    """10 Hz ee poses, clouds, goal features and ground truth along ``path`` (n, 3)."""
+    for i, (xyz, p) in enumerate(zip(path, progress, strict=True)):
+        t = t0 + i * STREAM_PERIOD_NS
+        yield Topic.EE_POSE, t, EndEffectorPose(pose=_pose(xyz))
+        if i % 2 == 0:
+            yield Topic.OBJECT_CLOUD, t, PointCloud(frame_id="object", points=box_cloud(p, rng))
+        feats = [float(p), float(1 - p), *rng.normal(0, 0.02, 6).tolist()]
+        yield Topic.GOAL_FEATURES, t, GoalFeatures(values=feats, encoder="synthetic")
+        yield (
+            Topic.GROUND_TRUTH,
+            t,
+            ObjectGroundTruth(
+                joint_names=["lid"],
+                joint_positions=[float((1 - p) * np.pi / 2)],
+                progress=float(p),
+                success=bool(p > 0.95),
+            ),
+        )
+
+
+def _session(kind: str, seed: int) -> SessionInfo:
+    return SessionInfo(
+        kind=kind,
+        task="close-box-1",
+        object_name="box1",
+        seed=seed,
+        software_version="synthetic",
+        teacher="synthetic",
+    )
+
+
+def demonstration(seed: int = 0, steps_per_segment: int = 10) -> list[Triple]:
+    """A demonstration: 5 keyframes, 10 Hz stream between them, the lid closing."""
+    rng = np.random.default_rng(seed)
+    out: list[Triple] = [(Topic.SESSION, 0, _session("demonstration", seed))]
+    out.append(
+        (
+            Topic.TF,
+            0,
+            FrameTransform(
+                parent_frame_id="world",
+                child_frame_id="object",
+                translation=[0.5, 0.0, 0.0],
+                rotation=[0.0, 0.0, 0.0, 1.0],
+            ),
+        )
+    )
+    kf = KEYFRAMES + rng.normal(0, 0.003, KEYFRAMES.shape)
+    path = np.concatenate(
+        [_segment(kf[i], kf[i + 1], steps_per_segment) for i in range(len(kf) - 1)] + [kf[-1:]]
+    )
+    progress = np.clip((np.arange(len(path)) / (len(path) - 1) - 0.3) / 0.6, 0, 1)
+    out.extend(_stream(STREAM_PERIOD_NS, path, progress, rng))
+    for i, xyz in enumerate(kf):
+        t = STREAM_PERIOD_NS * (1 + i * steps_per_segment)
+        out.append((Topic.KEYFRAME, t, Keyframe(index=i, pose=_pose(xyz), label=f"k{i}")))
+    return out
+
+
+def skill_json(means: np.ndarray, stds: float = 0.01) -> str:
+    """A minimal skill JSON with the DBN's action emissions (means (l_A, 7))."""
+    covs = np.tile(np.diag([stds**2] * 3 + [1e-3] * 4), (len(means), 1, 1))
+    return json.dumps({"dbn": {"means_action_": means.tolist(), "covars_action_": covs.tolist()}})
+
+
+def improve(
+    seed: int = 0,
+    sampler: str = "bo-pi2",
+    episodes: int = 4,
+    rollouts: int = 4,
+    gain: float = 1.0,
+) -> list[Triple]:
+    """A repair run: state 3 perturbed by 9 cm, sub-goal 2 -> 3 repaired over ``episodes``."""
+    rng = np.random.default_rng(seed)
+    quat = DOWN.as_quat()
+    means = np.concatenate([KEYFRAMES, np.tile(quat, (5, 1))], axis=1)
+    target = means[3, :3].copy()
+    means[3, 1] -= 0.09
+    out: list[Triple] = [(Topic.SESSION, 0, _session("improve", seed))]
+    out.append(
+        (Topic.MODEL_SNAPSHOT, 0, ModelSnapshot(after_episode=-1, skill_json=skill_json(means)))
+    )
+    t = STREAM_PERIOD_NS
+    out.append(
+        (
+            Topic.DBN_ESTIMATE,
+            t,
+            DBNStateEstimate(
+                source="initial assessment",
+                viterbi_action=[0, 1, 2, 3, 4],
+                viterbi_goal=[0, 0, 1, 1, 1],
+                expected_goal=[0, 0, 1, 2, 3],
+                goal_belief=[0.1, 0.8, 0.05, 0.05],
+            ),
+        )
+    )
+    out.append(
+        (
+            Topic.SUBGOAL_FAILURE,
+            t,
+            SubgoalFailure(
+                episode=0,
+                keyframe_index=3,
+                subgoal=SubgoalPair(start_state=2, end_state=3),
+                expected_goal_state=2,
+                observed_goal_state=1,
+            ),
+        )
+    )
+    mean, cov = means[3, :3].copy(), np.eye(3) * 0.03**2
+    sub = SubgoalPair(start_state=2, end_state=3)
+    for ep in range(episodes):
+        thetas, rets, idx = [], [], []
+        for k in range(rollouts):
+            theta = rng.multivariate_normal(mean, cov)
+            err = float(np.linalg.norm(theta - target))
+            ret = float(250 * np.exp(-err / (0.03 * gain)))
+            seg = np.concatenate([_segment(means[2, :3], theta, 8), theta[None]])
+            progress = np.linspace(0.3, 1 - min(err / 0.1, 0.7), len(seg))
+            start = t
+            for trip in _stream(t, seg, progress, rng):
+                out.append(trip)
+            for j, p in enumerate(progress):
+                b = np.array([1 - p, p, 0.0, 0.0]) * 0.9 + 0.025
+                out.append(
+                    (
+                        Topic.STEP_REWARD,
+                        start + j * STREAM_PERIOD_NS,
+                        StepReward(
+                            episode=ep,
+                            rollout=k,
+                            step=j,
+                            reward=float(p),
+                            goal_belief=(b / b.sum()).tolist(),
+                        ),
+                    )
+                )
+            t += len(seg) * STREAM_PERIOD_NS
+            out.append(
+                (
+                    Topic.ROLLOUT,
+                    t,
+                    Rollout(
+                        episode=ep,
+                        rollout_index=k,
+                        subgoal=sub,
+                        updated_state=3,
+                        parameters=[*theta.tolist(), *quat.tolist()],
+                        commanded_poses=[_pose(means[2, :3]), _pose(theta)],
+                        return_value=ret,
+                        sampler=sampler,
+                        start_time_ns=start,
+                        end_time_ns=t,
+                    ),
+                )
+            )
+            thetas.append(theta)
+            rets.append(ret)
+            idx.append(k)
+        r = np.asarray(rets)
+        w = np.exp(10 * (r - r.min()) / (np.ptp(r) or 1.0))
+        w /= w.sum()
+        d = np.asarray(thetas) - mean
+        new_mean = w @ np.asarray(thetas)
+        new_cov = (w[:, None] * d).T @ d + np.eye(3) * 1e-6
+        out.append(
+            (
+                Topic.POLICY_UPDATE,
+                t,
+                PolicyUpdate(
+                    episode=ep,
+                    subgoal=sub,
+                    updated_state=3,
+                    old_mean=mean.tolist(),
+                    new_mean=new_mean.tolist(),
+                    old_covariance=Matrix.from_array(cov),
+                    new_covariance=Matrix.from_array(new_cov),
+                    weights=w.tolist(),
+                    returns=rets,
+                    rollout_indices=idx,
+                ),
+            )
+        )
+        mean, cov = new_mean, new_cov
+        means[3, :3] = mean
+        mean_ret = float(250 * np.exp(-np.linalg.norm(mean - target) / (0.03 * gain)))
+        ok = bool(mean_ret > 150)
+        out.append(
+            (
+                Topic.EPISODE_SUMMARY,
+                t,
+                EpisodeSummary(
+                    episode=ep,
+                    subgoal=sub,
+                    updated_state=3,
+                    mean_return=mean_ret,
+                    best_rollout_return=max(rets),
+                    subgoal_success=ok,
+                    skill_success=ok,
+                    euclidean_displacement=float(
+                        np.linalg.norm(mean - KEYFRAMES[3] + [0, 0.09, 0])
+                    ),
+                ),
+            )
+        )
+        out.append(
+            (Topic.MODEL_SNAPSHOT, t, ModelSnapshot(after_episode=ep, skill_json=skill_json(means)))
+        )
+        if not ok:
+            out.append(
+                (
+                    Topic.SUBGOAL_FAILURE,
+                    t,
+                    SubgoalFailure(
+                        episode=ep + 1,
+                        keyframe_index=3,
+                        subgoal=sub,
+                        expected_goal_state=2,
+                        observed_goal_state=1,
+                    ),
+                )
+            )
+        t += STREAM_PERIOD_NS
+    return out

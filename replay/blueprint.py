@@ -1,0 +1,137 @@
+"""The viewer layout as data: a pure function from what was logged to a Rerun blueprint.
+
+Three layouts, chosen from the runs' content:
+
+* **demonstration / learn** (no rollouts): the 3D scene (cloud, end-effector path,
+  keyframe frames, DBN emissions) beside goal features, true progress and the text log;
+  timeline ``sim_time``.
+* **repair** (one run with rollouts): the 3D scene (plus failed states, rollout
+  candidates, chosen mean) beside returns, goal belief, expected vs observed goal states
+  and the text log; timeline ``sim_time``.
+* **comparison** (several runs with rollouts): returns of every run on one plot (rollout
+  returns as points, mean-skill return per episode as a line), one 3D view per run, the
+  text logs; timeline ``episode``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from enum import StrEnum
+
+import rerun.blueprint as rrb
+
+from replay import _paths
+from replay._paths import Timeline
+from replay.log_to_rerun import RunSummary
+from schemas import Rollout
+
+
+class Layout(StrEnum):
+    """The three layouts of :func:`build_blueprint`."""
+
+    DEMONSTRATION = "demonstration"
+    REPAIR = "repair"
+    COMPARISON = "comparison"
+
+
+def choose_layout(runs: Sequence[RunSummary]) -> Layout:
+    """Comparison for >= 2 runs with rollouts, repair for one, demonstration otherwise."""
+    with_rollouts = sum(r.has(Rollout) for r in runs)
+    if with_rollouts >= 2:
+        return Layout.COMPARISON
+    return Layout.REPAIR if with_rollouts == 1 else Layout.DEMONSTRATION
+
+
+def _scene(run: RunSummary) -> rrb.Spatial3DView:
+    return rrb.Spatial3DView(origin=_paths.world(run.run), name=f"3D: {run.label}")
+
+
+def _scenes(runs: Sequence[RunSummary]) -> rrb.Container | rrb.View:
+    views = [_scene(r) for r in runs]
+    return views[0] if len(views) == 1 else rrb.Tabs(*views, name="3D")
+
+
+def _text(runs: Sequence[RunSummary]) -> rrb.TextLogView:
+    return rrb.TextLogView(
+        origin="/", contents=[f"{_paths.events(r.run)}/**" for r in runs], name="Events"
+    )
+
+
+def _plot(name: str, contents: list[str]) -> rrb.TimeSeriesView:
+    return rrb.TimeSeriesView(
+        origin="/", contents=contents, name=name, plot_legend=rrb.PlotLegend(visible=True)
+    )
+
+
+def _demonstration(runs: Sequence[RunSummary]) -> rrb.Container:
+    side = rrb.Vertical(
+        _plot("Goal features y", [f"{_paths.plots(r.run)}/goal_features/**" for r in runs]),
+        _plot(
+            "True progress / goal belief",
+            [
+                f"{_paths.plots(r.run)}/{leaf}"
+                for r in runs
+                for leaf in ("progress", "dbn_goal_belief")
+            ],
+        ),
+        _text(runs),
+    )
+    return rrb.Horizontal(_scenes(runs), side, column_shares=[3, 2])
+
+
+def _repair(run: RunSummary, runs: Sequence[RunSummary]) -> rrb.Container:
+    p = _paths.plots(run.run)
+    side = rrb.Vertical(
+        _plot("Return per rollout (points) and per episode (line)", [f"/returns/{run.run}/**"]),
+        _plot("Goal belief while executing", [f"{p}/goal_belief", f"{p}/dbn_goal_belief"]),
+        rrb.Horizontal(
+            rrb.BarChartView(origin=f"{p}/goal_state_bars", name="Expected vs observed goal"),
+            _plot("Goal state per keyframe", [f"{p}/goal_state/**"]),
+        ),
+        _text(runs),
+        row_shares=[3, 2, 2, 2],
+    )
+    return rrb.Horizontal(_scenes(runs), side, column_shares=[3, 2])
+
+
+def _comparison(runs: Sequence[RunSummary]) -> rrb.Container:
+    rollouts = [r for r in runs if r.has(Rollout)]
+    top = rrb.Horizontal(
+        _plot("Return per episode (mean skill)", [f"/returns/{r.run}/episode" for r in rollouts]),
+        _plot("Return per rollout", [f"/returns/{r.run}/rollout" for r in rollouts]),
+    )
+    scenes = rrb.Horizontal(*[_scene(r) for r in rollouts[:3]])
+    return rrb.Vertical(top, scenes, _text(runs), row_shares=[3, 3, 1])
+
+
+def build_blueprint(runs: Sequence[RunSummary]) -> rrb.Blueprint:
+    """Return the blueprint for the logged runs (pure: depends only on ``runs``).
+
+    Parameters
+    ----------
+    runs : sequence of RunSummary
+        What :func:`replay.log_to_rerun.log_session` logged, one per log file.
+
+    Returns
+    -------
+    rrb.Blueprint
+        Side panels collapsed; the time panel on the layout's timeline, following the
+        newest data.
+    """
+    if not runs:
+        raise ValueError("build_blueprint needs at least one run (got none)")
+    layout = choose_layout(runs)
+    if layout is Layout.COMPARISON:
+        body, timeline = _comparison(runs), Timeline.EPISODE
+    elif layout is Layout.REPAIR:
+        main = next(r for r in runs if r.has(Rollout))
+        body, timeline = _repair(main, runs), Timeline.SIM_TIME
+    else:
+        body, timeline = _demonstration(runs), Timeline.SIM_TIME
+    return rrb.Blueprint(
+        body,
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed", timeline=str(timeline), play_state="following"),
+        collapse_panels=False,
+    )

@@ -1,0 +1,154 @@
+"""kflog view: real logs written with LogWriter, logged to an .rrd, read back and checked."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kflog.cli import main
+from kflog.log import LogWriter
+from replay import _synthetic
+from replay.blueprint import Layout, build_blueprint, choose_layout
+from replay.rrd_read import read_rrd
+from replay.view import log_files, new_stream
+from schemas import PointCloud, Rollout, SessionInfo, SubgoalFailure
+
+
+def write_log(path: Path, triples: list) -> Path:
+    session = next(m for _, _, m in triples if isinstance(m, SessionInfo))
+    with LogWriter(path, session=session, threaded=False, fsync=False) as w:
+        for topic, t, msg in sorted(triples, key=lambda x: x[1]):
+            if not isinstance(msg, SessionInfo):
+                w.write(topic, msg, t)
+    return path
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Path, list]]:
+    d = tmp_path_factory.mktemp("logs")
+    sessions = {
+        "demo": _synthetic.demonstration(seed=0),
+        "bo": _synthetic.improve(seed=0, sampler="bo-pi2"),
+        "es": _synthetic.improve(seed=1, sampler="pi2-es-cov", gain=0.5),
+    }
+    return {k: (write_log(d / f"{k}.mcap", v), v) for k, v in sessions.items()}
+
+
+def view_to_rrd(paths: list[Path], out: Path) -> dict:
+    rec = new_stream()
+    rec.save(out)
+    viewed = log_files(rec, paths)
+    rec.flush()
+    rec.disconnect()
+    return {"viewed": viewed, "rrd": read_rrd(out)}
+
+
+def test_demo_cloud_keyframes_and_path(logs, tmp_path):
+    path, triples = logs["demo"]
+    got = view_to_rrd([path], tmp_path / "demo.rrd")
+    rrd = got["rrd"]
+    run = got["viewed"][0].summary.run
+    clouds = [m for _, _, m in sorted(triples, key=lambda x: x[1]) if isinstance(m, PointCloud)]
+    cloud = rrd[f"/{run}/world/object/camera_object_cloud"]
+    counts = [len(v) for _, v in cloud.series("Points3D:positions", "sim_time")]
+    assert counts == [c.points.shape[0] for c in clouds]
+    last = np.asarray(cloud.last("Points3D:positions", "sim_time"))
+    np.testing.assert_allclose(last, clouds[-1].points, atol=1e-6)
+    keyframes = [m for _, _, m in triples if type(m).__name__ == "Keyframe"]
+    for kf in keyframes:
+        tr = rrd[f"/{run}/world/object/keyframes/{kf.index}"].last(
+            "Transform3D:translation", "keyframe"
+        )
+        np.testing.assert_allclose(tr[0], kf.pose.position, atol=1e-6)
+    # the object frame follows /tf
+    obj = rrd[f"/{run}/world/object"].last("Transform3D:translation", "sim_time")
+    np.testing.assert_allclose(obj[0], [0.5, 0.0, 0.0])
+    assert f"/{run}/world/object/ee_path" in rrd
+    assert choose_layout([got["viewed"][0].summary]) is Layout.DEMONSTRATION
+
+
+def test_returns_failures_and_events(logs, tmp_path):
+    path, triples = logs["bo"]
+    got = view_to_rrd([path], tmp_path / "bo.rrd")
+    rrd = got["rrd"]
+    s = got["viewed"][0].summary
+    assert s.label == "bo-pi2" and s.method == "bo-pi2" and s.kind == "improve"
+    rollouts = sorted(
+        (m for _, _, m in triples if isinstance(m, Rollout)), key=lambda r: r.start_time_ns
+    )
+    series = rrd[f"/returns/{s.run}/rollout"].series("Scalars:scalars", "rollout")
+    assert [t for t, _ in series] == list(range(len(rollouts)))
+    np.testing.assert_allclose([v[0] for _, v in series], [r.return_value for r in rollouts])
+    # failed states: per episode, the start and end states of the logged failures
+    failures = [m for _, _, m in triples if isinstance(m, SubgoalFailure)]
+    expected = {}
+    for f in failures:
+        expected.setdefault(f.episode, set()).update({f.subgoal.start_state, f.subgoal.end_state})
+    rows = rrd[f"{s.object_entity}/dbn/failed_states"].series("Points3D:class_ids", "episode")
+    assert {ep: set(ids) for ep, ids in rows} == expected
+    emissions = rrd[f"{s.object_entity}/dbn/action_emissions"]
+    assert len(emissions.last("Ellipsoids3D:centers", "episode")) == 5
+    text = [t for r in rrd[f"/{s.run}/events"].rows for t in r["TextLog:text"]]
+    assert sum("FAILED" in t for t in text) == len(failures)
+    assert sum("update a3" in t for t in text) == 4
+    assert choose_layout([s]) is Layout.REPAIR
+
+
+def test_comparison_two_methods_on_one_plot(logs, tmp_path):
+    paths = [logs["bo"][0], logs["es"][0]]
+    got = view_to_rrd(paths, tmp_path / "cmp.rrd")
+    summaries = [v.summary for v in got["viewed"]]
+    assert [s.label for s in summaries] == ["bo-pi2", "pi2-es-cov"]
+    assert choose_layout(summaries) is Layout.COMPARISON
+    for s, (_, triples) in zip(summaries, [logs["bo"], logs["es"]], strict=True):
+        rows = got["rrd"][f"/returns/{s.run}/episode"].series("Scalars:scalars", "episode")
+        logged = sorted(
+            (m.episode, m.mean_return)
+            for _, _, m in triples
+            if type(m).__name__ == "EpisodeSummary"
+        )
+        assert [e for e, _ in rows] == [e for e, _ in logged] == [0, 1, 2, 3]
+        np.testing.assert_allclose([v[0] for _, v in rows], [r for _, r in logged])
+    # the blueprint is a pure function of the summaries
+    tree = describe(build_blueprint(summaries).root_container)
+    assert tree == describe(build_blueprint(summaries).root_container)
+    plots = [n for n in flatten(tree) if isinstance(n, tuple) and n[0] == "TimeSeriesView"]
+    per_rollout = next(p for p in plots if p[1] == "Return per rollout")
+    assert sorted(per_rollout[3]) == sorted(f"/returns/{s.run}/rollout" for s in summaries)
+
+
+def describe(node) -> tuple:
+    """A blueprint container/view as nested tuples without its random ids."""
+    if hasattr(node, "origin"):
+        contents = node.contents if isinstance(node.contents, list) else [node.contents]
+        return (type(node).__name__, node.name, str(node.origin), [str(c) for c in contents])
+    return (type(node).__name__, node.name, tuple(describe(c) for c in node.contents))
+
+
+def flatten(tree: tuple):
+    yield tree
+    if len(tree) == 3 and isinstance(tree[2], tuple):
+        for child in tree[2]:
+            yield from flatten(child)
+
+
+def test_cli_view_save_and_foreign(logs, tmp_path, capsys):
+    from mcap.writer import Writer
+
+    foreign = tmp_path / "foreign.mcap"
+    with open(foreign, "wb") as fh:
+        w = Writer(fh)
+        w.start()
+        sid = w.register_schema("other.Thing", "jsonschema", b"{}")
+        cid = w.register_channel("/other/thing", "json", sid)
+        w.add_message(cid, log_time=1, data=b"{}", publish_time=1)
+        w.finish()
+    out = tmp_path / "v.rrd"
+    assert main(["view", str(logs["demo"][0]), str(foreign), "--save", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "not decoded: /other/thing" in printed
+    rrd = read_rrd(out)
+    assert "/other/thing" in rrd["/foreign"].static["TextDocument:text"][0]
+    assert main(["view", str(tmp_path / "missing.mcap"), "--save", str(out)]) == 1

@@ -1,0 +1,105 @@
+"""Turn demonstration (and rollout) logs into the arrays the learners take.
+
+This is the adapter between the log format and ``learners``: a demonstration log
+holds ``Topic.KEYFRAME`` (poses in the object frame) and ``Topic.KEYFRAME_CLOUD`` (the
+object cloud at each keyframe, same log time); the learners get arrays.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from kflog.constants import Topic
+from kflog.errors import InputError, KflogError
+from kflog.log import LogReader, RecoveredLogWarning
+
+
+@dataclass(frozen=True)
+class Demonstration:
+    """One demonstration read from a log.
+
+    Attributes
+    ----------
+    path : Path
+    task, teacher : str
+    poses : array of shape (m, 7), keyframe poses (x, y, z, qx, qy, qz, qw), object frame
+    clouds : list of m arrays of shape (n_i, 3), object cloud at each keyframe
+    labels : list of m str
+    times_ns : array of shape (m,), log time of each keyframe
+    """
+
+    path: Path
+    task: str
+    teacher: str
+    poses: np.ndarray
+    clouds: list[np.ndarray]
+    labels: list[str]
+    times_ns: np.ndarray
+
+
+def read_demonstration(path: str | Path) -> Demonstration:
+    """Read one demonstration log.
+
+    Raises
+    ------
+    InputError
+        If the file is unreadable, has no session, or keyframes lack their cloud.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such demonstration log")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RecoveredLogWarning)
+            reader = LogReader(path)
+            session = reader.session
+            kfs, clouds = {}, {}
+            for m in reader.messages([Topic.KEYFRAME, Topic.KEYFRAME_CLOUD]):
+                (kfs if m.topic == Topic.KEYFRAME else clouds)[m.log_time_ns] = m.message
+    except KflogError as exc:
+        raise InputError(f"{path}: cannot read the demonstration: {exc}") from exc
+    if session is None:
+        raise InputError(f"{path}: no session info (metadata 'kflog.session'); not a kflog log?")
+    if not kfs:
+        raise InputError(f"{path}: no keyframes on topic {Topic.KEYFRAME}")
+    times = sorted(kfs, key=lambda t: kfs[t].index)
+    missing = [kfs[t].index for t in times if t not in clouds]
+    if missing:
+        raise InputError(
+            f"{path}: keyframe(s) {missing} have no cloud on topic {Topic.KEYFRAME_CLOUD} "
+            "at the same log time"
+        )
+    return Demonstration(
+        path=path, task=session.task, teacher=session.teacher,
+        poses=np.stack([kfs[t].pose.to_array() for t in times]),
+        clouds=[clouds[t].points[np.isfinite(clouds[t].points).all(1)] for t in times],
+        labels=[kfs[t].label for t in times], times_ns=np.asarray(times, dtype=np.int64),
+    )
+
+
+def read_demonstrations(
+    paths: Sequence[str | Path], task: str | None = None
+) -> list[Demonstration]:
+    """Read several demonstrations of one task.
+
+    Raises
+    ------
+    InputError
+        On an empty list, or demonstrations of different tasks (naming the files).
+    """
+    if not paths:
+        raise InputError("no demonstration logs given")
+    demos = [read_demonstration(p) for p in paths]
+    want = task or demos[0].task
+    other = [d for d in demos if d.task != want]
+    if other:
+        raise InputError(
+            f"demonstrations of different tasks mixed together: {demos[0].path} is {want!r} "
+            f"but {other[0].path} is {other[0].task!r}"
+        )
+    return demos

@@ -22,7 +22,6 @@ from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
 from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud as PbPointCloud
 from foxglove_schemas_protobuf.Pose_pb2 import Pose as PbPose
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame as PbPoseInFrame
-from google.protobuf import unknown_fields
 from google.protobuf.descriptor_pb2 import FileDescriptorSet
 from google.protobuf.message import Message
 from mcap_protobuf.schema import build_file_descriptor_set
@@ -139,22 +138,73 @@ def _encode_cloud(m: s.PointCloud, t: int) -> bytearray:
         )
     out = bytearray(len(prefix) + n * stride + len(trailer))
     out[: len(prefix)] = prefix
-    body = np.frombuffer(out, dtype=np.uint8, count=n * stride, offset=len(prefix))
-    body = body.reshape(n, stride)
-    body[:, :12] = m.points.view(np.uint8).reshape(n, 12)
+    # Copy as 32-bit words (x, y, z, rgba): twice as fast as byte columns, bit-exact.
+    body = np.frombuffer(out, dtype=np.uint32, count=n * stride // 4, offset=len(prefix))
+    body = body.reshape(n, stride // 4)
+    body[:, :3] = m.points.view(np.uint32)
     if m.colors is not None:
-        body[:, 12:] = m.colors
+        body[:, 3] = m.colors.view(np.uint32)[:, 0]
     out[len(out) - len(trailer) :] = trailer
     return out
 
 
-def _cloud_arrays(pb: PbPointCloud) -> tuple[np.ndarray, np.ndarray | None]:
+def _read_varint(buf: memoryview, pos: int) -> tuple[int, int]:
+    value = shift = 0
+    while True:
+        b = buf[pos]
+        pos += 1
+        value |= (b & 0x7F) << shift
+        if not b & 0x80:
+            return value, pos
+        shift += 7
+        if shift > 63:
+            raise ValueError("varint longer than 10 bytes")
+
+
+def _split_cloud(data: bytes | memoryview) -> tuple[bytes, memoryview, dict[int, int]]:
+    """Split a serialised PointCloud into (other fields, the data field, extra varints).
+
+    The point data is returned as a view (no copy); everything else is re-parsed by
+    protobuf. Wire types: 0 varint, 1 fixed64, 2 length-delimited, 5 fixed32.
+    """
+    buf = memoryview(data)
+    rest: list[memoryview] = []
+    payload = memoryview(b"")
+    extra: dict[int, int] = {}
+    pos, n = 0, len(buf)
+    while pos < n:
+        start = pos
+        tag, pos = _read_varint(buf, pos)
+        number, wire = tag >> 3, tag & 7
+        if wire == 0:
+            value, pos = _read_varint(buf, pos)
+            if number in (WIDTH_FIELD, HEIGHT_FIELD):
+                extra[number] = value
+        elif wire == 2:
+            length, pos = _read_varint(buf, pos)
+            if number == 6:
+                payload = buf[pos : pos + length]
+            pos += length
+        elif wire in (1, 5):
+            pos += 8 if wire == 1 else 4
+        else:
+            raise ValueError(f"unsupported protobuf wire type {wire} (field {number})")
+        if pos > n:
+            raise ValueError("truncated protobuf message")
+        if number != 6:
+            rest.append(buf[start:pos])
+    return b"".join(rest), payload, extra
+
+
+def _cloud_arrays(
+    pb: PbPointCloud, payload: memoryview
+) -> tuple[np.ndarray, np.ndarray | None]:
     """Points (n, 3) float32 and colours (n, 4) uint8 or None from any packed layout."""
     stride = pb.point_stride
     if stride <= 0:
         raise ValueError(f"point_stride must be positive (got {stride})")
-    n = len(pb.data) // stride
-    raw = np.frombuffer(pb.data, dtype=np.uint8, count=n * stride).reshape(n, stride)
+    n = len(payload) // stride
+    raw = np.frombuffer(payload, dtype=np.uint8, count=n * stride).reshape(n, stride)
     by_name = {f.name: f for f in pb.fields}
     if not all(c in by_name for c in _XYZ[:2]):
         raise ValueError(f"a point cloud needs fields x and y (got {sorted(by_name)})")
@@ -177,32 +227,29 @@ def _cloud_arrays(pb: PbPointCloud) -> tuple[np.ndarray, np.ndarray | None]:
     return points, colors
 
 
-def _decode_cloud(data: bytes) -> s.PointCloud:
-    pb = PbPointCloud.FromString(data)
+def _decode_cloud(data: bytes | memoryview) -> s.PointCloud:
+    head, payload, extra = _split_cloud(data)
+    pb = PbPointCloud.FromString(head)
+    stride = pb.point_stride
     if (
-        pb.point_stride in (12, 16)
-        and tuple(pb.fields) == _cloud_fields(pb.point_stride == 16)
-        and len(pb.data) % pb.point_stride == 0
+        stride in (12, 16)
+        and tuple(pb.fields) == _cloud_fields(stride == 16)
+        and len(payload) % stride == 0
     ):  # kflog's own layout: two slices instead of per-field gathers
-        n = len(pb.data) // pb.point_stride
-        raw = np.frombuffer(pb.data, dtype=np.uint8).reshape(n, pb.point_stride)
-        points = np.ascontiguousarray(raw[:, :12]).view(np.float32)
-        colors = np.ascontiguousarray(raw[:, 12:]) if pb.point_stride == 16 else None
+        raw = np.frombuffer(payload, dtype=np.uint32).reshape(-1, stride // 4)
+        points = np.ascontiguousarray(raw[:, :3]).view(np.float32)
+        colors = None
+        if stride == 16:
+            colors = np.ascontiguousarray(raw[:, 3]).view(np.uint8).reshape(-1, 4)
     else:
-        points, colors = _cloud_arrays(pb)
-    width = height = 0
-    for f in unknown_fields.UnknownFieldSet(pb):
-        if f.field_number == WIDTH_FIELD:
-            width = int(f.data)
-        elif f.field_number == HEIGHT_FIELD:
-            height = int(f.data)
+        points, colors = _cloud_arrays(pb, payload)
     return s.PointCloud(
         frame_id=pb.frame_id,
         pose=_get_pose(pb.pose),
         points=points,
         colors=colors,
-        width=width,
-        height=height,
+        width=extra.get(WIDTH_FIELD, 0),
+        height=extra.get(HEIGHT_FIELD, 0),
     )
 
 

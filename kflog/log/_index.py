@@ -11,11 +11,13 @@ from __future__ import annotations
 
 import io
 import struct
+import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import BinaryIO
+from typing import BinaryIO, NamedTuple
 
+import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
@@ -27,6 +29,8 @@ from kflog.errors import LogFormatError
 MAGIC = b"\x89MCAP0\r\n"
 _FOOTER_TAIL = 1 + 8 + 20 + len(MAGIC)  # opcode, length, footer body, magic
 _RECORD_HEAD = struct.Struct("<BQ")
+_MESSAGE_HEAD = struct.Struct("<HIQQ")
+_CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression len
 
 
 @dataclass
@@ -198,23 +202,80 @@ def chunk_records(chunk: Chunk) -> list:
     return breakup_chunk(chunk, validate_crc=True)
 
 
-def read_block(index: FileIndex, fh: BinaryIO, block: Block) -> list:
-    """The records of one block (a chunk's records, or the one loose message)."""
+class RawMessage(NamedTuple):
+    """A message record; ``data`` is a view into its chunk's decompressed bytes."""
+
+    channel_id: int
+    sequence: int
+    log_time: int
+    publish_time: int
+    data: memoryview
+
+
+def _decompress(compression: str, data: memoryview, size: int) -> bytes | memoryview:
+    if compression == "zstd":
+        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+    if compression == "":
+        return data
+    if compression == "lz4":
+        import lz4.frame  # optional, as in mcap
+
+        return lz4.frame.decompress(bytes(data))
+    raise ValueError(f"unsupported chunk compression {compression!r}")
+
+
+def _messages_in(records: bytes | memoryview) -> list[RawMessage]:
+    """Message records of a chunk's uncompressed records, without copying their data."""
+    view = memoryview(records)
+    out, pos, n = [], 0, len(view)
+    while pos < n:
+        opcode, length = _RECORD_HEAD.unpack_from(view, pos)
+        end = pos + _RECORD_HEAD.size + length
+        if end > n:
+            raise ValueError(f"record at chunk offset {pos} overruns the chunk")
+        if opcode == Opcode.MESSAGE:
+            cid, seq, t, pub = _MESSAGE_HEAD.unpack_from(view, pos + _RECORD_HEAD.size)
+            out.append(RawMessage(cid, seq, t, pub, view[pos + 31 : end]))
+        pos = end
+    return out
+
+
+def _chunk_messages(body: bytes) -> list[RawMessage]:
+    start, end, size, crc, clen = _CHUNK_HEAD.unpack_from(body, 0)
+    compression = str(body[32 : 32 + clen], "utf-8")
+    (rlen,) = struct.unpack_from("<Q", body, 32 + clen)
+    data_start = 40 + clen
+    if data_start + rlen > len(body):
+        raise ValueError("chunk records overrun the chunk record")
+    records = _decompress(compression, memoryview(body)[data_start : data_start + rlen], size)
+    if len(records) != size:
+        raise ValueError(f"chunk decompresses to {len(records)} bytes, header says {size}")
+    if crc and zlib.crc32(records) != crc:
+        raise ValueError(f"chunk CRC mismatch (stored {crc:#010x})")
+    return _messages_in(records)
+
+
+def read_block(index: FileIndex, fh: BinaryIO, block: Block) -> list[RawMessage]:
+    """The messages of one block (a chunk, or the one message outside any chunk)."""
     try:
         fh.seek(block.offset)
         opcode, length = _RECORD_HEAD.unpack(fh.read(_RECORD_HEAD.size))
         body = fh.read(length)
         if len(body) != length:
             raise EOFError(f"record needs {length} bytes, file has {len(body)}")
-        stream = ReadDataStream(io.BytesIO(body))
         if not block.is_chunk:
-            return [Message.read(stream, length)]
+            return _messages_in(fh_record(opcode, body))
         if opcode != Opcode.CHUNK:
             raise ValueError(f"expected a chunk record, found opcode 0x{opcode:02x}")
-        return chunk_records(Chunk.read(stream))
+        return _chunk_messages(body)
     except Exception as exc:
         _fail(index.path, block.offset, "unreadable chunk", exc)
         raise  # unreachable
+
+
+def fh_record(opcode: int, body: bytes) -> bytes:
+    """Re-frame a record body (opcode and length prefix)."""
+    return _RECORD_HEAD.pack(opcode, len(body)) + body
 
 
 def iter_attachments(index: FileIndex, fh: BinaryIO) -> Iterator[bytes]:

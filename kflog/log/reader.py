@@ -15,7 +15,7 @@ from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from mcap.records import Channel, Message
+from mcap.records import Channel
 
 import schemas as s
 from kflog.constants import SESSION_METADATA, Topic
@@ -152,7 +152,7 @@ class LogReader:
         start_ns: int | None = None,
         end_ns: int | None = None,
         ordered: bool = True,
-    ) -> Iterator[tuple[Channel, Message, int]]:
+    ) -> Iterator[tuple[Channel, _index.RawMessage, int]]:
         """(channel, message record, block offset) of the selected channels.
 
         ``ordered`` merges blocks by log time (ties in file order), keeping at most the
@@ -176,7 +176,7 @@ class LogReader:
                 key, item = heapq.heappop(heap)
                 if isinstance(item, _index.Block):
                     for j, rec in enumerate(_index.read_block(self._index, fh, item)):
-                        if not isinstance(rec, Message) or not (lo <= rec.log_time < hi):
+                        if not lo <= rec.log_time < hi:
                             continue
                         if channel_ids is not None and rec.channel_id not in channel_ids:
                             continue
@@ -191,7 +191,7 @@ class LogReader:
                         )
                     yield channel, rec, offset
 
-    def _decode(self, channel: Channel, msg: Message, offset: int) -> s.KflogMessage:
+    def _decode(self, channel: Channel, msg: _index.RawMessage, offset: int) -> s.KflogMessage:
         try:
             return self._decoders[channel.id](msg.data)
         except Exception as exc:  # protobuf DecodeError, pydantic ValidationError, ...

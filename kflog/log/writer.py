@@ -23,8 +23,8 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
-from mcap.writer import LIBRARY_IDENTIFIER, CompressionType
-from mcap.writer import Writer as McapWriter
+from mcap.records import Channel, Schema
+from mcap.writer import LIBRARY_IDENTIFIER
 
 import schemas as s
 from kflog import __version__
@@ -32,6 +32,7 @@ from kflog.constants import MCAP_PROFILE, SESSION_METADATA, Topic
 from kflog.errors import InputError, KflogError, TopicSchemaError
 from kflog.log import _signals
 from kflog.log._codecs import encoder_for
+from kflog.log._mcap_out import ChunkedMcapWriter
 
 #: Key of the channel metadata entry holding the schema version.
 SCHEMA_VERSION_KEY = "kflog.schema_version"
@@ -50,10 +51,13 @@ class LogWriter:
         Who and what the log is about; written as metadata and on ``Topic.SESSION``.
     threaded : bool
         Chunk, compress and write on a background thread (default) or on the caller's.
+        Without it, time-based flushes only happen inside ``write``.
     flush_interval_s : float
         Longest wall time between flushes of the chunk in progress to the OS.
     flush_bytes : int
-        Largest uncompressed chunk; a chunk is flushed when it grows past this.
+        Largest uncompressed chunk; a chunk is sealed and written once it grows past this.
+    compress_threads : int
+        zstd worker threads when ``threaded`` (chunks are still written in order).
     max_queue_bytes : int
         In threaded mode, ``write`` blocks while more than this many encoded bytes
         wait for the background thread (bounds memory when the disk is slow).
@@ -75,6 +79,7 @@ class LogWriter:
         threaded: bool = True,
         flush_interval_s: float = 1.0,
         flush_bytes: int = 4 << 20,
+        compress_threads: int = 2,
         max_queue_bytes: int = 64 << 20,
         fsync: bool = True,
     ) -> None:
@@ -88,14 +93,15 @@ class LogWriter:
             self._fh = open(self.path, "wb")  # noqa: SIM115 - closed in close()
         except OSError as exc:
             raise InputError(f"cannot create log {self.path}: {exc}") from exc
-        self._mcap = McapWriter(self._fh, chunk_size=flush_bytes, compression=CompressionType.ZSTD)
+        self._mcap = ChunkedMcapWriter(
+            self._fh, chunk_bytes=flush_bytes, compress_threads=compress_threads if threaded else 0
+        )
         self._mcap.start(profile=MCAP_PROFILE, library=f"kflog/{__version__} {LIBRARY_IDENTIFIER}")
         self._topics: dict[str, tuple[type[s.KflogMessage], int]] = {}
         self._schema_ids: dict[type[s.KflogMessage], int] = {}
         self._ops: collections.deque[tuple[Any, ...]] = collections.deque()
         self._enqueued = 0  # bytes, written only by the caller's thread
         self._written = 0  # bytes, written only by the background thread
-        self._since_flush = 0
         self._last_flush = time.monotonic()
         self._stopping = False
         self._closed = False
@@ -104,10 +110,8 @@ class LogWriter:
         self._error: BaseException | None = None
         self._thread: threading.Thread | None = None
         if session is not None:
-            meta = {
-                "json": session.model_dump_json(),
-                SCHEMA_VERSION_KEY: str(session.schema_version),
-            }
+            meta = {"json": session.model_dump_json()}
+            meta[SCHEMA_VERSION_KEY] = str(session.schema_version)
             self._mcap.add_metadata(SESSION_METADATA, meta)
         if threaded:
             self._thread = threading.Thread(
@@ -251,36 +255,31 @@ class LogWriter:
     def _apply(self, op: tuple[Any, ...], size: int) -> None:
         kind = op[0]
         if kind == "message":
-            _, channel_id, t, data = op
-            self._mcap.add_message(channel_id=channel_id, log_time=t, data=data, publish_time=t)
-            self._since_flush += size
+            self._mcap.add_message(op[1], op[2], op[3])
         elif kind == "schema":
-            got = self._mcap.register_schema(name=op[2], encoding="protobuf", data=op[3])
-            assert got == op[1], (got, op[1])
+            schema = Schema(id=op[1], name=op[2], encoding="protobuf", data=op[3])
+            self._mcap.register_schema(schema)
         else:
-            got = self._mcap.register_channel(
-                topic=op[2], message_encoding="protobuf", schema_id=op[3], metadata=op[4]
+            self._mcap.register_channel(
+                Channel(id=op[1], topic=op[2], message_encoding="protobuf", schema_id=op[3],
+                        metadata=op[4])
             )
-            assert got == op[1], (got, op[1])
         self._written += size
         self._maybe_flush()
 
     def _maybe_flush(self) -> None:
-        now = time.monotonic()
-        due = now - self._last_flush >= self._flush_interval_s
-        if self._since_flush and (due or self._since_flush >= self._flush_bytes):
-            self._flush()
-
-    def _flush(self) -> None:
-        self._mcap.flush()
-        if self._fsync:
-            os.fsync(self._fh.fileno())
-        self._since_flush = 0
+        """Write finished chunks; every ``flush_interval_s``, flush everything (and fsync)."""
+        self._mcap.write_done()
+        if time.monotonic() - self._last_flush < self._flush_interval_s:
+            return
+        if self._mcap.pending_messages:
+            self._mcap.flush()
+            if self._fsync:
+                os.fsync(self._fh.fileno())
         self._last_flush = time.monotonic()
 
     def _finish(self) -> None:
         self._mcap.finish()
-        self._fh.flush()
         if self._fsync:
             os.fsync(self._fh.fileno())
 

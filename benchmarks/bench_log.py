@@ -1,0 +1,227 @@
+"""Throughput and memory of kflog's log I/O against the plain ``mcap`` writer and reader.
+
+Workloads (identical message bytes on both sides):
+
+- clouds: organised 640x480 clouds, float32 x, y, z + packed rgba (4.9 MB each);
+- poses: ``EndEffectorPose`` messages (10 Hz log times), written as fast as possible.
+
+"plain" is the single-threaded ``mcap.writer.Writer`` (zstd chunks) fed protobuf
+messages built from the same arrays/values, and ``mcap.reader`` with the
+``mcap_protobuf`` decoder reading the same file (protobuf objects, no validation).
+kflog's times include encoding from pydantic models, validation on read, numpy
+arrays out, and ``close()`` (so "sustained", not just enqueueing).
+
+Usage::
+
+    .venv/bin/python benchmarks/bench_log.py            # full table (~1-2 min)
+    .venv/bin/python benchmarks/bench_log.py --quick    # smaller runs
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
+from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud as PbPointCloud
+from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame as PbPoseInFrame
+from mcap.reader import make_reader
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapWriter
+from mcap_protobuf.decoder import DecoderFactory
+from mcap_protobuf.schema import build_file_descriptor_set
+
+import schemas as s
+from kflog.constants import Topic
+from kflog.log import LogReader, LogWriter
+
+H, W = 480, 640
+
+
+def make_clouds(n_distinct: int, seed: int = 0) -> list[s.PointCloud]:
+    """Organised clouds of a tilted plane with depth noise, a few invalid (NaN) pixels."""
+    rng = np.random.default_rng(seed)
+    v, u = np.mgrid[0:H, 0:W]
+    out = []
+    for _ in range(n_distinct):
+        z = 1.0 + 0.3 * u / W + 0.005 * rng.normal(size=(H, W))
+        pts = np.stack([(u - W / 2) * z / 525.0, (v - H / 2) * z / 525.0, z], -1).reshape(-1, 3)
+        pts[rng.random(H * W) < 0.02] = np.nan
+        rgb = np.stack([u % 256, v % 256, (u + v) % 256, np.full_like(u, 255)], -1)
+        out.append(s.PointCloud(points=pts, colors=rgb.reshape(-1, 4), width=W, height=H))
+    return out
+
+
+def _plain_cloud_bytes(c: s.PointCloud, t: int) -> bytes:
+    buf = np.empty((c.points.shape[0], 16), np.uint8)
+    buf[:, :12] = c.points.view(np.uint8).reshape(-1, 12)
+    buf[:, 12:] = c.colors
+    f32, u8 = PackedElementField.NumericType.FLOAT32, PackedElementField.NumericType.UINT8
+    fields = [PackedElementField(name=n, offset=4 * i, type=f32) for i, n in enumerate("xyz")]
+    fields += [
+        PackedElementField(name=n, offset=12 + i, type=u8)
+        for i, n in enumerate(("red", "green", "blue", "alpha"))
+    ]
+    pb = PbPointCloud(frame_id=c.frame_id, point_stride=16, fields=fields, data=buf.tobytes())
+    pb.timestamp.FromNanoseconds(t)
+    pb.pose.orientation.w = 1.0
+    return pb.SerializeToString()
+
+
+def _plain_pose_bytes(m: s.EndEffectorPose, t: int) -> bytes:
+    pb = PbPoseInFrame(frame_id=m.frame_id)
+    pb.timestamp.FromNanoseconds(t)
+    p, q = m.pose.position, m.pose.orientation
+    pb.pose.position.x, pb.pose.position.y, pb.pose.position.z = p
+    o = pb.pose.orientation
+    o.x, o.y, o.z, o.w = q
+    return pb.SerializeToString()
+
+
+def plain_write(path: Path, topic: str, msgs: list, n: int, pb_cls, encode: Callable) -> float:
+    """Seconds for the plain single-threaded mcap+zstd writer to write ``n`` messages."""
+    t0 = time.perf_counter()
+    with open(path, "wb") as fh:
+        w = McapWriter(fh, chunk_size=4 << 20, compression=CompressionType.ZSTD)
+        w.start()
+        sid = w.register_schema(
+            pb_cls.DESCRIPTOR.full_name, "protobuf",
+            build_file_descriptor_set(pb_cls).SerializeToString(),
+        )
+        cid = w.register_channel(topic, "protobuf", sid)
+        for i in range(n):
+            t = i * 100_000_000
+            w.add_message(cid, t, encode(msgs[i % len(msgs)], t), t)
+        w.finish()
+    return time.perf_counter() - t0
+
+
+def kflog_write(path: Path, topic: str, msgs: list, n: int, threaded: bool) -> float:
+    """Seconds for LogWriter to write ``n`` messages and close."""
+    t0 = time.perf_counter()
+    with LogWriter(path, threaded=threaded) as w:
+        for i in range(n):
+            w.write(topic, msgs[i % len(msgs)], i * 100_000_000)
+    return time.perf_counter() - t0
+
+
+def plain_read(path: Path) -> tuple[float, int]:
+    """Seconds (and count) for mcap's reader + protobuf decoder over every message."""
+    t0 = time.perf_counter()
+    k = 0
+    with open(path, "rb") as fh:
+        for _ in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            k += 1
+    return time.perf_counter() - t0, k
+
+
+def kflog_read(path: Path) -> tuple[float, int]:
+    """Seconds (and count) for LogReader to decode and validate every message."""
+    t0 = time.perf_counter()
+    k = sum(1 for _ in LogReader(path).messages())
+    return time.perf_counter() - t0, k
+
+
+def _best(fn: Callable[[], float], repeat: int) -> float:
+    return min(fn() for _ in range(repeat))
+
+
+def throughput_rows(tmp: Path, quick: bool) -> list[tuple[str, str, float, float]]:
+    """(workload, method, messages/s, ratio to plain) rows."""
+    rows = []
+    n_cloud = 30 if quick else 90
+    n_pose = 5_000 if quick else 20_000
+    repeat = 1 if quick else 3
+    pose = [
+        s.EndEffectorPose(pose=s.Pose(position=[0.1 * i, 0.2, 0.3], orientation=[0, 0, 0, 1]))
+        for i in range(10)
+    ]
+    work = [
+        ("clouds 640x480", Topic.OBJECT_CLOUD, make_clouds(4), n_cloud, PbPointCloud,
+         _plain_cloud_bytes),
+        ("poses", Topic.EE_POSE, pose, n_pose, PbPoseInFrame, _plain_pose_bytes),
+    ]
+    for name, topic, msgs, n, pb_cls, enc in work:
+        p_plain, p_kflog = tmp / f"{name}.plain.mcap", tmp / f"{name}.kflog.mcap"
+        t_plain = _best(lambda: plain_write(p_plain, topic, msgs, n, pb_cls, enc), repeat)
+        rows.append((name, "write: plain mcap+zstd", n / t_plain, 1.0))
+        for threaded in (True, False):
+            t = _best(lambda th=threaded: kflog_write(p_kflog, topic, msgs, n, th), repeat)
+            label = "threaded" if threaded else "caller's thread"
+            rows.append((name, f"write: kflog ({label})", n / t, t_plain / t))
+        t_pr = _best(lambda: plain_read(p_kflog)[0], repeat)
+        t_kr = _best(lambda: kflog_read(p_kflog)[0], repeat)
+        rows.append((name, "read: plain mcap+protobuf", n / t_pr, 1.0))
+        rows.append((name, "read: kflog (validated)", n / t_kr, t_pr / t_kr))
+    return rows
+
+
+_CHILD = """
+import resource, sys, tempfile
+from pathlib import Path
+sys.path.insert(0, {here!r})
+import bench_log as b
+from kflog.log import LogReader, LogWriter
+mode, n = sys.argv[1], int(sys.argv[2])
+clouds = b.make_clouds(2)
+path = Path({path!r})
+if mode == "write":
+    with LogWriter(path) as w:
+        for i in range(n):
+            w.write("/camera/object_cloud", clouds[i % 2], i * 100_000_000)
+else:
+    for _ in LogReader(path).messages():
+        pass
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+"""
+
+
+def memory_rows(tmp: Path, quick: bool) -> list[tuple[int, float, float]]:
+    """(clouds in the log, peak RSS MB writing, peak RSS MB reading) per log length."""
+    rows = []
+    here = str(Path(__file__).resolve().parent)
+    for n in (10, 40) if quick else (10, 40, 160):
+        path = tmp / f"mem{n}.mcap"
+        code = _CHILD.format(here=here, path=str(path))
+        peaks = []
+        for mode in ("write", "read"):
+            out = subprocess.run(
+                [sys.executable, "-c", code, mode, str(n)], capture_output=True, text=True,
+                check=True,
+            ).stdout
+            peaks.append(int(out.split()[-1]) / 1024)
+        rows.append((n, peaks[0], peaks[1]))
+        path.unlink()
+    return rows
+
+
+def main() -> int:
+    """Run the benchmark and print markdown tables."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer messages, one repeat")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        rows = throughput_rows(tmp, args.quick)
+        print("| workload | method | messages/s | ratio vs plain |")
+        print("|---|---|---:|---:|")
+        for name, method, rate, ratio in rows:
+            print(f"| {name} | {method} | {rate:,.1f} | {ratio:.2f}x |")
+        print()
+        print("| clouds in log | log size | peak RSS writing | peak RSS reading |")
+        print("|---:|---:|---:|---:|")
+        for n, w_mb, r_mb in memory_rows(tmp, args.quick):
+            print(f"| {n} | {n * 4.9:.0f} MB raw | {w_mb:.0f} MB | {r_mb:.0f} MB |")
+    print(f"\n(peak RSS of this process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024} MB)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -210,3 +210,18 @@ def test_bad_input_names_the_demo():
         model.fit([(demos[0][0][:, :6], demos[0][1])])
     with pytest.raises(ValueError, match="covariance_type"):
         KeyframeDBN(covariance_type="spherical").fit(demos)
+
+
+def test_auto_goal_states_finds_the_object_stages():
+    rng = np.random.default_rng(8)
+    centres = rng.normal(0, 1, (4, 4))
+    stage = np.array([0, 0, 1, 2, 3, 3])
+    demos = []
+    for _ in range(6):
+        x, _ = _keyframe_demos(1, int(rng.integers(1000)), m=6)[0][0]
+        demos.append((x, centres[stage] + rng.normal(0, 0.05, (6, 4))))
+    model = KeyframeDBN(random_state=0).fit(demos)
+    assert model.n_goal_states_ == 4
+    _, _, goal = model.decode(*demos[0])
+    # goal states follow the stages: same stage, same state; new stage, new state
+    assert len(set(zip(stage.tolist(), goal.tolist(), strict=True))) == 4

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -111,7 +112,7 @@ def test_bad_values_name_field_and_value(tmp_path, fitted):
     def bad_shape(raw):
         raw["dbn"]["n_goal_features"] = 5
 
-    assert "means_goal must have shape (1, 5)" in _edit(tmp_path, fitted, bad_shape)
+    assert re.search(r"means_goal must have shape \(\d, 5\)", _edit(tmp_path, fitted, bad_shape))
 
     def extra(raw):
         raw["pickle"] = "cos\nsystem\n"

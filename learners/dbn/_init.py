@@ -23,8 +23,8 @@ def mixture_labels(
     reg_covar: float,
     n_init: int,
     seed: int,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Fit a Gaussian mixture and return its parameters and hard labels.
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Fit a Gaussian mixture and return its parameters, hard labels and BIC.
 
     Parameters
     ----------
@@ -40,6 +40,7 @@ def mixture_labels(
     means : array of shape (K, d)
     covars : array of shape (K, d, d) or (K, d)
     labels : int array of shape (N,)
+    bic : float, the mixture's Bayesian information criterion on ``x``
     """
     gm = GaussianMixture(
         n_components=n_components,
@@ -52,7 +53,40 @@ def mixture_labels(
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
         labels = gm.fit(x).predict(x)
-    return gm.means_.copy(), gm.covariances_.copy(), labels
+    return gm.means_.copy(), gm.covariances_.copy(), labels, float(gm.bic(x))
+
+
+def select_goal_states(
+    y: np.ndarray,
+    candidates: list[int],
+    covariance_type: str,
+    reg_covar: float,
+    n_init: int,
+    seed: int,
+) -> tuple[int, dict[int, float], tuple[np.ndarray, np.ndarray, np.ndarray, float]]:
+    """Number of goal states by the BIC of a Gaussian mixture on the goal observations.
+
+    **Decision** (ALGORITHMS.md §2 leaves the criterion open): the BIC of the whole
+    DBN is dominated by its l_A l_G (l_A + l_G - 1) transition parameters, most of
+    them set by pseudo-counts, and with ~36 keyframes it always picks the smallest
+    l_G. Goal states are clusters of object observations, so the mixture's BIC on the
+    pooled goal observations chooses l_G; the DBN is then fitted once.
+
+    Parameters
+    ----------
+    y : array of shape (N, d)
+    candidates : list of int, each <= N
+
+    Returns
+    -------
+    best : int
+    bic : dict candidate -> BIC
+    mixture : ``mixture_labels`` output for ``best``
+    """
+    fits = {g: mixture_labels(y, g, covariance_type, reg_covar, n_init, seed) for g in candidates}
+    bic = {g: f[3] for g, f in fits.items()}
+    best = min(bic, key=lambda g: (bic[g], g))
+    return best, bic, fits[best]
 
 
 def time_order(labels: np.ndarray, rel_time: np.ndarray, n_states: int) -> np.ndarray:
@@ -116,4 +150,4 @@ def count_params(
     }
 
 
-__all__ = ["count_params", "mixture_labels", "time_order"]
+__all__ = ["count_params", "mixture_labels", "select_goal_states", "time_order"]

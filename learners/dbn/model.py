@@ -12,12 +12,13 @@ from dataclasses import dataclass, field
 from typing import Literal, NamedTuple
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from learners import quaternion as quat
 from learners.dbn import _gaussian as gauss
 from learners.dbn import _kernels as k
 from learners.dbn._generate import first_occurrences, no_revisit, sample_paths
-from learners.dbn._init import count_params, mixture_labels, time_order
+from learners.dbn._init import count_params, mixture_labels, select_goal_states, time_order
 from learners.dbn._validate import ACTION_DIM, check_demos, check_sequence
 
 Demo = tuple[np.ndarray, np.ndarray]
@@ -99,7 +100,8 @@ class KeyframeDBN:
     n_action_states : int or None
         l_A; None takes the largest number of keyframes in a demonstration.
     n_goal_states : int or "auto"
-        l_G; "auto" picks the lowest BIC over ``goal_state_range``.
+        l_G; "auto" picks the lowest BIC of a Gaussian mixture on the pooled goal
+        observations over ``goal_state_range`` (see ``_init.select_goal_states``).
     covariance_type : "full" or "diag"
     reg_covar : float
         Added to every covariance's diagonal (m^2 for positions; the goal features
@@ -162,6 +164,11 @@ class KeyframeDBN:
         """
         xs, ys = check_demos(demos)
         self._check_hyper()
+        # tiny matrices: BLAS threads only add overhead (6x slower on a busy 2-core box)
+        with threadpool_limits(limits=1):
+            return self._fit(xs, ys)
+
+    def _fit(self, xs: list[np.ndarray], ys: list[np.ndarray]) -> KeyframeDBN:
         self.quat_reference_ = quat.average(np.concatenate(xs)[:, 3:])
         batch = _Batch([self._align(x) for x in xs], ys)
         n_obs = len(batch.x)
@@ -177,16 +184,11 @@ class KeyframeDBN:
             cands = [g for g in range(lo, hi + 1) if g <= max(1, n_obs // 2)] or [1]
         else:
             cands = [int(self.n_goal_states)]
-        self.bic_ = {}
-        best = None
-        for l_g in cands:
-            params, monitor = self._fit_one(batch, act, l_g, goal_seed)
-            self._set_params(params)
-            bic = -2.0 * monitor.history[-1] + self.n_parameters() * np.log(n_obs)
-            self.bic_[l_g] = float(bic)
-            if best is None or bic < best[0]:
-                best = (bic, params, monitor)
-        _, params, self.monitor_ = best
+            if cands[0] > n_obs:
+                raise ValueError(f"n_goal_states={cands[0]} exceeds the {n_obs} keyframes given")
+        _, self.bic_, goal = select_goal_states(batch.y, cands, self.covariance_type,
+                                                self.reg_covar, self.n_init, goal_seed)
+        params, self.monitor_ = self._fit_one(batch, act, goal)
         self._set_params(params)
         stats, ll = self._estep(batch)
         self.goal_occupancy_ = stats["occupancy"].reshape(self.n_action_states_, -1)
@@ -205,13 +207,12 @@ class KeyframeDBN:
             raise ValueError("reg_covar must be >= 0 and pseudo_count > 0")
 
     def _fit_one(
-        self, batch: _Batch, act: tuple, l_g: int, seed: int
+        self, batch: _Batch, act: tuple, goal: tuple
     ) -> tuple[dict[str, np.ndarray], ConvergenceMonitor]:
-        """Initialise from mixtures and run EM for one l_G."""
-        means_a, covars_a, a_lab = act
-        means_g, covars_g, g_lab = mixture_labels(
-            batch.y, l_g, self.covariance_type, self.reg_covar, self.n_init, seed
-        )
+        """Initialise from the action and goal mixtures, then run EM."""
+        means_a, covars_a, a_lab, _ = act
+        means_g, covars_g, g_lab, _ = goal
+        l_g = len(means_g)
         oa = time_order(a_lab, batch.rel_time, len(means_a))
         og = time_order(g_lab, batch.rel_time, l_g)
         a_lab, g_lab = np.argsort(oa)[a_lab], np.argsort(og)[g_lab]

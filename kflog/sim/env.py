@@ -1,0 +1,290 @@
+"""Gymnasium-style environment of one task: reset, execute keyframe poses, snapshot/restore.
+
+Observations are in the OBJECT frame: ``{"ee_pose": (7,), "cloud": (n, 3) float32}``;
+``info["ground_truth"]`` is the simulator's ground truth (never for the learners).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from kflog.robot import Execution
+from kflog.sim._geometry import (
+    angle_between,
+    interpolate,
+    matrix_to_pose,
+    pose_to_matrix,
+    transform_points,
+)
+from kflog.sim.camera import CameraConfig, DepthCamera
+from kflog.sim.segmentation import LinkBox, SegmentationConfig, segment_object
+from kflog.sim.tasks import TaskSpec, get_task
+from kflog.sim.world import DT_NS, PHYSICS_HZ, REST_Q, PandaWorld, WorldState, mesh_local_boxes
+from schemas import ObjectGroundTruth
+
+#: Mean tool speed along a segment (m/s) and the angular speed limit (rad/s).
+LINEAR_SPEED = 0.15
+ANGULAR_SPEED = 1.0
+#: Hold time (s) at each keyframe before it counts as reached.
+DWELL_S = 0.1
+#: Sampling rate of the execution streams (Hz).
+SAMPLE_HZ = 10
+_STEPS_PER_SAMPLE = PHYSICS_HZ // SAMPLE_HZ
+
+
+@dataclass(frozen=True)
+class EnvState:
+    """A snapshot of the environment (robot, object, motor targets)."""
+
+    world: WorldState
+
+
+def _smooth(s: np.ndarray) -> np.ndarray:
+    """Cosine velocity profile: 0 -> 1 with zero speed at both ends."""
+    return 0.5 - 0.5 * np.cos(np.pi * np.clip(s, 0.0, 1.0))
+
+
+class PandaTaskEnv:
+    """The simulated Panda and one task's object.
+
+    Parameters
+    ----------
+    task : str or TaskSpec
+        Task name (see ``TASKS``) or spec.
+    camera : CameraConfig, optional
+        Depth camera settings (default 160 x 120, no noise).
+    gui : bool
+        Open the pybullet GUI (default headless DIRECT mode).
+    segmentation : SegmentationConfig, optional
+        Object segmentation parameters.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, task: str | TaskSpec, *, camera: CameraConfig | None = None,
+                 gui: bool = False, segmentation: SegmentationConfig | None = None) -> None:
+        self.task = get_task(task) if isinstance(task, str) else task
+        self.camera_config = camera or CameraConfig()
+        self.segmentation = segmentation or SegmentationConfig()
+        self.world = PandaWorld(self.task, gui=gui)
+        self.world_T_object = self.world.world_T_object
+        self.object_T_world = np.linalg.inv(self.world_T_object)
+        self._object_pose_world = matrix_to_pose(self.world_T_object)
+        eye = transform_points(self.world_T_object, np.array([self.task.camera_eye]))[0]
+        target = transform_points(self.world_T_object, np.array([self.task.camera_target]))[0]
+        self.camera = DepthCamera(self.world.client, self.camera_config, eye, target)
+        self._link_boxes = mesh_local_boxes()
+        self.np_random = np.random.default_rng(0)
+        self.clock_ns = 0
+        self._home_q = self._solve_home()
+        self.world.set_arm(self._home_q)
+        self.world.set_object_q(self.task.start_q)
+        self._initial = self.world.save()
+        self._closed = False
+
+    # ------------------------------------------------------------------ frames
+    def to_world(self, pose: np.ndarray) -> np.ndarray:
+        """Object-frame pose (7,) -> world-frame pose (7,)."""
+        return matrix_to_pose(self.world_T_object @ pose_to_matrix(pose))
+
+    def to_object(self, pose: np.ndarray) -> np.ndarray:
+        """World-frame pose (7,) -> object-frame pose (7,)."""
+        return matrix_to_pose(self.object_T_world @ pose_to_matrix(pose))
+
+    @property
+    def object_pose_world(self) -> np.ndarray:
+        """Pose (7,) of the object frame in the world (the static world -> object transform)."""
+        return self._object_pose_world.copy()
+
+    def _solve_home(self) -> list[float]:
+        target = self.to_world(np.asarray(self.task.home_tcp, dtype=float))
+        q = list(REST_Q)
+        for _ in range(30):
+            self.world.set_arm(q)
+            q = self.world.solve_ik(target, iterations=50)
+        return q
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[dict[str, np.ndarray], dict]:
+        """Put robot and object in the task's start state.
+
+        Parameters
+        ----------
+        seed : int, optional
+            Re-seeds the environment's generator (start jitter, depth noise).
+        options : dict, optional
+            ``{"start_q": float}`` overrides the object's start joint position.
+
+        Returns
+        -------
+        obs : dict
+            ``"ee_pose"`` (7,) and ``"cloud"`` (n, 3) float32, object frame.
+        info : dict
+            ``"ground_truth"``: ObjectGroundTruth.
+        """
+        if seed is not None:
+            self.np_random = np.random.default_rng(seed)
+        options = options or {}
+        self.world.restore(self._initial)
+        q0 = options.get("start_q")
+        if q0 is None:
+            jit = self.task.start_jitter
+            q0 = self.task.start_q + (self.np_random.uniform(-jit, jit) if jit > 0 else 0.0)
+        self.world.set_object_q(float(q0))
+        self._advance(int(0.05 * PHYSICS_HZ))
+        return self._observe(), {"ground_truth": self.ground_truth()}
+
+    def _observe(self) -> dict[str, np.ndarray]:
+        return {"ee_pose": self.ee_pose(), "cloud": self.object_cloud()}
+
+    def _advance(self, n: int) -> None:
+        self.world.step(n)
+        self.clock_ns += n * DT_NS
+
+    # ------------------------------------------------------------------ sensing
+    def ee_pose(self) -> np.ndarray:
+        """Measured tool pose (7,) in the object frame."""
+        return self.to_object(self.world.tcp_world())
+
+    def ground_truth(self) -> ObjectGroundTruth:
+        """The object's joint, task progress and the physical success test."""
+        q = self.world.object_q()
+        return ObjectGroundTruth(joint_names=[self.task.joint_name], joint_positions=[q],
+                                 progress=self.task.progress(q), success=self.task.success(q))
+
+    def _robot_boxes(self) -> list[LinkBox]:
+        frames = self.world.link_frames([link for link, _, _ in self._link_boxes])
+        return [LinkBox(self.object_T_world @ f, lo, hi)
+                for f, (_, lo, hi) in zip(frames, self._link_boxes, strict=True)]
+
+    def _plane_threshold(self) -> float:
+        d = float(np.linalg.norm(np.asarray(self.task.camera_eye)))
+        noise = 3.0 * self.camera_config.noise_std * d**2
+        return max(self.segmentation.plane_threshold, noise)
+
+    def segment(self, *, with_mask: bool = False) -> tuple[np.ndarray, np.ndarray, Any]:
+        """Capture and segment one frame.
+
+        Returns
+        -------
+        points : array of shape (H*W, 3)
+            Organised cloud in the object frame (NaN where invalid).
+        mask : array of shape (H*W,), bool
+            The pipeline's object mask.
+        sim_mask : array of shape (H*W,), bool, or None
+            pybullet's segmentation mask of the object (only with ``with_mask``).
+        """
+        frame = self.camera.capture(self.np_random, with_mask=with_mask)
+        pts = transform_points(self.object_T_world, frame.points)
+        mask = segment_object(pts, np.asarray(self.task.crop_min), np.asarray(self.task.crop_max),
+                              self._robot_boxes(), self.segmentation, self._plane_threshold())
+        sim = None if frame.mask is None else (frame.mask.ravel() == self.world.object)
+        return pts, mask, sim
+
+    def object_cloud(self) -> np.ndarray:
+        """Segmented object cloud (n, 3) float32 in the object frame."""
+        pts, mask, _ = self.segment()
+        return pts[mask].astype(np.float32)
+
+    def set_object_joint(self, q: float) -> None:
+        """Teleport the object's joint (lid angle in rad, drawer travel in m)."""
+        self.world.set_object_q(q)
+
+    # ------------------------------------------------------------------ acting
+    def execute(self, poses: np.ndarray, *, capture_clouds: bool = True,
+                capture_keyframe_clouds: bool = True) -> Execution:
+        """Move the tool through keyframe ``poses`` (K, 7) in the object frame.
+
+        From the current pose, each segment is a straight line (position linear,
+        orientation slerp) with a cosine speed profile, mean speed ``LINEAR_SPEED``
+        (angular speed at most ``ANGULAR_SPEED``), followed through inverse kinematics
+        every physics step. Each keyframe is held ``DWELL_S``; segment durations are
+        whole multiples of the 10 Hz sample period, so every keyframe instant is a sample.
+
+        Parameters
+        ----------
+        poses : array of shape (K, 7)
+        capture_clouds : bool
+            Capture the object cloud at every 10 Hz sample (the slow part).
+        capture_keyframe_clouds : bool
+            Capture the object cloud at each keyframe instant.
+        """
+        poses = np.asarray(poses, dtype=float).reshape(-1, 7)
+        poses[:, 3:] /= np.linalg.norm(poses[:, 3:], axis=1, keepdims=True)
+        rec = _Recorder(self, capture_clouds)
+        rec.sample()
+        start = self.ee_pose()
+        kf_idx, kf_clouds, kf_pose = [], [], []
+        for goal in poses:
+            self._follow(start, goal, rec)
+            kf_idx.append(len(rec.t) - 1)
+            kf_pose.append(rec.ee[-1])
+            if capture_keyframe_clouds:
+                kf_clouds.append(rec.clouds[-1] if capture_clouds else self.object_cloud())
+            start = goal
+        return Execution(
+            t_ns=np.asarray(rec.t, dtype=np.int64), ee_pose=np.asarray(rec.ee),
+            clouds=rec.clouds, ground_truth=rec.gt,
+            keyframe_sample=np.asarray(kf_idx, dtype=np.int64), keyframe_clouds=kf_clouds,
+            keyframe_ee_pose=np.asarray(kf_pose).reshape(-1, 7), commanded=poses)
+
+    def _follow(self, start: np.ndarray, goal: np.ndarray, rec: _Recorder) -> None:
+        dist = float(np.linalg.norm(goal[:3] - start[:3]))
+        ang = angle_between(start[3:], goal[3:])
+        move_s = max(dist / LINEAR_SPEED, ang / ANGULAR_SPEED, 0.2)
+        n_move = int(np.ceil(move_s * SAMPLE_HZ)) * _STEPS_PER_SAMPLE
+        n_total = n_move + int(round(DWELL_S * SAMPLE_HZ)) * _STEPS_PER_SAMPLE
+        s = _smooth(np.arange(1, n_total + 1) / n_move)
+        path = interpolate(start, goal, s)
+        for i in range(n_total):
+            self.world.command_tcp(self.to_world(path[i]))
+            self._advance(1)
+            if (i + 1) % _STEPS_PER_SAMPLE == 0:
+                rec.sample()
+
+    # ------------------------------------------------------------------ state
+    def snapshot(self) -> EnvState:
+        """Save the full simulator state (robot, object, motor targets)."""
+        return EnvState(self.world.save())
+
+    def restore(self, state: EnvState) -> None:
+        """Restore a snapshot. The session clock keeps running (it never goes back)."""
+        self.world.restore(state.world)
+
+    def close(self) -> None:
+        """Release the physics client (idempotent)."""
+        if not self._closed:
+            self.world.close()
+            self._closed = True
+
+    def __enter__(self) -> PandaTaskEnv:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class _Recorder:
+    """Collects the 10 Hz samples of one execution."""
+
+    def __init__(self, env: PandaTaskEnv, capture_clouds: bool) -> None:
+        self.env = env
+        self.capture = capture_clouds
+        self.t: list[int] = []
+        self.ee: list[np.ndarray] = []
+        self.gt: list[ObjectGroundTruth] = []
+        self.clouds: list[np.ndarray] = []
+
+    def sample(self) -> None:
+        self.t.append(self.env.clock_ns)
+        self.ee.append(self.env.ee_pose())
+        self.gt.append(self.env.ground_truth())
+        if self.capture:
+            self.clouds.append(self.env.object_cloud())
+
+
+__all__ = ["EnvState", "PandaTaskEnv"]

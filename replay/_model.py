@@ -112,10 +112,7 @@ def log_failures(
             keyframe_of.setdefault(e, f.keyframe_index)
             keyframe_of.setdefault(s, max(f.keyframe_index - 1, 0))
             label_of.setdefault(s, f"a{s}")
-            label_of[e] = (
-                f"a{e} kf {f.keyframe_index}: expected g{f.expected_goal_state}, "
-                f"observed g{f.observed_goal_state}"
-            )
+            label_of[e] = f"a{e} failed: g{f.observed_goal_state} not g{f.expected_goal_state}"
         states = sorted(label_of)
         em = snapshots.at(t)
         xyz = _state_positions(states, keyframe_of, em, keyframes)
@@ -214,13 +211,13 @@ def log_updates(
             half_sizes=half,
             quaternions=quats,
             colors=_paths.COLOR_CHOSEN,
-            labels=[f"a{u.updated_state} search distribution"],
+            labels=[f"a{u.updated_state} new"],
         )
         clock.log_at(rec, f"{base}/policy/distribution", t, ell, episode=u.episode)
         old = rr.Points3D(
             [u.old_mean[:3]],
             colors=(120, 120, 120, 255),
             radii=0.006,
-            labels=[f"a{u.updated_state} old mean"],
+            labels=[f"a{u.updated_state} before"],
         )
         clock.log_at(rec, f"{base}/policy/old_mean", t, old, episode=u.episode)

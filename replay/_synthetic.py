@@ -173,7 +173,7 @@ def improve(
             ),
         )
     )
-    mean, cov = means[3, :3].copy(), np.eye(3) * 0.03**2
+    mean, cov = means[3, :3].copy(), np.eye(3) * 0.05**2
     sub = SubgoalPair(start_state=2, end_state=3)
     for ep in range(episodes):
         thetas, rets, idx = [], [], []

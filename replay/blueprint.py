@@ -18,6 +18,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from enum import StrEnum
 
+import numpy as np
 import rerun.blueprint as rrb
 
 from replay import _paths
@@ -42,8 +43,27 @@ def choose_layout(runs: Sequence[RunSummary]) -> Layout:
     return Layout.REPAIR if with_rollouts == 1 else Layout.DEMONSTRATION
 
 
+def _eye(run: RunSummary) -> rrb.EyeControls3D | None:
+    """A camera in front of, to the side of and above the content, looking at its centre."""
+    if run.bounds is None:
+        return None
+    lo, hi = np.asarray(run.bounds[0]), np.asarray(run.bounds[1])
+    centre = 0.5 * (lo + hi)
+    radius = max(float(np.linalg.norm(hi - lo)), 0.3)
+    position = centre + radius * np.array([1.1, -1.3, 0.8])
+    return rrb.EyeControls3D(
+        position=position.tolist(), look_target=centre.tolist(), eye_up=[0.0, 0.0, 1.0]
+    )
+
+
 def _scene(run: RunSummary) -> rrb.Spatial3DView:
-    return rrb.Spatial3DView(origin=_paths.world(run.run), name=f"3D: {run.label}")
+    """The run's 3D scene in the object frame (where keyframes and emissions live)."""
+    return rrb.Spatial3DView(
+        origin=run.object_entity,
+        contents=[f"{_paths.world(run.run)}/**"],
+        name=f"3D: {run.label}",
+        eye_controls=_eye(run),
+    )
 
 
 def _scenes(runs: Sequence[RunSummary]) -> rrb.Container | rrb.View:
@@ -84,9 +104,9 @@ def _repair(run: RunSummary, runs: Sequence[RunSummary]) -> rrb.Container:
     side = rrb.Vertical(
         _plot("Return per rollout (points) and per episode (line)", [f"/returns/{run.run}/**"]),
         _plot("Goal belief while executing", [f"{p}/goal_belief", f"{p}/dbn_goal_belief"]),
-        rrb.Horizontal(
-            rrb.BarChartView(origin=f"{p}/goal_state_bars", name="Expected vs observed goal"),
-            _plot("Goal state per keyframe", [f"{p}/goal_state/**"]),
+        rrb.BarChartView(
+            origin=f"{p}/goal_state_bars",
+            name="Goal state per keyframe, latest assessment: expected (green), observed (red)",
         ),
         _text(runs),
         row_shares=[3, 2, 2, 2],

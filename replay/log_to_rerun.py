@@ -12,6 +12,7 @@ from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
+import numpy as np
 import rerun as rr
 
 from replay import _model, _paths, _scene, _series, _text
@@ -76,6 +77,9 @@ class RunSummary:
         Message type or topic -> number of messages not shown.
     unreadable_snapshots : int
         Model snapshots whose skill JSON held no action emissions.
+    bounds : pair of 3-tuples or None
+        Lowest and highest corner (m, object frame) of the keyframes, end-effector poses
+        and rollout candidates, for placing the 3D camera; None when there are none.
     """
 
     run: str
@@ -86,6 +90,7 @@ class RunSummary:
     object_entity: str
     skipped: dict[str, int] = field(default_factory=dict)
     unreadable_snapshots: int = 0
+    bounds: tuple[tuple[float, ...], tuple[float, ...]] | None = None
 
     def has(self, kind: type[KflogMessage]) -> bool:
         """Whether any message of ``kind`` was logged."""
@@ -143,6 +148,7 @@ def log_session(
     tree = FrameTree(run, [m for _, m in g[FrameTransform]])
     obj = tree.entity("object")
     log_transforms(rec, tree, clock, g[FrameTransform])
+    rec.log(obj, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     _scene.log_clouds(rec, tree, clock, clouds)
     _scene.log_ee(rec, tree, clock, g[EndEffectorPose])
     _scene.log_keyframes(rec, tree, clock, g[Keyframe])
@@ -169,4 +175,18 @@ def log_session(
         object_entity=obj,
         skipped=dict(skipped),
         unreadable_snapshots=bad,
+        bounds=_bounds(g),
     )
+
+
+def _bounds(
+    g: dict[type, list[tuple[int, object]]],
+) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
+    """Corners of the object-frame content (see ``RunSummary.bounds``)."""
+    pts = [m.pose.position for _, m in g[Keyframe] if m.frame_id == "object"]
+    pts += [m.pose.position for _, m in g[EndEffectorPose] if m.frame_id == "object"]
+    pts += [m.parameters[:3] for _, m in g[Rollout] if len(m.parameters) >= 3]
+    if not pts:
+        return None
+    arr = np.asarray(pts, dtype=float)
+    return tuple(arr.min(axis=0).tolist()), tuple(arr.max(axis=0).tolist())

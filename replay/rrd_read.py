@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import pyarrow as pa
 from rerun.chunk import RrdReader
 
 ROW_ID = "rerun.controls.RowId"
@@ -41,17 +42,23 @@ class EntityRows:
         return s[-1][1] if s else self.static.get(component)
 
 
+def _pylist(column: pa.Array) -> list[Any]:
+    if pa.types.is_duration(column.type) or pa.types.is_timestamp(column.type):
+        column = column.cast(pa.int64())
+    return column.to_pylist()
+
+
 def read_rrd(path: str | Path) -> dict[str, EntityRows]:
     """Every entity of the first recording in ``path``, as :class:`EntityRows`.
 
     Values are what pyarrow's ``to_pylist`` returns: a component batch is a list (one
-    entry per instance), a time on ``sim_time`` is a ``datetime.timedelta``.
+    entry per instance); times on ``sim_time`` are integer nanoseconds.
     """
     out: dict[str, EntityRows] = {}
     for chunk in RrdReader(path).stream():
         ent = out.setdefault(chunk.entity_path, EntityRows())
         batch = chunk.to_record_batch()
-        cols = {n: batch.column(n).to_pylist() for n in batch.schema.names if n != ROW_ID}
+        cols = {n: _pylist(batch.column(n)) for n in batch.schema.names if n != ROW_ID}
         for i in range(batch.num_rows):
             row = {n: v[i] for n, v in cols.items()}
             if chunk.is_static:

@@ -1,0 +1,109 @@
+"""``kflog replay``: re-execute a recorded demonstration or rollout in the simulation."""
+
+from __future__ import annotations
+
+import argparse
+import warnings
+from pathlib import Path
+
+from kflog.errors import InputError
+
+EXAMPLE = """examples:
+  kflog replay demos/demo_000.mcap --in-sim
+  kflog replay runs/bo_pi2.mcap --in-sim --episode 2 --rollout 1 --save replay.rrd
+  kflog replay demos/demo_000.mcap --in-sim --check   # exit 3 if the outcome differs
+"""
+
+#: Exit code of ``--check`` when the replayed outcome differs from the logged one.
+EXIT_MISMATCH = 3
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``replay`` subcommand."""
+    p = subparsers.add_parser(
+        "replay",
+        help="re-execute a logged demonstration or rollout in the simulation and compare",
+        description="Re-execute a demonstration's keyframes (or, with --episode/--rollout, a "
+        "rollout's commanded poses) in the simulation of the log's task, and report the "
+        "end-effector deviation from the log and whether the outcome (the simulator's "
+        "success test) matches the logged ground truth.",
+        epilog=EXAMPLE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("log", type=Path, metavar="LOG", help="demonstration or improve log")
+    p.add_argument(
+        "--in-sim",
+        action="store_true",
+        required=True,
+        help="re-execute in the built-in simulation (the only target so far)",
+    )
+    p.add_argument("--episode", type=int, default=None, help="episode of the rollout to replay")
+    p.add_argument("--rollout", type=int, default=None, help="rollout index within --episode")
+    p.add_argument("--seed", type=int, default=None, help="override the session's seed")
+    p.add_argument(
+        "--save",
+        type=Path,
+        default=None,
+        metavar="OUT.rrd",
+        help="also save the logged and the replayed paths to a Rerun .rrd",
+    )
+    p.add_argument(
+        "--check",
+        action="store_true",
+        help=f"exit with code {EXIT_MISMATCH} if the outcome differs from the log",
+    )
+    p.set_defaults(func=run)
+
+
+def _segment(args: argparse.Namespace):  # -> replay.reexecute.Segment
+    from kflog.log import LogReader, RecoveredLogWarning
+    from replay.reexecute import demonstration_segment, rollout_segment
+
+    if not args.log.is_file():
+        raise InputError(f"log file {args.log} does not exist (check the path)")
+    if (args.episode is None) != (args.rollout is None):
+        raise InputError("give both --episode and --rollout to replay a rollout (or neither)")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RecoveredLogWarning)
+        reader = LogReader(args.log)
+    if args.episode is None:
+        seg = demonstration_segment(reader)
+    else:
+        seg = rollout_segment(reader, args.episode, args.rollout)
+    if args.seed is not None:
+        from dataclasses import replace
+
+        seg = replace(seg, seed=args.seed)
+    return seg
+
+
+def run(args: argparse.Namespace) -> int:
+    """Re-execute and print the report."""
+    from replay.reexecute import reexecute
+
+    seg = _segment(args)
+    print(f"re-executing {seg.source} of {args.log} in the simulation ...", flush=True)
+    report = reexecute(seg)
+    print(report.format())
+    if args.save is not None:
+        _save(args, report)
+    if args.check and report.outcome_matches is False:
+        return EXIT_MISMATCH
+    return 0
+
+
+def _save(args: argparse.Namespace, report) -> None:
+    from replay.blueprint import build_blueprint
+    from replay.log_to_rerun import log_session
+    from replay.view import log_files, new_stream
+
+    rec = new_stream()
+    rec.save(args.save)
+    viewed = log_files(rec, [args.log])
+    replayed = log_session(rec, report.messages(), run="replayed", label="replayed")
+    rec.send_blueprint(build_blueprint([viewed[0].summary, replayed]))
+    rec.flush()
+    rec.disconnect()
+    print(
+        f"saved {args.save}: the log as '{viewed[0].summary.run}', the re-execution as 'replayed'"
+    )

@@ -96,7 +96,7 @@ class GridDescriptor:
         upper: Sequence[float] = (0.5, 0.3, 0.45),
         shape: Sequence[int] = (16, 8, 8),
         n_height_bins: int = 16,
-        moment_weight: float = 1.0,
+        moment_weight: float = 3.0,
     ) -> None:
         self.lower = np.asarray(lower, dtype=float)
         self.upper = np.asarray(upper, dtype=float)

@@ -82,7 +82,8 @@ def test_descriptor_layout_and_determinism():
     assert d.shape == (enc.dim,) == (n_cells + 16 + 9,)
     assert d[:n_cells].sum() == pytest.approx(1.0)
     assert d[n_cells : n_cells + 16].sum() == pytest.approx(1.0)
-    np.testing.assert_allclose(d[-9:-6], cloud.astype(float).mean(axis=0), atol=1e-6)
+    np.testing.assert_allclose(d[-9:-6], enc.moment_weight * cloud.astype(float).mean(axis=0),
+                               atol=1e-6)
     np.testing.assert_array_equal(d, enc.encode(cloud.copy()))
     # point order does not matter; float32 vs float64 barely
     np.testing.assert_allclose(d, enc.encode(cloud[::-1]), atol=1e-12)

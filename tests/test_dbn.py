@@ -225,3 +225,16 @@ def test_auto_goal_states_finds_the_object_stages():
     _, _, goal = model.decode(*demos[0])
     # goal states follow the stages: same stage, same state; new stage, new state
     assert len(set(zip(stage.tolist(), goal.tolist(), strict=True))) == 4
+
+
+def test_inference_accepts_a_single_keyframe():
+    demos, _ = _keyframe_demos(3, 9)
+    model = KeyframeDBN(n_goal_states=2, random_state=0).fit(demos)
+    x, y = demos[0][0][:1], demos[0][1][:1]
+    lp, a, g = model.decode(x, y)
+    assert a.shape == g.shape == (1,) and np.isfinite(lp)
+    post = model.predict_proba(x, y)
+    np.testing.assert_allclose(post.joint.sum(), 1.0)
+    assert np.isfinite(model.score([(x, y)]))
+    with pytest.raises(DemoError, match="demo 0: has 2 goal features but 4"):
+        model.decode(demos[0][0], demos[0][1][:, :2])

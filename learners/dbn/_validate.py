@@ -20,7 +20,7 @@ class DemoError(ValueError):
 
 
 def check_sequence(
-    x: np.ndarray, y: np.ndarray, index: int, n_goal_features: int | None
+    x: np.ndarray, y: np.ndarray, index: int, n_goal_features: int | None, min_keyframes: int = 2
 ) -> tuple[np.ndarray, np.ndarray]:
     """Validate one (X, Y) pair.
 
@@ -30,6 +30,7 @@ def check_sequence(
     y : array of shape (m, d)
     index : int, the demo's position (for the message)
     n_goal_features : int or None, the required d (None: any)
+    min_keyframes : int, 2 for learning, 1 for decoding
 
     Returns
     -------
@@ -47,8 +48,10 @@ def check_sequence(
         raise DemoError(index, f"goal features must have shape (n_keyframes, d) (got {y.shape})")
     if len(x) != len(y):
         raise DemoError(index, f"{len(x)} action poses but {len(y)} goal-feature rows")
-    if len(x) < 2:
-        raise DemoError(index, f"has {len(x)} keyframe(s); a demonstration needs at least 2")
+    if len(x) < min_keyframes:
+        raise DemoError(
+            index, f"has {len(x)} keyframe(s); a demonstration needs at least {min_keyframes}"
+        )
     if n_goal_features is not None and y.shape[1] != n_goal_features:
         raise DemoError(
             index, f"has {y.shape[1]} goal features but {n_goal_features} are expected"
@@ -62,7 +65,9 @@ def check_sequence(
 
 
 def check_demos(
-    demos: Sequence[tuple[np.ndarray, np.ndarray]], n_goal_features: int | None = None
+    demos: Sequence[tuple[np.ndarray, np.ndarray]],
+    n_goal_features: int | None = None,
+    min_keyframes: int = 2,
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Validate a list of demonstrations.
 
@@ -71,6 +76,7 @@ def check_demos(
     demos : list of (X, Y), X of shape (m_i, 7), Y of shape (m_i, d)
     n_goal_features : int or None
         Required d; None takes it from the first demo.
+    min_keyframes : int
 
     Returns
     -------
@@ -89,7 +95,7 @@ def check_demos(
     for i, demo in enumerate(demos):
         if len(demo) != 2:
             raise DemoError(i, f"must be a pair (X, Y) (got {len(demo)} items)")
-        x, y = check_sequence(demo[0], demo[1], i, n_goal_features)
+        x, y = check_sequence(demo[0], demo[1], i, n_goal_features, min_keyframes)
         if n_goal_features is None:
             n_goal_features = y.shape[1]
         xs.append(x)

@@ -360,7 +360,7 @@ class KeyframeDBN:
 
     # -------------------------------------------------------------- inference
     def _check(self, x: np.ndarray, y: np.ndarray, index: int = 0) -> tuple[np.ndarray, ...]:
-        x, y = check_sequence(x, y, index, self.means_goal_.shape[1])
+        x, y = check_sequence(x, y, index, self.means_goal_.shape[1], min_keyframes=1)
         return self._align(x), y
 
     def action_log_likelihood(self, x: np.ndarray, aligned: bool = False) -> np.ndarray:
@@ -376,7 +376,7 @@ class KeyframeDBN:
 
     def score(self, demos: Sequence[Demo]) -> float:
         """Total log-likelihood of the demonstrations (terminal term included)."""
-        xs, ys = check_demos(demos, self.means_goal_.shape[1])
+        xs, ys = check_demos(demos, self.means_goal_.shape[1], min_keyframes=1)
         return self._estep(_Batch([self._align(x) for x in xs], ys))[1]
 
     def decode(self, x: np.ndarray, y: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:

@@ -20,7 +20,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import resource
 import subprocess
 import sys
 import tempfile
@@ -148,23 +147,28 @@ def throughput_rows(tmp: Path, quick: bool) -> list[tuple[str, str, float, float
          _plain_cloud_bytes),
         ("poses", Topic.EE_POSE, pose, n_pose, PbPoseInFrame, _plain_pose_bytes),
     ]
-    for name, topic, msgs, n, pb_cls, enc in work:
-        p_plain, p_kflog = tmp / f"{name}.plain.mcap", tmp / f"{name}.kflog.mcap"
-        t_plain = _best(lambda: plain_write(p_plain, topic, msgs, n, pb_cls, enc), repeat)
-        rows.append((name, "write: plain mcap+zstd", n / t_plain, 1.0))
-        for threaded in (True, False):
-            t = _best(lambda th=threaded: kflog_write(p_kflog, topic, msgs, n, th), repeat)
-            label = "threaded" if threaded else "caller's thread"
-            rows.append((name, f"write: kflog ({label})", n / t, t_plain / t))
-        t_pr = _best(lambda: plain_read(p_kflog)[0], repeat)
-        t_kr = _best(lambda: kflog_read(p_kflog)[0], repeat)
-        rows.append((name, "read: plain mcap+protobuf", n / t_pr, 1.0))
-        rows.append((name, "read: kflog (validated)", n / t_kr, t_pr / t_kr))
+    for w in work:
+        rows += _workload_rows(tmp, repeat, *w)
+    return rows
+
+
+def _workload_rows(tmp, repeat, name, topic, msgs, n, pb_cls, enc) -> list:
+    p_plain, p_kflog = tmp / f"{name}.plain.mcap", tmp / f"{name}.kflog.mcap"
+    t_plain = _best(lambda: plain_write(p_plain, topic, msgs, n, pb_cls, enc), repeat)
+    rows = [(name, "write: plain mcap+zstd", n / t_plain, 1.0)]
+    for threaded in (True, False):
+        t = _best(lambda th=threaded: kflog_write(p_kflog, topic, msgs, n, th), repeat)
+        label = "threaded" if threaded else "caller's thread"
+        rows.append((name, f"write: kflog ({label})", n / t, t_plain / t))
+    t_pr = _best(lambda: plain_read(p_kflog)[0], repeat)
+    t_kr = _best(lambda: kflog_read(p_kflog)[0], repeat)
+    rows.append((name, "read: plain mcap+protobuf", n / t_pr, 1.0))
+    rows.append((name, "read: kflog (validated)", n / t_kr, t_pr / t_kr))
     return rows
 
 
 _CHILD = """
-import resource, sys, tempfile
+import sys
 from pathlib import Path
 sys.path.insert(0, {here!r})
 import bench_log as b
@@ -179,7 +183,8 @@ if mode == "write":
 else:
     for _ in LogReader(path).messages():
         pass
-print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+# VmHWM: this process's peak RSS (ru_maxrss would include the forking parent's).
+print([ln for ln in open("/proc/self/status") if ln.startswith("VmHWM")][0].split()[1])
 """
 
 
@@ -219,7 +224,6 @@ def main() -> int:
         print("|---:|---:|---:|---:|")
         for n, w_mb, r_mb in memory_rows(tmp, args.quick):
             print(f"| {n} | {n * 4.9:.0f} MB raw | {w_mb:.0f} MB | {r_mb:.0f} MB |")
-    print(f"\n(peak RSS of this process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024} MB)")
     return 0
 
 

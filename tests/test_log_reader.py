@@ -216,3 +216,20 @@ def test_cli_help_has_example(cmd, capsys):
     with pytest.raises(SystemExit):
         cli_main([cmd, "--help"])
     assert f"Example: kflog {cmd}" in capsys.readouterr().out
+
+
+def test_plain_mcap_reader_decodes_kflog_logs_without_kflog(multi_chunk_log):
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    with open(multi_chunk_log, "rb") as fh:
+        reader = make_reader(fh, validate_crcs=True, decoder_factories=[DecoderFactory()])
+        decoded = list(reader.iter_decoded_messages())
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+    assert len(decoded) == 145
+    by_topic = {}
+    for _, channel, _, pb in decoded:
+        by_topic.setdefault(channel.topic, pb)
+    assert by_topic[Topic.KEYFRAME].DESCRIPTOR.full_name == "kflog.Keyframe"
+    assert by_topic[Topic.EE_POSE].pose.orientation.w == 1.0
+    assert json.loads(meta["kflog.session"]["json"])["task"] == "t"

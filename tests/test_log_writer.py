@@ -171,3 +171,14 @@ def test_sigterm_and_sigint_finalise_the_file(tmp_path, sig):
     assert proc.wait(10) != 0
     r = LogReader(path)
     assert r.finalised and len(_poses(r)) >= 50
+
+
+def test_session_written_as_a_message_also_becomes_metadata(tmp_path, session):
+    path = tmp_path / "log.mcap"
+    with LogWriter(path) as w:
+        w.write(Topic.SESSION, session, 0)
+    r = LogReader(path)
+    assert r.session == session and r.topics[Topic.SESSION].count == 1
+    with LogWriter(path, session=session) as w:
+        w.write(Topic.SESSION, session, 0)  # the constructor already wrote it
+    assert LogReader(path).topics[Topic.SESSION].count == 1

@@ -13,6 +13,7 @@ import io
 import struct
 import zlib
 from collections.abc import Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import BinaryIO, NamedTuple
@@ -271,6 +272,38 @@ def read_block(index: FileIndex, fh: BinaryIO, block: Block) -> list[RawMessage]
     except Exception as exc:
         _fail(index.path, block.offset, "unreadable chunk", exc)
         raise  # unreachable
+
+
+class Prefetcher:
+    """Read and decompress blocks ``i+1 .. i+depth`` on a worker while block ``i`` is used."""
+
+    def __init__(self, index: FileIndex, blocks: list[Block], depth: int = 2) -> None:
+        self._index = index
+        self._blocks = blocks
+        self._depth = depth
+        self._futures: dict[int, Future] = {}
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="kflog-read")
+        self._fh = open(index.path, "rb")  # noqa: SIM115 - closed in __exit__
+        self._next = 0
+
+    def _read(self, i: int) -> list[RawMessage]:
+        return read_block(self._index, self._fh, self._blocks[i])
+
+    def get(self, i: int) -> list[RawMessage]:
+        """The messages of block ``i`` (raises LogFormatError like ``read_block``)."""
+        while self._next < min(len(self._blocks), i + 1 + self._depth):
+            self._futures[self._next] = self._pool.submit(self._read, self._next)
+            self._next += 1
+        return self._futures.pop(i).result()
+
+    def __enter__(self) -> Prefetcher:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for f in self._futures.values():
+            f.cancel()
+        self._pool.shutdown(wait=True)
+        self._fh.close()
 
 
 def fh_record(opcode: int, body: bytes) -> bytes:

@@ -168,20 +168,23 @@ class LogReader:
         ]
         blocks.sort(key=lambda b: (b.start_time, b.offset) if ordered else (b.offset, 0))
         channels = self._index.channels
-        with open(self.path, "rb") as fh:
+        # Blocks leave the heap in list order, so the next ones are read and decompressed
+        # ahead on a worker thread (zstd, crc32 and file reads release the GIL).
+        with _index.Prefetcher(self._index, blocks) as blocks_ahead:
             heap: list[tuple] = []
             for i, b in enumerate(blocks):
-                heapq.heappush(heap, ((b.start_time, b.offset, -1) if ordered else (i, 0, -1), b))
+                heapq.heappush(heap, ((b.start_time, b.offset, -1) if ordered else (i, 0, -1), i))
             while heap:
                 key, item = heapq.heappop(heap)
-                if isinstance(item, _index.Block):
-                    for j, rec in enumerate(_index.read_block(self._index, fh, item)):
+                if isinstance(item, int):
+                    offset = blocks[item].offset
+                    for j, rec in enumerate(blocks_ahead.get(item)):
                         if not lo <= rec.log_time < hi:
                             continue
                         if channel_ids is not None and rec.channel_id not in channel_ids:
                             continue
-                        k = (rec.log_time, item.offset, j) if ordered else (key[0], 1, j)
-                        heapq.heappush(heap, (k, (rec, item.offset)))
+                        k = (rec.log_time, offset, j) if ordered else (key[0], 1, j)
+                        heapq.heappush(heap, (k, (rec, offset)))
                 else:
                     rec, offset = item
                     channel = channels.get(rec.channel_id)

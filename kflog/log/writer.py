@@ -48,7 +48,9 @@ class LogWriter:
     path : str or Path
         File to create (overwritten if it exists).
     session : SessionInfo, optional
-        Who and what the log is about; written as metadata and on ``Topic.SESSION``.
+        Who and what the log is about; written as metadata and on ``Topic.SESSION`` at
+        time 0. (Writing a SessionInfo on ``Topic.SESSION`` later does the same; the
+        metadata record holds the first one.)
     threaded : bool
         Chunk, compress and write on a background thread (default) or on the caller's.
         Without it, time-based flushes only happen inside ``write``.
@@ -109,10 +111,7 @@ class LogWriter:
         self._close_requested = False
         self._error: BaseException | None = None
         self._thread: threading.Thread | None = None
-        if session is not None:
-            meta = {"json": session.model_dump_json()}
-            meta[SCHEMA_VERSION_KEY] = str(session.schema_version)
-            self._mcap.add_metadata(SESSION_METADATA, meta)
+        self._session: s.SessionInfo | None = None
         if threaded:
             self._thread = threading.Thread(
                 target=self._run, name=f"kflog-writer:{self.path.name}", daemon=True
@@ -121,6 +120,11 @@ class LogWriter:
         _signals.register(self)
         if session is not None:
             self.write(Topic.SESSION, session, 0)
+
+    @property
+    def session(self) -> s.SessionInfo | None:
+        """The session written so far (from the constructor or on ``Topic.SESSION``)."""
+        return self._session
 
     # -- public API ------------------------------------------------------------------
     def write(self, topic: str, message: s.KflogMessage, log_time_ns: int) -> None:
@@ -166,6 +170,14 @@ class LogWriter:
                 f"({known[0].schema_name}); cannot write a {model.__name__} ({model.schema_name}) "
                 "on it: use another topic"
             )
+        if topic == Topic.SESSION and isinstance(message, s.SessionInfo):
+            if self._session == message and log_time_ns == 0:
+                return  # already written by the constructor
+            if self._session is None:
+                self._session = message
+                meta = {"json": message.model_dump_json()}
+                meta[SCHEMA_VERSION_KEY] = str(message.schema_version)
+                self._submit(("metadata", SESSION_METADATA, meta), 0)
         encoder = encoder_for(model)
         try:
             data = encoder.encode(message, log_time_ns)
@@ -256,6 +268,8 @@ class LogWriter:
         kind = op[0]
         if kind == "message":
             self._mcap.add_message(op[1], op[2], op[3])
+        elif kind == "metadata":
+            self._mcap.add_metadata(op[1], op[2])
         elif kind == "schema":
             schema = Schema(id=op[1], name=op[2], encoding="protobuf", data=op[3])
             self._mcap.register_schema(schema)

@@ -182,3 +182,23 @@ def test_session_written_as_a_message_also_becomes_metadata(tmp_path, session):
     with LogWriter(path, session=session) as w:
         w.write(Topic.SESSION, session, 0)  # the constructor already wrote it
     assert LogReader(path).topics[Topic.SESSION].count == 1
+
+
+def test_one_writer_shared_by_threads(tmp_path):
+    import threading
+
+    path = tmp_path / "log.mcap"
+    with LogWriter(path, fsync=False) as w:
+
+        def work(k):
+            for i in range(200):
+                w.write(f"/t/{k}", _ee(float(i)), i)
+                w.write("/shared", _ee(float(k)), i)
+
+        threads = [threading.Thread(target=work, args=(k,)) for k in range(4)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+    counts = {t: i.count for t, i in LogReader(path).topics.items()}
+    assert counts == {"/shared": 800, **{f"/t/{k}": 200 for k in range(4)}}

@@ -112,6 +112,7 @@ class LogWriter:
         self._error: BaseException | None = None
         self._thread: threading.Thread | None = None
         self._session: s.SessionInfo | None = None
+        self._lock = threading.Lock()
         if threaded:
             self._thread = threading.Thread(
                 target=self._run, name=f"kflog-writer:{self.path.name}", daemon=True
@@ -147,6 +148,17 @@ class LogWriter:
             If the writer is closed or the message, topic or time is not acceptable.
         """
         self._check_open()
+        model = self._check_args(topic, message, log_time_ns)
+        with self._lock:  # one writer may be shared by threads
+            self._in_write = True
+            try:
+                self._write_locked(topic, message, model, log_time_ns)
+            finally:
+                self._in_write = False
+        if self._close_requested:
+            self.close()
+
+    def _check_args(self, topic: str, message: object, log_time_ns: object) -> type:
         model = type(message)
         name = getattr(model, "schema_name", None)
         if not isinstance(message, s.KflogMessage) or s.REGISTRY.get(name) is not model:
@@ -163,6 +175,11 @@ class LogWriter:
                 f"log_time_ns must be an integer in [0, 2**64) (got {log_time_ns!r}) for "
                 f"topic {topic!r} in {self.path}"
             )
+        return model
+
+    def _write_locked(
+        self, topic: str, message: s.KflogMessage, model: type, log_time_ns: int
+    ) -> None:
         known = self._topics.get(topic)
         if known is not None and known[0] is not model:
             raise TopicSchemaError(
@@ -185,17 +202,8 @@ class LogWriter:
             raise InputError(
                 f"cannot encode {model.__name__} for topic {topic!r} of {self.path}: {exc}"
             ) from exc
-        self._in_write = True
-        try:
-            if known is None:
-                channel_id = self._new_channel(topic, model, encoder)
-            else:
-                channel_id = known[1]
-            self._submit(("message", channel_id, log_time_ns, data), len(data))
-        finally:
-            self._in_write = False
-        if self._close_requested:
-            self.close()
+        channel_id = self._new_channel(topic, model, encoder) if known is None else known[1]
+        self._submit(("message", channel_id, log_time_ns, data), len(data))
 
     def close(self) -> None:
         """Finalise the file (index, summary, footer). Calling it again does nothing."""

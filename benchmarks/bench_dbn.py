@@ -23,6 +23,7 @@ import warnings
 import numpy as np
 from hmmlearn.hmm import GaussianHMM
 from scipy.linalg import block_diag
+from threadpoolctl import threadpool_limits
 
 from learners import quaternion as quat
 from learners.dbn import KeyframeDBN
@@ -123,25 +124,31 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args(argv)
     logging.getLogger("hmmlearn").setLevel(logging.ERROR)  # its degenerate-model notices
-    print("## EM time per iteration (median of", args.repeats, "runs,", N_ITER, "iterations)\n")
+    # one BLAS thread for both: threads only slow tiny matrices down (fair to hmmlearn)
+    with threadpool_limits(limits=1):
+        _tables(args.repeats)
+    return 0
+
+
+def _tables(repeats: int) -> None:
+    print("## EM time per iteration (median of", repeats, "runs,", N_ITER, "iterations)\n")
     print("| data | l_A x l_G | keyframes | kflog (ms/iter) | hmmlearn (ms/iter) | ratio |")
     print("|---|---|---|---|---|---|")
     for label, n_demos in [("paper size: 6 demos", 6), ("10x: 60 demos", 60)]:
-        ours, theirs, n_obs = bench_em(n_demos, 6, 4, args.repeats)
+        ours, theirs, n_obs = bench_em(n_demos, 6, 4, repeats)
         print(f"| {label} | 6 x 4 | {n_obs} | {ours * 1e3:.2f} | {theirs * 1e3:.2f} "
               f"| {ours / theirs:.2f} |")
     print("\n## Full fit (GMM init with n_init=10 + EM to tol)\n")
     print("| data | n_goal_states | fit time (s) |")
     print("|---|---|---|")
     for n_goal_states in (4, "auto"):
-        t = bench_fit(6, 6, n_goal_states, args.repeats)
+        t = bench_fit(6, 6, n_goal_states, repeats)
         print(f"| 6 demos x 6 keyframes | {n_goal_states} | {t:.3f} |")
     print("\n## Point-cloud encoder (grid-occupancy-v1, default 16x8x8 grid)\n")
     print("| points | ms per cloud |")
     print("|---|---|")
     for n in (2000, 5000, 20000):
         print(f"| {n} | {bench_encoder(n) * 1e3:.2f} |")
-    return 0
 
 
 if __name__ == "__main__":

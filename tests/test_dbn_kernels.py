@@ -117,3 +117,27 @@ def test_filter_step_is_bayes_rule():
     prior = np.array([0.8 * 0.9 + 0.2 * 0.1, 0.8 * 0.1 + 0.2 * 0.9])
     b2 = np.exp(k.filter_step(np.log(b1), ls, lt, np.log([0.3, 0.6])))
     np.testing.assert_allclose(b2, prior * [0.3, 0.6] / (prior @ [0.3, 0.6]))
+
+
+@pytest.mark.parametrize("seed", [4, 5])
+def test_scaled_kernel_equals_log_space(seed):
+    rng = np.random.default_rng(seed)
+    start, trans, tau, _ = _random_hmm(rng, 4, 1)
+    ls, lt, le = np.log(start), np.log(trans) + np.log(1 - tau)[:, None], np.log(tau)
+    # very peaked frame log-likelihoods, as with tight covariances
+    frames = [rng.normal(0, 200, (m, 4)) for m in (5, 1, 3, 5)]
+    batch, lengths = k.pad(frames)
+    gamma, xi, lp = k.forward_backward_scaled(ls, lt, le, batch, lengths)
+    alpha, lp_ref = k.forward(ls, lt, le, batch, lengths)
+    beta = k.backward(lt, le, batch, lengths)
+    np.testing.assert_allclose(lp, lp_ref, rtol=1e-10)
+    np.testing.assert_allclose(gamma, k.posteriors(alpha, beta, lp_ref, lengths), atol=1e-10)
+    np.testing.assert_allclose(xi, k.xi_sum(alpha, beta, lt, batch, lp_ref, lengths), atol=1e-10)
+
+
+def test_scaled_kernel_reports_underflow():
+    ls = np.log([1.0, 1e-300])
+    lt = k.safe_log(np.array([[0.0, 0.5], [0.5, 0.0]]))
+    le = np.log([0.5, 0.5])
+    lf = np.array([[[0.0, -1e4], [0.0, -1e4]]])  # state 0 twice: impossible path
+    assert k.forward_backward_scaled(ls, lt, le, lf, np.array([2])) is None

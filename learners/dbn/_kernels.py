@@ -225,6 +225,69 @@ def filter_step(
     return post - logsumexp(post, axis=0)
 
 
+def forward_backward_scaled(
+    log_startprob: np.ndarray,
+    log_transmat: np.ndarray,
+    log_end: np.ndarray,
+    log_frameprob: np.ndarray,
+    lengths: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Scaled (linear-space) forward-backward for EM: posteriors, xi sum and log P at once.
+
+    Same inputs and results as ``forward`` + ``backward`` + ``posteriors`` + ``xi_sum``,
+    but each step is a matrix product: frame probabilities are divided by their row
+    maximum, alpha is renormalised at every step (scale c_t) and beta uses the same
+    scales, so gamma_t = a_t * b_t and xi_t = a_t A (fp_{t+1} b_{t+1}) / c_{t+1}.
+
+    Parameters
+    ----------
+    log_startprob : array of shape (S,)
+    log_transmat : array of shape (S, S)
+    log_end : array of shape (S,)
+    log_frameprob : array of shape (n, T, S)
+    lengths : int array of shape (n,)
+
+    Returns
+    -------
+    (gamma (n, T, S), xi_sum (S, S), log_prob (n,)), or None when a scale underflows
+    to zero (e.g. zero transitions): use the log-space kernels then.
+    """
+    n, t_max, s = log_frameprob.shape
+    lengths = np.asarray(lengths)
+    rows = np.arange(n)
+    mx = np.max(log_frameprob, axis=2, keepdims=True)
+    if not np.isfinite(mx).all():
+        return None
+    fp = np.exp(log_frameprob - mx)
+    trans, end = np.exp(log_transmat), np.exp(log_end)
+    a = np.empty_like(fp)
+    c = np.empty((n, t_max))
+    a[:, 0] = np.exp(log_startprob) * fp[:, 0]
+    for t in range(t_max):
+        if t:
+            a[:, t] = (a[:, t - 1] @ trans) * fp[:, t]
+        c[:, t] = a[:, t].sum(axis=1)
+        if not np.all(c[:, t] > 0):
+            return None
+        a[:, t] /= c[:, t, None]
+    e = np.einsum("ns,s->n", a[rows, lengths - 1], end)
+    if not np.all(e > 0):
+        return None
+    valid = np.arange(t_max)[None, :] < lengths[:, None]
+    log_c = np.where(valid, np.log(c) + mx[..., 0], 0.0)
+    log_prob = log_c.sum(axis=1) + np.log(e)
+    b = np.zeros_like(fp)
+    for t in range(t_max - 1, -1, -1):
+        rec = ((fp[:, t + 1] * b[:, t + 1]) @ trans.T) / c[:, t + 1, None] if t < t_max - 1 else 0
+        is_last = (lengths - 1 == t)[:, None]
+        b[:, t] = np.where(is_last, end / e[:, None], np.where(valid[:, t, None], rec, 0.0))
+    gamma = a * b * valid[:, :, None]
+    inner = valid[:, 1:]  # pairs (t, t+1) inside each sequence
+    p = a[:, :-1][inner]
+    q = (fp[:, 1:] * b[:, 1:] / c[:, 1:, None])[inner]
+    return gamma, trans * (p.T @ q), log_prob
+
+
 def pad(frames: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """Stack per-sequence arrays of shape (m_i, S) into (n, T, S) with zero padding.
 
@@ -245,6 +308,7 @@ __all__ = [
     "backward",
     "filter_step",
     "forward",
+    "forward_backward_scaled",
     "logsumexp",
     "pad",
     "posteriors",

@@ -231,12 +231,20 @@ class KeyframeDBN:
         return self._get_params(), monitor
 
     def _estep(self, batch: _Batch) -> tuple[dict[str, np.ndarray], float]:
-        """Forward-backward on the joint chain; returns sufficient statistics and log P."""
+        """Forward-backward on the joint chain; returns sufficient statistics and log P.
+
+        Uses the scaled kernel, falling back to log space if a scale underflows.
+        """
         log_start, log_trans, log_end = self._log_joint()
         lfp = batch.padded(self._log_frameprob(batch.x, batch.y))
-        alpha, log_prob = k.forward(log_start, log_trans, log_end, lfp, batch.lengths)
-        beta = k.backward(log_trans, log_end, lfp, batch.lengths)
-        gamma = k.posteriors(alpha, beta, log_prob, batch.lengths)
+        fast = k.forward_backward_scaled(log_start, log_trans, log_end, lfp, batch.lengths)
+        if fast is None:
+            alpha, log_prob = k.forward(log_start, log_trans, log_end, lfp, batch.lengths)
+            beta = k.backward(log_trans, log_end, lfp, batch.lengths)
+            gamma = k.posteriors(alpha, beta, log_prob, batch.lengths)
+            xi = k.xi_sum(alpha, beta, log_trans, lfp, log_prob, batch.lengths)
+        else:
+            gamma, xi, log_prob = fast
         n = len(batch.lengths)
         flat = gamma.reshape(n * batch.t_max, -1)[batch.flat]
         stats = {
@@ -244,7 +252,7 @@ class KeyframeDBN:
             "end": gamma[np.arange(n), batch.lengths - 1].sum(axis=0),
             "occupancy": flat.sum(axis=0),
             "gamma": flat,
-            "xi": k.xi_sum(alpha, beta, log_trans, lfp, log_prob, batch.lengths),
+            "xi": xi,
         }
         return stats, float(log_prob.sum())
 

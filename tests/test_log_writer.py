@@ -202,3 +202,24 @@ def test_one_writer_shared_by_threads(tmp_path):
             t.join()
     counts = {t: i.count for t, i in LogReader(path).topics.items()}
     assert counts == {"/shared": 800, **{f"/t/{k}": 200 for k in range(4)}}
+
+
+def test_signal_finalises_then_chains_to_the_previous_handler(tmp_path):
+    import os
+
+    calls = []
+    prev = signal.signal(signal.SIGTERM, lambda signum, frame: calls.append(signum))
+    try:
+        path = tmp_path / "log.mcap"
+        w = LogWriter(path, fsync=False)
+        w.write(Topic.EE_POSE, _ee(1.0), 1)
+        os.kill(os.getpid(), signal.SIGTERM)
+        for _ in range(100):  # the handler runs on the main thread between bytecodes
+            if calls:
+                break
+            time.sleep(0.01)
+        assert calls == [signal.SIGTERM] and w.closed
+        assert LogReader(path).finalised and _poses(LogReader(path)) == [1.0]
+        assert signal.getsignal(signal.SIGTERM) is not None
+    finally:
+        signal.signal(signal.SIGTERM, prev)

@@ -11,7 +11,6 @@ import os
 import signal
 import threading
 import weakref
-from collections.abc import Callable
 from types import FrameType
 from typing import Any, Protocol
 
@@ -27,9 +26,9 @@ _installed = False
 
 
 def _handler(signum: int, frame: FrameType | None) -> None:
+    prev = _previous.get(signum, signal.SIG_DFL)  # closing the last writer forgets it
     for w in list(_open):
         w._close_from_signal()
-    prev = _previous.get(signum, signal.SIG_DFL)
     if callable(prev):
         prev(signum, frame)
     elif prev == signal.SIG_DFL:
@@ -74,5 +73,3 @@ def unregister(writer: _Closable) -> None:
     if not _open:
         _uninstall()
 
-
-Handler = Callable[[int, FrameType | None], Any]

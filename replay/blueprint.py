@@ -124,13 +124,27 @@ def _comparison(runs: Sequence[RunSummary]) -> rrb.Container:
     return rrb.Vertical(top, scenes, _text(runs), row_shares=[3, 3, 1])
 
 
-def build_blueprint(runs: Sequence[RunSummary]) -> rrb.Blueprint:
-    """Return the blueprint for the logged runs (pure: depends only on ``runs``).
+def _foreign(topics: Sequence[str]) -> rrb.Container:
+    """Rerun's own decoding of foreign channels, beside the list of what kflog skipped."""
+    return rrb.Horizontal(
+        rrb.Spatial3DView(origin="/", contents=[f"{t}/**" for t in topics], name="3D: foreign"),
+        rrb.TextDocumentView(origin=_paths.FOREIGN, name="Channels kflog could not decode"),
+        column_shares=[3, 2],
+    )
+
+
+def build_blueprint(
+    runs: Sequence[RunSummary], *, foreign_topics: Sequence[str] = ()
+) -> rrb.Blueprint:
+    """Return the blueprint for the logged runs (pure: depends only on the arguments).
 
     Parameters
     ----------
     runs : sequence of RunSummary
         What :func:`replay.log_to_rerun.log_session` logged, one per log file.
+    foreign_topics : sequence of str
+        Topics of channels kflog could not decode; when given, a tab shows what Rerun's
+        MCAP importer made of them and the list of channels.
 
     Returns
     -------
@@ -148,6 +162,13 @@ def build_blueprint(runs: Sequence[RunSummary]) -> rrb.Blueprint:
         body, timeline = _repair(main, runs), Timeline.SIM_TIME
     else:
         body, timeline = _demonstration(runs), Timeline.SIM_TIME
+    if foreign_topics:
+        shown = [r for r in runs if sum(r.counts.values()) > r.counts.get("SessionInfo", 0)]
+        body = (
+            rrb.Tabs(_foreign(foreign_topics), name="Logs")
+            if not shown
+            else rrb.Tabs(body, _foreign(foreign_topics), name="Logs")
+        )
     return rrb.Blueprint(
         body,
         rrb.BlueprintPanel(state="collapsed"),

@@ -144,6 +144,10 @@ def log_session(
     run = _paths.sanitize(run)
     label = label or run
     g, clouds, skipped = _group(messages)
+    if not clouds and not any(g.values()):
+        return RunSummary(
+            run, label, "other", None, {}, _paths.world(run) + "/object", dict(skipped)
+        )
     clock = Clock.build(g[Keyframe], g[Rollout])
     tree = FrameTree(run, [m for _, m in g[FrameTransform]])
     obj = tree.entity("object")

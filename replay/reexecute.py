@@ -69,7 +69,7 @@ class ReplayReport:
     replayed_ee : array of shape (n', 7)
         Replayed end-effector poses (10 Hz, after any prefix move).
     position_dev_m : array of shape (min(n, n'),)
-        Per-sample position deviation from the logged path.
+        Per-sample position deviation from the logged sample at the same time.
     angle_dev_rad : array of shape (min(n, n'),)
     keyframe_dev_m : array of shape (K,)
         Distance of the replayed pose at each keyframe instant from the commanded pose.
@@ -77,6 +77,8 @@ class ReplayReport:
         Ground truth at the end of the re-execution.
     replayed_t_ns : array of shape (n',)
         Sample times (ns, from 0 at the first replayed sample).
+    path_dev_m : array of shape (n',)
+        Distance of each replayed sample from the logged path (time-independent).
     """
 
     segment: Segment
@@ -86,6 +88,7 @@ class ReplayReport:
     keyframe_dev_m: np.ndarray
     replayed_truth: ObjectGroundTruth
     replayed_t_ns: np.ndarray
+    path_dev_m: np.ndarray
 
     def messages(self) -> list[tuple[str, int, object]]:
         """The re-execution as ``(topic, log_time_ns, message)`` triples (for the viewer)."""
@@ -116,11 +119,14 @@ class ReplayReport:
             f"  samples: logged {len(s.logged_ee)}, replayed {len(self.replayed_ee)}",
         ]
         if dev.size:
-            lines.append(
-                f"  end-effector deviation: mean {dev.mean() * 1e3:.2f} mm, max "
+            path = self.path_dev_m
+            lines += [
+                f"  end-effector path deviation: mean {path.mean() * 1e3:.2f} mm, max "
+                f"{path.max() * 1e3:.2f} mm (distance of each replayed sample to the logged path)",
+                f"  same-time deviation: mean {dev.mean() * 1e3:.2f} mm, max "
                 f"{dev.max() * 1e3:.2f} mm, final {dev[-1] * 1e3:.2f} mm, max angle "
-                f"{np.degrees(self.angle_dev_rad.max()):.2f} deg"
-            )
+                f"{np.degrees(self.angle_dev_rad.max()):.2f} deg",
+            ]
         lines.append(f"  reached keyframes within {self.keyframe_dev_m.max() * 1e3:.2f} mm")
         r = self.replayed_truth
         if logged is None:
@@ -216,6 +222,31 @@ def rollout_segment(reader: LogReader, episode: int, rollout: int) -> Segment:
     )
 
 
+def path_distance(points: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """Distance of each point to the polyline ``path``.
+
+    Parameters
+    ----------
+    points : array of shape (n, 3)
+    path : array of shape (m, 3)
+        Vertices of the polyline (m >= 1).
+
+    Returns
+    -------
+    array of shape (n,)
+        Euclidean distance (m) to the nearest point of any segment of ``path``.
+    """
+    points, path = np.asarray(points, float), np.asarray(path, float)
+    if len(path) == 1:
+        return np.linalg.norm(points - path[0], axis=1)
+    a, b = path[:-1], path[1:]
+    ab = b - a
+    denom = np.maximum((ab * ab).sum(axis=1), 1e-18)
+    s = np.clip(((points[:, None, :] - a[None]) * ab[None]).sum(axis=2) / denom, 0.0, 1.0)
+    nearest = a[None] + s[..., None] * ab[None]
+    return np.linalg.norm(points[:, None, :] - nearest, axis=2).min(axis=1)
+
+
 def _deviation(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     n = min(len(a), len(b))
     if n == 0:
@@ -247,4 +278,5 @@ def reexecute(segment: Segment) -> ReplayReport:
     kf = np.linalg.norm(ex.keyframe_ee_pose[:, :3] - segment.poses[:, :3], axis=1)
     seg = Segment(**{**segment.__dict__, "notes": notes})
     t = ex.t_ns - (ex.t_ns[0] if ex.t_ns.size else 0)
-    return ReplayReport(seg, ex.ee_pose, pos, ang, kf, truth, t)
+    along = path_distance(ex.ee_pose[:, :3], logged[:, :3]) if len(logged) else np.zeros(0)
+    return ReplayReport(seg, ex.ee_pose, pos, ang, kf, truth, t, along)

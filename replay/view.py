@@ -66,6 +66,11 @@ def _foreign_text(viewed: Sequence[ViewedLog]) -> str:
     lines = [
         "# Channels kflog could not decode",
         "",
+        "Files with no kflog channel at all go through Rerun's own MCAP importer, which",
+        "decodes Foxglove and ROS 2 schemas (entities named after the topics, timeline",
+        "`message_log_time`). Channels of mixed files are only listed here; convert them",
+        "with `rerun mcap convert FILE -o FILE.rrd`.",
+        "",
         "| log | topic | schema | encoding | messages |",
         "|---|---|---|---|---|",
     ]
@@ -109,11 +114,16 @@ def log_files(
         color = _paths.RUN_COLORS[i % len(_paths.RUN_COLORS)]
         summary = log_session(rec, messages, run=label, label=label, color=color)
         viewed.append(ViewedLog(path, summary, tuple(reader.foreign_channels)))
-    if any(v.foreign for v in viewed):
+    foreign = sorted({f.topic for v in viewed for f in v.foreign})
+    for v in viewed:
+        if v.foreign and not v.summary.counts:
+            # nothing kflog could decode: let Rerun's MCAP importer decode what it knows
+            rec.log_file_from_path(v.path)
+    if foreign:
         rec.log(
             _paths.FOREIGN,
             rr.TextDocument(_foreign_text(viewed), media_type="text/markdown"),
             static=True,
         )
-    rec.send_blueprint(build_blueprint([v.summary for v in viewed]))
+    rec.send_blueprint(build_blueprint([v.summary for v in viewed], foreign_topics=foreign))
     return viewed

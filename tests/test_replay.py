@@ -5,14 +5,13 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from kflog.cli import main
 from kflog.constants import Topic
 from kflog.log import LogReader, LogWriter
 from kflog.sim.env import PandaTaskEnv
 from kflog.sim.teachers import PAPER_PERTURBATIONS, expert_keyframes, perturb
-from replay.reexecute import demonstration_segment, reexecute, rollout_segment
+from replay.reexecute import demonstration_segment, path_distance, reexecute, rollout_segment
 from replay.rrd_read import read_rrd
 from schemas import (
     EndEffectorPose,
@@ -65,22 +64,35 @@ def record(path: Path, *, seed: int, logged_poses=None, kind="demonstration") ->
     return poses
 
 
-@pytest.fixture(scope="module")
-def demo_log(tmp_path_factory) -> Path:
-    path = tmp_path_factory.mktemp("replay") / "demo.mcap"
-    record(path, seed=3)
-    return path
+def test_path_distance_by_hand():
+    path = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0]])
+    points = np.array([[0.5, 0.2, 0.0], [2.0, 0.5, 0.0], [-1.0, 0.0, 0.0], [1.0, 0.5, 0.3]])
+    np.testing.assert_allclose(path_distance(points, path), [0.2, 1.0, 1.0, 0.3])
+    np.testing.assert_allclose(path_distance(points[:1], path[:1]), [np.hypot(0.5, 0.2)])
 
 
-def test_demonstration_replays_exactly(demo_log):
-    seg = demonstration_segment(LogReader(demo_log))
+def test_recorded_demonstration_replays(tmp_path):
+    from kflog.record import record_demonstration
+
+    path = tmp_path / "demo.mcap"
+    with PandaTaskEnv(TASK) as env:
+        record_demonstration(env, path, teacher="expert", seed=3, demo_index=0)
+    seg = demonstration_segment(LogReader(path))
     assert seg.task == TASK and seg.seed == 3 and seg.poses.shape[1] == 7
     report = reexecute(seg)
-    assert report.position_dev_m.size == len(seg.logged_ee) == len(report.replayed_ee)
-    assert report.position_dev_m.max() < 1e-6
+    assert abs(len(report.replayed_ee) - len(seg.logged_ee)) <= len(seg.poses)
+    assert report.path_dev_m.max() < 0.002
+    assert report.keyframe_dev_m.max() < 0.002
     assert report.segment.logged_truth.success is True
     assert report.outcome_matches is True
     assert "MATCHES" in report.format()
+
+
+def test_same_seed_replays_exactly(tmp_path):
+    path = tmp_path / "demo.mcap"
+    record(path, seed=3)
+    report = reexecute(demonstration_segment(LogReader(path)))
+    assert report.position_dev_m.max() < 1e-9
 
 
 def test_tampered_log_deviates_and_outcome_differs(tmp_path):
@@ -90,7 +102,7 @@ def test_tampered_log_deviates_and_outcome_differs(tmp_path):
     record(path, seed=4, logged_poses=bad)
     report = reexecute(demonstration_segment(LogReader(path)))
     offset = max(np.linalg.norm(o) for _, o in PAPER_PERTURBATIONS[TASK])
-    assert report.position_dev_m.max() > 0.5 * offset
+    assert report.path_dev_m.max() > 0.5 * offset
     assert report.outcome_matches is False
     assert main(["replay", str(path), "--in-sim", "--check"]) == 3
 

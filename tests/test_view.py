@@ -134,21 +134,41 @@ def flatten(tree: tuple):
             yield from flatten(child)
 
 
-def test_cli_view_save_and_foreign(logs, tmp_path, capsys):
-    from mcap.writer import Writer
+def write_foreign(path: Path, n_points: int) -> None:
+    """An MCAP file from another tool: a Foxglove point cloud and a JSON channel."""
+    from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
+    from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud as PbCloud
+    from mcap_protobuf.writer import Writer as PbWriter
 
-    foreign = tmp_path / "foreign.mcap"
-    with open(foreign, "wb") as fh:
-        w = Writer(fh)
-        w.start()
-        sid = w.register_schema("other.Thing", "jsonschema", b"{}")
-        cid = w.register_channel("/other/thing", "json", sid)
-        w.add_message(cid, log_time=1, data=b"{}", publish_time=1)
+    pts = np.random.default_rng(0).random((n_points, 3)).astype(np.float32)
+    fields = [
+        PackedElementField(name=n, offset=4 * k, type=PackedElementField.FLOAT32)
+        for k, n in enumerate("xyz")
+    ]
+    with open(path, "wb") as fh:
+        w = PbWriter(fh)
+        for i in range(2):
+            pc = PbCloud(frame_id="lidar", point_stride=12, data=pts.tobytes(), fields=fields)
+            pc.pose.orientation.w = 1.0
+            w.write_message(
+                topic="/lidar/points", message=pc, log_time=i * 10**8, publish_time=i * 10**8
+            )
         w.finish()
+
+
+def test_cli_view_save_and_foreign(logs, tmp_path, capsys):
+    foreign = tmp_path / "foreign.mcap"
+    write_foreign(foreign, 50)
     out = tmp_path / "v.rrd"
     assert main(["view", str(logs["demo"][0]), str(foreign), "--save", str(out)]) == 0
     printed = capsys.readouterr().out
-    assert "not decoded: /other/thing" in printed
+    assert "not decoded: /lidar/points (foxglove.PointCloud" in printed
     rrd = read_rrd(out)
-    assert "/other/thing" in rrd["/foreign"].static["TextDocument:text"][0]
+    assert "/lidar/points" in rrd["/foreign"].static["TextDocument:text"][0]
+    # Rerun's MCAP importer decoded the foreign Foxglove cloud
+    clouds = [
+        r["Points3D:positions"] for r in rrd["/lidar/points"].rows if r.get("Points3D:positions")
+    ]
+    assert [len(c) for c in clouds] == [50, 50]
+    assert "/demo/world/object/camera_object_cloud" in rrd
     assert main(["view", str(tmp_path / "missing.mcap"), "--save", str(out)]) == 1

@@ -1,0 +1,63 @@
+#!/usr/bin/env bash
+# `make screenshots`: regenerate docs/img/view_{demo,repair,compare}.png.
+#
+# 1. installs Debian's chromium and npm playwright-core when missing (scratch dir
+#    .cache/screenshots, not committed);
+# 2. writes the logs (kflog record / kflog improve when they exist, else synthetic
+#    sessions written with LogWriter);
+# 3. serves each view with `kflog view --web` (Rerun's web viewer from the pip package, on
+#    localhost, no network) and drives headless /usr/bin/chromium with playwright-core.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+ROOT=$PWD
+PY=${PY:-$ROOT/.venv/bin/python}
+SCRATCH=$ROOT/.cache/screenshots
+OUT=$ROOT/docs/img
+WAIT_S=${WAIT_S:-40}
+mkdir -p "$SCRATCH" "$OUT"
+
+if [ ! -x /usr/bin/chromium ]; then
+    echo "screenshots: installing Debian's chromium"
+    if [ "$(id -u)" = 0 ]; then SUDO=""; else SUDO=sudo; fi
+    $SUDO apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq chromium >/dev/null
+fi
+if [ ! -d "$SCRATCH/node_modules/playwright-core" ]; then
+    echo "screenshots: installing playwright-core into $SCRATCH"
+    (cd "$SCRATCH" && { [ -f package.json ] || npm init -y >/dev/null; } \
+        && npm install --silent --no-audit --no-fund playwright-core >/dev/null)
+fi
+
+echo "screenshots: writing the logs"
+"$PY" scripts/screenshot_logs.py "$SCRATCH"
+declare -A LOGS=(
+    [demo]="$SCRATCH/demo.mcap"
+    [repair]="$SCRATCH/bo_pi2.mcap"
+    [compare]="$SCRATCH/bo_pi2.mcap $SCRATCH/pi2_es_cov.mcap"
+)
+
+# ES modules resolve packages next to the script, so run a copy from the scratch dir.
+cp scripts/screenshots.mjs "$SCRATCH/screenshots.mjs"
+pid=""
+trap '[ -n "$pid" ] && kill "$pid" 2>/dev/null || true' EXIT
+for view in demo repair compare; do
+    web=$((9190 + RANDOM % 400)); grpc=$((web + 400))
+    log=$SCRATCH/view_$view.log
+    # shellcheck disable=SC2086  # LOGS holds several paths
+    "$ROOT/.venv/bin/kflog" view ${LOGS[$view]} --web --web-port "$web" --grpc-port "$grpc" \
+        --serve-seconds 600 >"$log" 2>&1 &
+    pid=$!
+    url=""
+    for _ in $(seq 300); do
+        url=$(sed -n 's/^web viewer: \(http[^ ]*\).*/\1/p' "$log")
+        [ -n "$url" ] && break
+        kill -0 "$pid" 2>/dev/null || { cat "$log" >&2; exit 1; }
+        sleep 0.2
+    done
+    [ -n "$url" ] || { echo "screenshots: kflog view printed no address" >&2; cat "$log" >&2; exit 1; }
+    node "$SCRATCH/screenshots.mjs" "$url" "$OUT/view_$view.png" "$WAIT_S"
+    kill "$pid" 2>/dev/null || true
+    wait "$pid" 2>/dev/null || true
+    pid=""
+done
+echo "screenshots: wrote $OUT/view_demo.png $OUT/view_repair.png $OUT/view_compare.png"

@@ -38,6 +38,20 @@ def transform_points(m: np.ndarray, pts: np.ndarray) -> np.ndarray:
     return pts @ m[:3, :3].T + m[:3, 3]
 
 
+def transform_poses(m: np.ndarray, poses: np.ndarray) -> np.ndarray:
+    """Apply the 4x4 rigid transform ``m`` to poses of shape (n, 7); returns shape (n, 7)."""
+    poses = np.asarray(poses, dtype=float).reshape(-1, 7)
+    pos = poses[:, :3] @ m[:3, :3].T + m[:3, 3]
+    q = (Rotation.from_matrix(m[:3, :3]) * Rotation.from_quat(poses[:, 3:7])).as_quat()
+    return np.concatenate([pos, q], axis=1)
+
+
+def quat_z_axis(q: np.ndarray) -> np.ndarray:
+    """Third column of the rotation matrix of quaternion ``q`` (x, y, z, w), shape (3,)."""
+    x, y, z, w = q
+    return np.array([2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)])
+
+
 def tool_quat(pitch_deg: float = 0.0, yaw_deg: float = 0.0) -> np.ndarray:
     """Orientation (qx, qy, qz, qw) of the Panda hand in the object frame.
 

@@ -12,7 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import pybullet
-from pybullet_utils.bullet_client import BulletClient
+
+from kflog.sim.world import BulletClient
 
 
 @dataclass(frozen=True)

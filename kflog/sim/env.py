@@ -18,11 +18,12 @@ from kflog.sim._geometry import (
     matrix_to_pose,
     pose_to_matrix,
     transform_points,
+    transform_poses,
 )
 from kflog.sim.camera import CameraConfig, DepthCamera
 from kflog.sim.segmentation import LinkBox, SegmentationConfig, segment_object
 from kflog.sim.tasks import TaskSpec, get_task
-from kflog.sim.world import DT_NS, PHYSICS_HZ, REST_Q, PandaWorld, WorldState, mesh_local_boxes
+from kflog.sim.world import PHYSICS_HZ, REST_Q, PandaWorld, WorldState, mesh_local_boxes
 from schemas import ObjectGroundTruth
 
 #: Mean tool speed along a segment (m/s) and the angular speed limit (rad/s).
@@ -78,7 +79,7 @@ class PandaTaskEnv:
         self.camera = DepthCamera(self.world.client, self.camera_config, eye, target)
         self._link_boxes = mesh_local_boxes()
         self.np_random = np.random.default_rng(0)
-        self.clock_ns = 0
+        self._steps = 0
         self._home_q = self._solve_home()
         self.world.set_arm(self._home_q)
         self.world.set_object_q(self.task.start_q)
@@ -141,9 +142,14 @@ class PandaTaskEnv:
     def _observe(self) -> dict[str, np.ndarray]:
         return {"ee_pose": self.ee_pose(), "cloud": self.object_cloud()}
 
+    @property
+    def clock_ns(self) -> int:
+        """Simulated time (ns) since the environment was created; never goes back."""
+        return self._steps * 1_000_000_000 // PHYSICS_HZ
+
     def _advance(self, n: int) -> None:
         self.world.step(n)
-        self.clock_ns += n * DT_NS
+        self._steps += n
 
     # ------------------------------------------------------------------ sensing
     def ee_pose(self) -> np.ndarray:
@@ -239,9 +245,9 @@ class PandaTaskEnv:
         n_move = int(np.ceil(move_s * SAMPLE_HZ)) * _STEPS_PER_SAMPLE
         n_total = n_move + int(round(DWELL_S * SAMPLE_HZ)) * _STEPS_PER_SAMPLE
         s = _smooth(np.arange(1, n_total + 1) / n_move)
-        path = interpolate(start, goal, s)
+        path = transform_poses(self.world_T_object, interpolate(start, goal, s))
         for i in range(n_total):
-            self.world.command_tcp(self.to_world(path[i]))
+            self.world.command_tcp(path[i])
             self._advance(1)
             if (i + 1) % _STEPS_PER_SAMPLE == 0:
                 rec.sample()

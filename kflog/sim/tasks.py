@@ -227,7 +227,7 @@ TASKS: dict[str, TaskSpec] = {
         ),
         labels=("approach", "hook-handle", "pull", "release", "retreat"),
         perturbations=((2, _up(0.098)),),
-        camera_eye=(0.05, -0.9, 0.5),
+        camera_eye=(-0.45, -0.65, 0.5),
         camera_target=(-0.1, 0.0, 0.1),
         crop_min=(-0.47, -0.24, -0.02),
         crop_max=(0.2, 0.24, 0.3),

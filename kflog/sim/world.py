@@ -6,24 +6,24 @@ solves inverse kinematics for the commanded tool pose. The gripper is kept close
 
 from __future__ import annotations
 
+import functools
 import os
 import tempfile
 from dataclasses import dataclass
 from importlib.resources import files
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pybullet
 import pybullet_data
-from pybullet_utils.bullet_client import BulletClient
 
-from kflog.sim._geometry import matrix_to_pose, pose_to_matrix
+from kflog.sim._geometry import matrix_to_pose, pose_to_matrix, quat_z_axis
 from kflog.sim.tasks import TCP_OFFSET, TaskSpec
 
 #: Physics rate (Hz). Contacts of the closed fingers on lids and handles are stable here.
 PHYSICS_HZ = 240
 DT = 1.0 / PHYSICS_HZ
-DT_NS = round(1e9 / PHYSICS_HZ)
 
 _ARM_JOINTS = list(range(7))
 _FINGER_JOINTS = [9, 10]
@@ -37,6 +37,27 @@ REST_Q = [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785]
 #: Links used by the camera's robot self-filter (link index, collision mesh name).
 SELF_FILTER_LINKS = ((4, "link5"), (5, "link6"), (6, "link7"), (8, "hand"), (9, "finger"),
                      (10, "finger"))
+
+
+class BulletClient:
+    """pybullet's functions bound to one physics client (like ``pybullet_utils``' client).
+
+    Connects without an options string, so pybullet prints nothing on stdout.
+    """
+
+    def __init__(self, gui: bool = False) -> None:
+        self.id = pybullet.connect(pybullet.GUI if gui else pybullet.DIRECT)
+        self._bound: dict[str, Any] = {}
+
+    def __getattr__(self, name: str) -> Any:
+        fn = self.__dict__.get("_bound", {}).get(name)
+        if fn is None:
+            attr = getattr(pybullet, name)
+            if not callable(attr):
+                return attr
+            fn = functools.partial(attr, physicsClientId=self.id)
+            self._bound[name] = fn
+        return fn
 
 
 @dataclass(frozen=True)
@@ -60,7 +81,7 @@ class PandaWorld:
 
     def __init__(self, task: TaskSpec, *, gui: bool = False) -> None:
         self.task = task
-        self.client = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
+        self.client = BulletClient(gui)
         c = self.client
         c.setAdditionalSearchPath(pybullet_data.getDataPath())
         c.setGravity(0.0, 0.0, -9.81)
@@ -112,10 +133,11 @@ class PandaWorld:
 
     def solve_ik(self, tcp_world: np.ndarray, iterations: int = 10) -> list[float]:
         """Joint positions (7,) putting the TCP at the world pose ``tcp_world`` (7,)."""
-        m = pose_to_matrix(tcp_world)
-        hand_pos = m[:3, 3] - m[:3, 2] * TCP_OFFSET
+        quat = np.asarray(tcp_world[3:7], dtype=float)
+        quat = quat / np.linalg.norm(quat)
+        hand_pos = np.asarray(tcp_world[:3], dtype=float) - quat_z_axis(quat) * TCP_OFFSET
         q = self.client.calculateInverseKinematics(
-            self.robot, _HAND_LINK, hand_pos.tolist(), tcp_world[3:7].tolist(),
+            self.robot, _HAND_LINK, hand_pos.tolist(), quat.tolist(),
             lowerLimits=_LOWER, upperLimits=_UPPER, jointRanges=_RANGES, restPoses=REST_Q,
             maxNumIterations=iterations, residualThreshold=1e-5)
         return list(np.clip(q[:7], _LOWER, _UPPER))

@@ -1,0 +1,57 @@
+"""``kflog record``: record keyframe demonstrations in the built-in simulation."""
+
+from __future__ import annotations
+
+import argparse
+
+from tqdm import tqdm
+
+from kflog.sim.tasks import TASK_NAMES
+from kflog.sim.teachers import TEACHERS
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``record`` subcommand."""
+    p = subparsers.add_parser(
+        "record",
+        help="record keyframe demonstrations (one MCAP log each) in the Panda simulation",
+        description="Record keyframe demonstrations of a task in the built-in pybullet Panda "
+        "simulation, one MCAP log per demonstration. The same --seed gives the same keyframes.",
+        epilog="Example: kflog record --task close-box-1 --teacher expert --demos 6 --seed 0 "
+        "--out demos/",
+    )
+    p.add_argument("--task", required=True, choices=TASK_NAMES)
+    p.add_argument("--teacher", default="expert", choices=sorted(TEACHERS))
+    p.add_argument("--demos", type=int, default=6, help="number of demonstrations (default 6)")
+    p.add_argument("--seed", type=int, default=0, help="recording seed (default 0)")
+    p.add_argument("--out", default="demos", help="output directory (default demos/)")
+    p.add_argument("--width", type=int, default=160, help="camera width in pixels (default 160)")
+    p.add_argument("--height", type=int, default=120, help="camera height (default 120)")
+    p.add_argument("--noise", type=float, default=0.0,
+                   help="depth noise std (m) at 1 m, e.g. 0.0015 for a Kinect v1 (default 0)")
+    p.add_argument("--gui", action="store_true", help="show the pybullet GUI")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Record the demonstrations and print one line per log."""
+    from kflog.errors import InputError
+    from kflog.record import record_demonstrations
+    from kflog.sim.camera import CameraConfig
+
+    if args.seed < 0:
+        raise InputError(f"--seed must be >= 0 (got {args.seed})")
+    try:
+        camera = CameraConfig(width=args.width, height=args.height, noise_std=args.noise)
+    except ValueError as exc:
+        raise InputError(str(exc)) from exc
+    with tqdm(total=args.demos, desc=f"record {args.task}", unit="demo") as bar:
+        results = record_demonstrations(args.task, args.teacher, args.demos, args.seed, args.out,
+                                        camera=camera, gui=args.gui,
+                                        on_demo=lambda _r: bar.update(1))
+    for r in results:
+        status = "success" if r.success else "FAILED"
+        print(f"{r.path}  {len(r.labels)} keyframes  {r.n_samples} samples  {status}")
+    n_ok = sum(r.success for r in results)
+    print(f"{n_ok}/{len(results)} demonstrations succeeded")
+    return 0

@@ -1,0 +1,184 @@
+"""Record keyframe demonstrations, one MCAP log per demonstration.
+
+A log holds (topics from ``kflog.constants.Topic``):
+
+- ``SESSION``: SessionInfo (kind ``"demonstration"``), also the MCAP metadata record;
+- ``TF``: the static world -> object FrameTransform at t = 0;
+- ``KEYFRAME`` and ``KEYFRAME_CLOUD``: one Keyframe (measured tool pose in the object
+  frame when the keyframe was reached, the teacher's label, no goal features yet) and
+  one object PointCloud per keyframe, at the keyframe instant;
+- ``EE_POSE``, ``OBJECT_CLOUD``, ``GROUND_TRUTH``: the 10 Hz streams (object frame).
+
+Log times are nanoseconds of simulated time since the demonstration started. Demo ``d``
+of a recording with seed ``s`` uses :func:`demo_seed` ``(s, d)`` for both the teacher
+and the environment, so the same seed gives the same keyframes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from kflog import __version__
+from kflog.constants import Frame, Topic
+from kflog.errors import InputError
+from kflog.log import LogWriter
+from kflog.robot import Execution
+from kflog.sim.camera import CameraConfig
+from kflog.sim.env import PandaTaskEnv
+from kflog.sim.tasks import TCP_OFFSET, get_task
+from kflog.sim.teachers import TEACHERS
+from schemas import (
+    EndEffectorPose,
+    FrameTransform,
+    Keyframe,
+    PointCloud,
+    Pose,
+    SessionInfo,
+)
+
+
+@dataclass(frozen=True)
+class DemoResult:
+    """One recorded demonstration.
+
+    Attributes
+    ----------
+    path : Path
+        The MCAP log.
+    commanded : array of shape (m, 7)
+        The teacher's keyframe poses (object frame).
+    keyframes : array of shape (m, 7)
+        The measured tool poses when each keyframe was reached (what the log holds).
+    labels : list of str
+    success : bool
+        The task's physical success test at the end of the demonstration.
+    n_samples : int
+        Number of 10 Hz samples.
+    """
+
+    path: Path
+    commanded: np.ndarray
+    keyframes: np.ndarray
+    labels: list[str]
+    success: bool
+    n_samples: int
+
+
+def demo_seed(seed: int, demo_index: int) -> int:
+    """The seed of demonstration ``demo_index`` of a recording seeded with ``seed``."""
+    return int(np.random.SeedSequence([int(seed), int(demo_index)]).generate_state(1)[0])
+
+
+def demo_filename(task: str, teacher: str, seed: int, demo_index: int) -> str:
+    """File name of a demonstration log, e.g. ``close-box-1_expert_s0_d00.mcap``."""
+    return f"{task}_{teacher}_s{seed}_d{demo_index:02d}.mcap"
+
+
+def _cloud(points: np.ndarray) -> PointCloud:
+    return PointCloud(frame_id=Frame.OBJECT.value, points=points)
+
+
+def write_demonstration(path: Path, session: SessionInfo, object_pose_world: np.ndarray,
+                        ex: Execution, labels: list[str], t0_ns: int) -> None:
+    """Write one demonstration's execution to an MCAP log at ``path``.
+
+    ``t0_ns`` (the session clock when the demonstration started) is subtracted from
+    every sample time.
+    """
+    with LogWriter(path, session=session) as w:
+        w.write(Topic.TF, FrameTransform(
+            parent_frame_id=Frame.WORLD.value, child_frame_id=Frame.OBJECT.value,
+            translation=object_pose_world[:3].tolist(),
+            rotation=object_pose_world[3:].tolist()), 0)
+        times = [int(t) - t0_ns for t in ex.t_ns]
+        for i, t in enumerate(times):
+            w.write(Topic.EE_POSE, EndEffectorPose(frame_id=Frame.OBJECT.value,
+                                                   pose=Pose.from_array(ex.ee_pose[i])), t)
+            w.write(Topic.GROUND_TRUTH, ex.ground_truth[i], t)
+            if ex.clouds:
+                w.write(Topic.OBJECT_CLOUD, _cloud(ex.clouds[i]), t)
+        for k, i in enumerate(ex.keyframe_sample):
+            t = times[int(i)]
+            w.write(Topic.KEYFRAME, Keyframe(index=k, pose=Pose.from_array(ex.keyframe_ee_pose[k]),
+                                             frame_id=Frame.OBJECT.value, label=labels[k]), t)
+            if ex.keyframe_clouds:
+                w.write(Topic.KEYFRAME_CLOUD, _cloud(ex.keyframe_clouds[k]), t)
+
+
+def record_demonstration(env: PandaTaskEnv, path: str | Path, *, teacher: str, seed: int,
+                         demo_index: int) -> DemoResult:
+    """Reset ``env``, let ``teacher`` demonstrate once and write the log to ``path``.
+
+    Parameters
+    ----------
+    env : PandaTaskEnv
+    path : str or Path
+    teacher : {"expert", "naive"}
+    seed : int
+        The recording's seed; this demonstration uses ``demo_seed(seed, demo_index)``.
+    demo_index : int
+    """
+    if teacher not in TEACHERS:
+        raise InputError(f"unknown teacher {teacher!r}; choose one of {', '.join(TEACHERS)}")
+    s = demo_seed(seed, demo_index)
+    env.reset(seed=s)
+    poses, labels = TEACHERS[teacher](env.task, np.random.default_rng(s))
+    t0 = env.clock_ns
+    ex = env.execute(poses)
+    session = SessionInfo(
+        kind="demonstration", task=env.task.name, object_name=env.task.object_name,
+        teacher=teacher, seed=int(seed), software_version=__version__, demo_index=demo_index,
+        notes=(f"simulated Panda; end effector = tool centre point {TCP_OFFSET} m along the "
+               f"panda_hand z axis; camera {env.camera_config.width}x"
+               f"{env.camera_config.height}; demo seed {s}"))
+    path = Path(path)
+    write_demonstration(path, session, env.object_pose_world, ex, labels, t0)
+    final = ex.final_ground_truth
+    return DemoResult(path=path, commanded=poses, keyframes=ex.keyframe_ee_pose, labels=labels,
+                      success=bool(final is not None and final.success),
+                      n_samples=len(ex.t_ns))
+
+
+def record_demonstrations(task: str, teacher: str, n_demos: int, seed: int,
+                          out_dir: str | Path, *, camera: CameraConfig | None = None,
+                          gui: bool = False,
+                          on_demo: Callable[[DemoResult], None] | None = None
+                          ) -> list[DemoResult]:
+    """Record ``n_demos`` demonstrations of ``task`` into ``out_dir``.
+
+    Parameters
+    ----------
+    task : str
+    teacher : {"expert", "naive"}
+    n_demos : int
+    seed : int
+    out_dir : str or Path
+        Created if missing; files are named by :func:`demo_filename`.
+    camera : CameraConfig, optional
+    gui : bool
+    on_demo : callable, optional
+        Called with each DemoResult (e.g. to advance a progress bar).
+    """
+    spec = get_task(task)
+    if n_demos < 1:
+        raise InputError(f"--demos must be at least 1 (got {n_demos})")
+    if teacher not in TEACHERS:
+        raise InputError(f"unknown teacher {teacher!r}; choose one of {', '.join(TEACHERS)}")
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot create output directory {out}: {exc}") from exc
+    results = []
+    with PandaTaskEnv(spec, camera=camera, gui=gui) as env:
+        for d in range(n_demos):
+            r = record_demonstration(env, out / demo_filename(task, teacher, seed, d),
+                                     teacher=teacher, seed=seed, demo_index=d)
+            results.append(r)
+            if on_demo is not None:
+                on_demo(r)
+    return results

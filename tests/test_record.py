@@ -1,0 +1,72 @@
+"""`kflog record`: one MCAP log per demonstration, read back through the reader."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from kflog.cli import main
+from kflog.constants import Topic
+from kflog.log import LogReader
+from kflog.record import demo_filename, demo_seed, record_demonstrations
+from kflog.sim import CameraConfig
+
+pytestmark = pytest.mark.slow
+
+SMALL = CameraConfig(width=80, height=60)
+
+
+def _keyframes(path):
+    return [m.message for m in LogReader(path).messages(Topic.KEYFRAME)]
+
+
+def test_recorded_log_reads_back_with_expected_topics_and_counts(tmp_path):
+    (r,) = record_demonstrations("open-drawer", "expert", 1, 3, tmp_path, camera=SMALL)
+    assert r.path == tmp_path / "open-drawer_expert_s3_d00.mcap" and r.success
+    reader = LogReader(r.path)
+    assert reader.finalised
+    assert reader.session.kind == "demonstration" and reader.session.task == "open-drawer"
+    assert reader.session.teacher == "expert" and reader.session.demo_index == 0
+    counts = {t: info.count for t, info in reader.topics.items()}
+    m = len(r.labels)
+    assert counts == {Topic.SESSION: 1, Topic.TF: 1, Topic.EE_POSE: r.n_samples,
+                      Topic.OBJECT_CLOUD: r.n_samples, Topic.GROUND_TRUTH: r.n_samples,
+                      Topic.KEYFRAME: m, Topic.KEYFRAME_CLOUD: m}
+    kfs = list(reader.messages(Topic.KEYFRAME))
+    assert [k.message.index for k in kfs] == list(range(m))
+    assert [k.message.label for k in kfs] == r.labels
+    assert all(k.message.goal_features == [] and k.message.frame_id == "object" for k in kfs)
+    np.testing.assert_allclose([k.message.pose.to_array() for k in kfs], r.keyframes, atol=1e-9)
+    # keyframe clouds and ground truth are at the keyframe instants, on the 10 Hz grid
+    kf_times = [k.log_time_ns for k in kfs]
+    assert [c.log_time_ns for c in reader.messages(Topic.KEYFRAME_CLOUD)] == kf_times
+    gt = {g.log_time_ns: g.message for g in reader.messages(Topic.GROUND_TRUTH)}
+    assert set(kf_times) <= set(gt) and all(t % 100_000_000 == 0 for t in gt)
+    assert gt[max(gt)].success and gt[kf_times[1]].progress < 0.1
+    (tf,) = [x.message for x in reader.messages(Topic.TF)]
+    assert (tf.parent_frame_id, tf.child_frame_id) == ("world", "object")
+    assert tf.translation == pytest.approx([0.7, 0.0, 0.0])
+    cloud = next(iter(reader.messages(Topic.OBJECT_CLOUD))).message
+    assert cloud.frame_id == "object" and cloud.points.shape[1] == 3 and len(cloud.points) > 50
+
+
+def test_same_seed_same_keyframes_via_cli(tmp_path, capsys):
+    args = ["record", "--task", "close-box-1", "--teacher", "naive", "--demos", "2", "--seed", "7",
+            "--width", "64", "--height", "48"]
+    assert main([*args, "--out", str(tmp_path / "a")]) == 0
+    assert "2 demonstrations" in capsys.readouterr().out
+    assert main([*args, "--out", str(tmp_path / "b")]) == 0
+    for d in range(2):
+        name = demo_filename("close-box-1", "naive", 7, d)
+        a, b = _keyframes(tmp_path / "a" / name), _keyframes(tmp_path / "b" / name)
+        assert a == b and len(a) >= 4
+    assert _keyframes(tmp_path / "a" / demo_filename("close-box-1", "naive", 7, 0)) != \
+        _keyframes(tmp_path / "a" / demo_filename("close-box-1", "naive", 7, 1))
+    assert demo_seed(7, 0) != demo_seed(7, 1) and demo_seed(7, 0) == demo_seed(7, 0)
+
+
+def test_cli_rejects_bad_arguments(tmp_path, capsys):
+    assert main(["record", "--task", "close-box-1", "--demos", "0", "--out", str(tmp_path)]) == 1
+    assert "at least 1" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["record", "--task", "no-such-task"])

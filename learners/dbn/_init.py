@@ -56,6 +56,52 @@ def mixture_labels(
     return gm.means_.copy(), gm.covariances_.copy(), labels, float(gm.bic(x))
 
 
+def temporal_labels(
+    x: np.ndarray,
+    rel_time: np.ndarray,
+    n_components: int,
+    covariance_type: str,
+    reg_covar: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Left-to-right initialisation: keyframe i of m goes to state round(i/(m-1) (K-1)).
+
+    **Decision**: keyframe demonstrations are ordered, so the keyframe's relative
+    position in its demonstration is a strong cue to its action state (the keyframe
+    HMMs of Akgun et al. are left-to-right). With ~6 demonstrations a mixture on the
+    pooled poses often merges two neighbouring keyframes and spends a component on
+    one odd demonstration; this initialisation is tried beside the mixtures and the
+    EM run with the higher log-likelihood is kept.
+
+    Parameters
+    ----------
+    x : array of shape (N, d)
+    rel_time : array of shape (N,), in [0, 1]
+    n_components : int
+    covariance_type : "full" or "diag"
+    reg_covar : float
+
+    Returns
+    -------
+    Same as :func:`mixture_labels` (the BIC entry is NaN).
+    """
+    labels = np.rint(rel_time * (n_components - 1)).astype(int)
+    d = x.shape[1]
+    pooled = np.var(x, axis=0) + reg_covar
+    means = np.empty((n_components, d))
+    covars = np.empty((n_components, d, d)) if covariance_type == "full" else np.empty(
+        (n_components, d))
+    for k in range(n_components):
+        members = x[labels == k]
+        means[k] = members.mean(axis=0) if len(members) else x.mean(axis=0)
+        var = members.var(axis=0) + reg_covar if len(members) > 1 else pooled
+        if covariance_type == "full":
+            covars[k] = (np.cov(members.T) + reg_covar * np.eye(d) if len(members) > 1
+                         else np.diag(pooled))
+        else:
+            covars[k] = var
+    return means, covars, labels, float("nan")
+
+
 def select_goal_states(
     y: np.ndarray,
     candidates: list[int],
@@ -132,7 +178,9 @@ def count_params(
     pg = np.full(n_goal, pseudo_count)
     ta = np.full((n_action, n_goal, n_action), pseudo_count)
     tg = np.full((n_action, n_goal, n_goal), pseudo_count)
-    ends = np.full((n_action, n_goal), pseudo_count)
+    n_seq = len(a_labels)
+    rate = n_seq / max(1, sum(len(a) for a in a_labels))  # mean end rate (see _mstep)
+    ends = np.full((n_action, n_goal), 2.0 * pseudo_count * rate)
     occ = np.full((n_action, n_goal), 2.0 * pseudo_count)
     for a, g in zip(a_labels, g_labels, strict=True):
         pa[a[0]] += 1
@@ -150,4 +198,10 @@ def count_params(
     }
 
 
-__all__ = ["count_params", "mixture_labels", "select_goal_states", "time_order"]
+__all__ = [
+    "count_params",
+    "mixture_labels",
+    "select_goal_states",
+    "temporal_labels",
+    "time_order",
+]

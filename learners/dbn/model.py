@@ -18,7 +18,13 @@ from learners import quaternion as quat
 from learners.dbn import _gaussian as gauss
 from learners.dbn import _kernels as k
 from learners.dbn._generate import first_occurrences, no_revisit, sample_paths
-from learners.dbn._init import count_params, mixture_labels, select_goal_states, time_order
+from learners.dbn._init import (
+    count_params,
+    mixture_labels,
+    select_goal_states,
+    temporal_labels,
+    time_order,
+)
 from learners.dbn._validate import ACTION_DIM, check_demos, check_sequence
 
 Demo = tuple[np.ndarray, np.ndarray]
@@ -188,7 +194,11 @@ class KeyframeDBN:
                 raise ValueError(f"n_goal_states={cands[0]} exceeds the {n_obs} keyframes given")
         _, self.bic_, goal = select_goal_states(batch.y, cands, self.covariance_type,
                                                 self.reg_covar, self.n_init, goal_seed)
-        params, self.monitor_ = self._fit_one(batch, act, goal)
+        temporal = temporal_labels(batch.x, batch.rel_time, l_a, self.covariance_type,
+                                   self.reg_covar)
+        runs = [self._fit_one(batch, init, goal) for init in (temporal, act)]
+        # keep the EM run with the higher log-likelihood (first on ties)
+        params, self.monitor_ = max(runs, key=lambda r: r[1].history[-1])
         self._set_params(params)
         stats, ll = self._estep(batch)
         self.goal_occupancy_ = stats["occupancy"].reshape(self.n_action_states_, -1)
@@ -268,7 +278,10 @@ class KeyframeDBN:
         self.transmat_action_ = ta / ta.sum(axis=2, keepdims=True)
         self.transmat_goal_ = tg / tg.sum(axis=2, keepdims=True)
         occ = stats["occupancy"].reshape(l_a, l_g)
-        self.terminal_ = (stats["end"].reshape(l_a, l_g) + pc) / (occ + 2 * pc)
+        # Beta prior with the mean end rate (sequences per keyframe): an unvisited joint
+        # state ends as often as an average one, not with probability 1/2
+        rate = len(batch.lengths) / batch.lengths.sum()
+        self.terminal_ = (stats["end"].reshape(l_a, l_g) + 2 * pc * rate) / (occ + 2 * pc)
         gamma = stats["gamma"].reshape(-1, l_a, l_g)
         self.means_action_, self.covars_action_ = gauss.weighted_fit(
             batch.x, gamma.sum(axis=2), self.covariance_type, self.reg_covar,

@@ -238,3 +238,38 @@ def test_inference_accepts_a_single_keyframe():
     assert np.isfinite(model.score([(x, y)]))
     with pytest.raises(DemoError, match="demo 0: has 2 goal features but 4"):
         model.decode(demos[0][0], demos[0][1][:, :2])
+
+
+def test_goal_filter_equals_hmm_posterior_at_the_last_step():
+    rng = np.random.default_rng(21)
+    model = random_dbn(rng, l_a=3, l_g=3, d=2)
+    model.goal_occupancy_ = rng.uniform(0.1, 2.0, (3, 3))
+    p_g = model.goal_transmat()
+    hmm = GaussianHMM(n_components=3, covariance_type="full", init_params="", params="")
+    hmm.startprob_, hmm.transmat_ = model.startprob_goal_, p_g
+    hmm.means_, hmm.covars_ = model.means_goal_, model.covars_goal_
+    y = model.sample(n_keyframes=6, random_state=rng)[1]
+    beliefs = model.filter_goal(y)
+    for t in range(1, len(y) + 1):
+        np.testing.assert_allclose(beliefs[t - 1], hmm.predict_proba(y[:t])[-1], atol=1e-10)
+
+
+def test_generated_path_is_the_most_probable_without_revisits():
+    rng = np.random.default_rng(30)
+    model = random_dbn(rng, l_a=3, l_g=2, d=2, tau=None)
+    l_g = model.n_goal_states_
+    pi, a, tau = model.joint_startprob(), model.joint_transmat(), model.terminal_.reshape(-1)
+    best, best_p = None, -1.0
+    for m in (1, 2, 3):
+        for path in itertools.product(range(pi.size), repeat=m):
+            if len({z // l_g for z in path}) < m:
+                continue
+            p = pi[path[0]] * tau[path[-1]]
+            for z0, z1 in itertools.pairwise(path):
+                p *= (1 - tau[z0]) * a[z0, z1]
+            if p > best_p:
+                best, best_p = path, p
+    traj = model.generate_trajectory(random_state=0)
+    assert traj.valid
+    np.testing.assert_array_equal(traj.action_states * l_g + traj.goal_states, best)
+    assert traj.log_prob == pytest.approx(np.log(best_p))

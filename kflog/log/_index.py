@@ -10,9 +10,10 @@ names the path and the byte offset.
 from __future__ import annotations
 
 import io
+import os
 import struct
 import zlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -256,12 +257,15 @@ def _chunk_messages(body: bytes) -> list[RawMessage]:
     return _messages_in(records)
 
 
-def read_block(index: FileIndex, fh: BinaryIO, block: Block) -> list[RawMessage]:
-    """The messages of one block (a chunk, or the one message outside any chunk)."""
+def read_block(index: FileIndex, fd: int, block: Block) -> list[RawMessage]:
+    """The messages of one block (a chunk, or the one message outside any chunk).
+
+    ``fd`` is read with ``os.pread``, so several threads may share it.
+    """
     try:
-        fh.seek(block.offset)
-        opcode, length = _RECORD_HEAD.unpack(fh.read(_RECORD_HEAD.size))
-        body = fh.read(length)
+        head = os.pread(fd, _RECORD_HEAD.size, block.offset)
+        opcode, length = _RECORD_HEAD.unpack(head)
+        body = os.pread(fd, length, block.offset + _RECORD_HEAD.size)
         if len(body) != length:
             raise EOFError(f"record needs {length} bytes, file has {len(body)}")
         if not block.is_chunk:
@@ -275,22 +279,34 @@ def read_block(index: FileIndex, fh: BinaryIO, block: Block) -> list[RawMessage]
 
 
 class Prefetcher:
-    """Read and decompress blocks ``i+1 .. i+depth`` on a worker while block ``i`` is used."""
+    """Read, decompress and ``work`` on blocks ``i+1 .. i+depth`` while block ``i`` is used.
 
-    def __init__(self, index: FileIndex, blocks: list[Block], depth: int = 2) -> None:
+    ``work(i, messages)`` runs on ``workers`` threads (zstd, crc32, numpy copies and
+    file reads release the GIL); ``get(i)`` returns its result for block ``i``.
+    """
+
+    def __init__(
+        self,
+        index: FileIndex,
+        blocks: list[Block],
+        work: Callable[[int, list[RawMessage]], list],
+        depth: int = 2,
+        workers: int = 2,
+    ) -> None:
         self._index = index
         self._blocks = blocks
+        self._work = work
         self._depth = depth
         self._futures: dict[int, Future] = {}
-        self._pool = ThreadPoolExecutor(1, thread_name_prefix="kflog-read")
+        self._pool = ThreadPoolExecutor(workers, thread_name_prefix="kflog-read")
         self._fh = open(index.path, "rb")  # noqa: SIM115 - closed in __exit__
         self._next = 0
 
-    def _read(self, i: int) -> list[RawMessage]:
-        return read_block(self._index, self._fh, self._blocks[i])
+    def _read(self, i: int) -> list:
+        return self._work(i, read_block(self._index, self._fh.fileno(), self._blocks[i]))
 
-    def get(self, i: int) -> list[RawMessage]:
-        """The messages of block ``i`` (raises LogFormatError like ``read_block``)."""
+    def get(self, i: int) -> list:
+        """The result for block ``i`` (raises LogFormatError like ``read_block``)."""
         while self._next < min(len(self._blocks), i + 1 + self._depth):
             self._futures[self._next] = self._pool.submit(self._read, self._next)
             self._next += 1

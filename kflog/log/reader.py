@@ -143,8 +143,8 @@ class LogReader:
             Point clouds come back as ``schemas.PointCloud`` with numpy arrays.
         """
         ids = self._channel_ids(topics)
-        for channel, msg, offset in self._iter_raw(ids, start_ns, end_ns, ordered=True):
-            yield LogMessage(channel.topic, msg.log_time, self._decode(channel, msg, offset))
+        for channel, msg, _, decoded in self._iter_raw(ids, start_ns, end_ns, decode=True):
+            yield LogMessage(channel.topic, msg.log_time, decoded)
 
     def _iter_raw(
         self,
@@ -152,8 +152,9 @@ class LogReader:
         start_ns: int | None = None,
         end_ns: int | None = None,
         ordered: bool = True,
-    ) -> Iterator[tuple[Channel, _index.RawMessage, int]]:
-        """(channel, message record, block offset) of the selected channels.
+        decode: bool = False,
+    ) -> Iterator[tuple[Channel, _index.RawMessage, int, s.KflogMessage | None]]:
+        """(channel, message record, block offset, decoded or None) of the selected channels.
 
         ``ordered`` merges blocks by log time (ties in file order), keeping at most the
         blocks whose time ranges overlap in memory; otherwise file order.
@@ -168,31 +169,38 @@ class LogReader:
         ]
         blocks.sort(key=lambda b: (b.start_time, b.offset) if ordered else (b.offset, 0))
         channels = self._index.channels
-        # Blocks leave the heap in list order, so the next ones are read and decompressed
-        # ahead on a worker thread (zstd, crc32 and file reads release the GIL).
-        with _index.Prefetcher(self._index, blocks) as blocks_ahead:
+
+        def select(i: int, records: list[_index.RawMessage]) -> list[tuple]:
+            """On a worker: keep the wanted messages of block i, decoded if asked."""
+            offset, out = blocks[i].offset, []
+            for rec in records:
+                if not lo <= rec.log_time < hi:
+                    continue
+                if channel_ids is not None and rec.channel_id not in channel_ids:
+                    continue
+                channel = channels.get(rec.channel_id)
+                if channel is None:
+                    raise LogFormatError(
+                        self.path, offset, f"message on unknown channel id {rec.channel_id}"
+                    )
+                value = self._decode(channel, rec, offset) if decode else None
+                out.append((channel, rec, offset, value))
+            return out
+
+        # Blocks leave the heap in list order, so the next ones are read, decompressed
+        # and decoded ahead on worker threads.
+        with _index.Prefetcher(self._index, blocks, select) as ahead:
             heap: list[tuple] = []
             for i, b in enumerate(blocks):
                 heapq.heappush(heap, ((b.start_time, b.offset, -1) if ordered else (i, 0, -1), i))
             while heap:
                 key, item = heapq.heappop(heap)
-                if isinstance(item, int):
-                    offset = blocks[item].offset
-                    for j, rec in enumerate(blocks_ahead.get(item)):
-                        if not lo <= rec.log_time < hi:
-                            continue
-                        if channel_ids is not None and rec.channel_id not in channel_ids:
-                            continue
-                        k = (rec.log_time, offset, j) if ordered else (key[0], 1, j)
-                        heapq.heappush(heap, (k, (rec, offset)))
-                else:
-                    rec, offset = item
-                    channel = channels.get(rec.channel_id)
-                    if channel is None:
-                        raise LogFormatError(
-                            self.path, offset, f"message on unknown channel id {rec.channel_id}"
-                        )
-                    yield channel, rec, offset
+                if not isinstance(item, int):
+                    yield item
+                    continue
+                for j, entry in enumerate(ahead.get(item)):
+                    k = (entry[1].log_time, entry[2], j) if ordered else (key[0], 1, j)
+                    heapq.heappush(heap, (k, entry))
 
     def _decode(self, channel: Channel, msg: _index.RawMessage, offset: int) -> s.KflogMessage:
         try:

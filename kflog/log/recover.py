@@ -99,7 +99,7 @@ def _copy_messages(reader: LogReader, w: McapWriter) -> dict[str, int]:
     schema_ids: dict[int, int] = {}
     channel_ids: dict[int, int] = {}
     topics: dict[str, int] = {}
-    for channel, msg, _ in reader._iter_raw(None, ordered=False):
+    for channel, msg, _, _ in reader._iter_raw(None, ordered=False):
         cid = channel_ids.get(channel.id)
         if cid is None:
             sid = 0

@@ -27,7 +27,7 @@ from threadpoolctl import threadpool_limits
 
 from learners import quaternion as quat
 from learners.dbn import KeyframeDBN
-from learners.dbn.model import _Batch
+from learners.dbn._structs import _Batch
 from learners.features import GridDescriptor
 
 N_ITER = 20

@@ -276,16 +276,44 @@ def forward_backward_scaled(
     valid = np.arange(t_max)[None, :] < lengths[:, None]
     log_c = np.where(valid, np.log(c) + mx[..., 0], 0.0)
     log_prob = log_c.sum(axis=1) + np.log(e)
-    b = np.zeros_like(fp)
-    for t in range(t_max - 1, -1, -1):
-        rec = ((fp[:, t + 1] * b[:, t + 1]) @ trans.T) / c[:, t + 1, None] if t < t_max - 1 else 0
-        is_last = (lengths - 1 == t)[:, None]
-        b[:, t] = np.where(is_last, end / e[:, None], np.where(valid[:, t, None], rec, 0.0))
+    b = _scaled_backward(fp, trans, end / e[:, None], c, lengths, valid)
     gamma = a * b * valid[:, :, None]
     inner = valid[:, 1:]  # pairs (t, t+1) inside each sequence
     p = a[:, :-1][inner]
     q = (fp[:, 1:] * b[:, 1:] / c[:, 1:, None])[inner]
     return gamma, trans * (p.T @ q), log_prob
+
+
+def _scaled_backward(
+    fp: np.ndarray,
+    trans: np.ndarray,
+    b_last: np.ndarray,
+    c: np.ndarray,
+    lengths: np.ndarray,
+    valid: np.ndarray,
+) -> np.ndarray:
+    """Scaled beta: b_{m-1} = tau / e, b_t = A (fp_{t+1} b_{t+1}) / c_{t+1}; 0 past the end.
+
+    Parameters
+    ----------
+    fp : array of shape (n, T, S), frame probabilities over their row maximum
+    trans : array of shape (S, S)
+    b_last : array of shape (n, S), beta at each sequence's last keyframe
+    c : array of shape (n, T), the forward scales
+    lengths : int array of shape (n,)
+    valid : bool array of shape (n, T)
+
+    Returns
+    -------
+    array of shape (n, T, S)
+    """
+    t_max = fp.shape[1]
+    b = np.zeros_like(fp)
+    for t in range(t_max - 1, -1, -1):
+        rec = ((fp[:, t + 1] * b[:, t + 1]) @ trans.T) / c[:, t + 1, None] if t < t_max - 1 else 0
+        is_last = (lengths - 1 == t)[:, None]
+        b[:, t] = np.where(is_last, b_last, np.where(valid[:, t, None], rec, 0.0))
+    return b
 
 
 def pad(frames: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:

@@ -8,8 +8,7 @@ quaternion x, y, z, w in the object frame), Y of shape (m_i, d) (goal features).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
-from typing import Literal, NamedTuple
+from typing import Literal
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -25,7 +24,9 @@ from learners.dbn._init import (
     temporal_labels,
     time_order,
 )
+from learners.dbn._structs import ConvergenceMonitor, Posteriors, Trajectory, _Batch
 from learners.dbn._validate import ACTION_DIM, check_demos, check_sequence
+from learners.dbn.goal_filter import GoalFilter
 
 Demo = tuple[np.ndarray, np.ndarray]
 
@@ -35,67 +36,6 @@ PARAM_NAMES = (
     "means_action_", "covars_action_", "means_goal_", "covars_goal_", "terminal_",
     "goal_occupancy_", "quat_reference_",
 )
-
-
-class Posteriors(NamedTuple):
-    """State posteriors of one sequence of m keyframes."""
-
-    joint: np.ndarray  #: (m, l_A, l_G)
-    action: np.ndarray  #: (m, l_A)
-    goal: np.ndarray  #: (m, l_G)
-
-
-class Trajectory(NamedTuple):
-    """A generated keyframe trajectory (ALGORITHMS.md §2, trajectory generation)."""
-
-    poses: np.ndarray  #: (m, 7) action-state means, unit quaternions
-    action_states: np.ndarray  #: (m,) int
-    goal_states: np.ndarray  #: (m,) int, the expected goal state at each keyframe
-    log_prob: float  #: log P(joint state path), emissions excluded
-    valid: bool  #: False when no sampled path avoided revisits (fallback used)
-
-
-@dataclass
-class ConvergenceMonitor:
-    """Log-likelihood history of one EM run."""
-
-    tol: float
-    n_iter: int
-    history: list[float] = field(default_factory=list)
-
-    def report(self, ll: float) -> bool:
-        """Record ``ll``; return True when EM should stop."""
-        self.history.append(ll)
-        if len(self.history) >= self.n_iter:
-            return True
-        return len(self.history) > 1 and self.history[-1] - self.history[-2] < self.tol
-
-    @property
-    def converged(self) -> bool:
-        """True if the last improvement was below ``tol``."""
-        h = self.history
-        return len(h) > 1 and h[-1] - h[-2] < self.tol
-
-
-class _Batch:
-    """Observations of several sequences pooled (N, .) plus their padded layout."""
-
-    def __init__(self, xs: list[np.ndarray], ys: list[np.ndarray]) -> None:
-        self.x = np.concatenate(xs)
-        self.y = np.concatenate(ys)
-        self.lengths = np.array([len(x) for x in xs], dtype=np.intp)
-        self.t_max = int(self.lengths.max())
-        starts = np.concatenate([[0], np.cumsum(self.lengths)[:-1]])
-        self.seq = np.repeat(np.arange(len(xs)), self.lengths)
-        self.t = np.arange(len(self.x)) - np.repeat(starts, self.lengths)
-        self.flat = self.seq * self.t_max + self.t
-        self.rel_time = self.t / np.maximum(np.repeat(self.lengths, self.lengths) - 1, 1)
-
-    def padded(self, frames: np.ndarray) -> np.ndarray:
-        """(N, S) -> (n, T, S) with zero padding."""
-        out = np.zeros((len(self.lengths) * self.t_max, frames.shape[1]))
-        out[self.flat] = frames
-        return out.reshape(len(self.lengths), self.t_max, -1)
 
 
 class KeyframeDBN:
@@ -530,42 +470,6 @@ class KeyframeDBN:
         a, g = z // l_g, z % l_g
         return Trajectory(quat.normalize_poses(self.means_action_[a]), a, g, float(lp[best]),
                           bool(ok.any()))
-
-
-class GoalFilter:
-    """Online forward filter over the goal chain only (ALGORITHMS.md §3).
-
-    Parameters
-    ----------
-    model : fitted KeyframeDBN
-    transmat : array of shape (l_G, l_G), default ``model.goal_transmat()`` (e.g. pass
-        a transition slowed to the 10 Hz stream rate)
-    startprob : array of shape (l_G,), default ``model.startprob_goal_``
-    """
-
-    def __init__(
-        self,
-        model: KeyframeDBN,
-        transmat: np.ndarray | None = None,
-        startprob: np.ndarray | None = None,
-    ) -> None:
-        self.model = model
-        p = model.goal_transmat() if transmat is None else np.asarray(transmat, dtype=float)
-        s = model.startprob_goal_ if startprob is None else np.asarray(startprob, dtype=float)
-        self.log_transmat = k.safe_log(p)
-        self.log_startprob = k.safe_log(s)
-        self.reset()
-
-    def reset(self) -> None:
-        """Forget all observations."""
-        self.log_belief: np.ndarray | None = None
-
-    def update(self, y: np.ndarray) -> np.ndarray:
-        """Add one goal observation y (shape (d,)); return the belief, shape (l_G,)."""
-        lfp = self.model.goal_log_likelihood(np.asarray(y, dtype=float).reshape(1, -1))[0]
-        self.log_belief = k.filter_step(self.log_belief, self.log_startprob,
-                                        self.log_transmat, lfp)
-        return np.exp(self.log_belief)
 
 
 __all__ = ["ConvergenceMonitor", "GoalFilter", "KeyframeDBN", "Posteriors", "Trajectory"]

@@ -1,0 +1,107 @@
+"""The whole loop as library calls: record -> learn -> check -> repair -> view.
+
+Each step reads and writes real files (logs, skill files), exactly as the CLI does, so
+``make demo`` and ``kflog experiment`` exercise the same code a user runs by hand.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+
+def record_demonstrations(
+    *, task: str, teacher: str, n_demos: int, seed: int, out_dir: str | Path,
+    width: int = 80, height: int = 60, progress: bool = True,
+) -> list[Path]:
+    """Record ``n_demos`` demonstrations in simulation; return their log paths."""
+    from tqdm import tqdm
+
+    from kflog.record import record_demonstrations as _record
+    from kflog.sim import CameraConfig
+
+    with tqdm(total=n_demos, desc=f"record {task}", unit="demo", disable=not progress) as bar:
+        results = _record(task, teacher, n_demos, seed, out_dir,
+                          camera=CameraConfig(width=width, height=height),
+                          on_demo=lambda _r: bar.update(1))
+    return [r.path for r in results]
+
+
+def learn_skill_from_logs(
+    logs: Sequence[str | Path], *, out: str | Path, learn_log: str | Path | None = None,
+    random_state: int = 0, n_goal_states: int | str = "auto",
+):
+    """Learn a skill from demonstration logs, save it to ``out``; return the summary."""
+    from kflog.demos import read_demonstrations
+    from kflog.learn import learn_skill, write_learn_log
+    from kflog.skill import save_skill
+
+    demos = read_demonstrations(logs)
+    skill, summary = learn_skill(demos, n_goal_states=n_goal_states, random_state=random_state)
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    save_skill(out, skill)
+    if learn_log is not None:
+        write_learn_log(learn_log, skill, demos, summary)
+    return summary
+
+
+def check_skill(skill_path: str | Path, *, task: str, seed: int, width: int = 80,
+                height: int = 60, log_path: str | Path | None = None) -> dict:
+    """Execute an unperturbed skill once; return success, progress and failed sub-goals."""
+    from kflog.execute import execute_skill
+    from kflog.skill import load_skill
+
+    r = execute_skill(load_skill(skill_path), task=task, seed=seed, width=width, height=height,
+                      log_path=log_path)
+    return {"success": r.success, "progress": r.progress,
+            "failed_pairs": [list(p) for p in r.assessment.pairs]}
+
+
+def repair_skill(
+    *, skill_path: str | Path, task: str, method: str, seed: int, perturb: str = "paper",
+    out: str | Path | None = None, width: int = 80, height: int = 60, max_episodes: int = 10,
+    progress: bool = False,
+) -> dict:
+    """Perturb and repair a skill with one method; return the result as a JSON-able dict.
+
+    The dict has the fields documented in :data:`kflog.experiment.report.RESULT_FIELDS`.
+    """
+    import dataclasses
+
+    import numpy as np
+
+    from kflog.improve import improve, parse_perturbations
+    from kflog.sim import CameraConfig
+    from kflog.sim.teachers import PAPER_PERTURBATIONS
+    from kflog.skill import load_skill
+    from learners.policy_search import SearchConfig
+
+    perturbations = parse_perturbations(perturb, dict(PAPER_PERTURBATIONS.get(task, [])))
+    config = dataclasses.replace(SearchConfig(), max_episodes=max_episodes)
+    r = improve(load_skill(skill_path), task, perturbations, method, seed,
+                out=None if out is None else str(out),
+                camera=CameraConfig(width=width, height=height), config=config,
+                progress=progress)
+    d = r.to_json()
+    d.update(
+        success=bool(r.task_success), subgoal_success=bool(r.success),
+        euclidean_displacement_cm=100.0 * r.euclidean_displacement,
+        angular_displacement_deg=float(np.degrees(r.angular_displacement)),
+        returns_per_episode=list(getattr(r, "returns_per_episode", []) or []),
+    )
+    return json.loads(json.dumps(d, default=float))
+
+
+def combine_rrd(logs: Sequence[str | Path], out: str | Path) -> Path | None:
+    """Write one Rerun recording with every log; None when there is nothing to show."""
+    from replay.view import log_files, new_stream
+
+    if not logs:
+        return None
+    rec = new_stream()
+    rec.save(Path(out))
+    log_files(rec, [Path(p) for p in logs])
+    rec.flush()
+    rec.disconnect()
+    return Path(out)

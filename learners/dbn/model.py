@@ -115,6 +115,7 @@ class KeyframeDBN:
             return self._fit(xs, ys)
 
     def _fit(self, xs: list[np.ndarray], ys: list[np.ndarray]) -> KeyframeDBN:
+        """Choose l_A and l_G, initialise twice, run EM, keep the better run."""
         self.quat_reference_ = quat.average(np.concatenate(xs)[:, 3:])
         batch = _Batch([self._align(x) for x in xs], ys)
         n_obs = len(batch.x)
@@ -132,8 +133,9 @@ class KeyframeDBN:
             cands = [int(self.n_goal_states)]
             if cands[0] > n_obs:
                 raise ValueError(f"n_goal_states={cands[0]} exceeds the {n_obs} keyframes given")
-        _, self.bic_, goal = select_goal_states(batch.y, cands, self.covariance_type,
-                                                self.reg_covar, self.n_init, goal_seed)
+        _, bic, goal = select_goal_states(batch.y, cands, self.covariance_type,
+                                          self.reg_covar, self.n_init, goal_seed)
+        self.bic_ = bic if self.n_goal_states == "auto" else {}
         temporal = temporal_labels(batch.x, batch.rel_time, l_a, self.covariance_type,
                                    self.reg_covar)
         runs = [self._fit_one(batch, init, goal) for init in (temporal, act)]

@@ -142,6 +142,16 @@ class Clock:
         rec.reset_time()
 
 
+def shown_return(rollout: Rollout) -> float:
+    """The return plotted for a rollout: its normalised [0, 250] return when logged, else R.
+
+    Episode summaries report normalised returns, so rollouts use the same scale.
+    """
+    if rollout.normalised_return is not None:
+        return float(rollout.normalised_return)
+    return float(rollout.return_value)
+
+
 def rollout_start(log_time_ns: int, rollout: Rollout) -> int:
     """Start time (ns) of a rollout: its ``start_time_ns`` when set, else its log time."""
     return rollout.start_time_ns if rollout.start_time_ns > 0 else log_time_ns

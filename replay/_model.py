@@ -9,7 +9,7 @@ import numpy as np
 import rerun as rr
 
 from replay import _paths
-from replay._clock import Clock, rollout_start
+from replay._clock import Clock, rollout_start, shown_return
 from replay._geometry import covariance_ellipsoids
 from replay._skill_json import ActionEmissions, parse_action_emissions
 from schemas import EpisodeSummary, Keyframe, ModelSnapshot, PolicyUpdate, Rollout, SubgoalFailure
@@ -167,14 +167,14 @@ def log_candidates(
             continue
         current = [c for c in current if c.episode == r.episode] + [r]
         xyz = np.asarray([c.parameters[:3] for c in current])
-        rets = np.asarray([c.return_value for c in current])
+        rets = np.asarray([shown_return(c) for c in current])
         span = float(np.ptp(rets)) or 1.0
         w = (rets - rets.min()) / span
         colors = np.stack([255 * w, 60 + 0 * w, 255 * (1 - w), 255 + 0 * w], axis=1)
         colors[int(np.argmax(rets))] = _paths.COLOR_CHOSEN
         labels = [
             f"ep {c.episode} r{c.rollout_index}{' mean' if c.is_mean_rollout else ''} "
-            f"R={c.return_value:.1f}"
+            f"R={shown_return(c):.1f}"
             for c in current
         ]
         points = rr.Points3D(
@@ -221,3 +221,32 @@ def log_updates(
             labels=[f"a{u.updated_state} before"],
         )
         clock.log_at(rec, f"{base}/policy/old_mean", t, old, episode=u.episode)
+
+
+def log_trajectories(
+    rec: rr.RecordingStream, base: str, clock: Clock, rollouts: Sequence[tuple[int, Rollout]]
+) -> None:
+    """Show the keyframe poses of each executed mean skill (its commanded poses) as frames.
+
+    ``.../trajectory/{i}`` holds keyframe i of the latest mean-skill execution (Transform3D
+    + axes), ``.../trajectory/path`` the line through them, labelled by keyframe.
+    """
+    ordered = sorted(rollouts, key=lambda p: rollout_start(*p))
+    for counter, (t, r) in enumerate(ordered):
+        if not r.is_mean_rollout or len(r.commanded_poses) < 2:
+            continue
+        poses = np.asarray([p.to_array() for p in r.commanded_poses])
+        start = rollout_start(t, r)
+        kw = {"episode": r.episode, "rollout": counter}
+        for i, p in enumerate(poses):
+            frame = rr.Transform3D(translation=p[:3], quaternion=p[3:])
+            axes = rr.TransformAxes3D(_paths.AXIS_LENGTH)
+            clock.log_at(rec, f"{base}/trajectory/{i}", start, frame, axes, **kw)
+        line = rr.LineStrips3D([poses[:, :3]], colors=_paths.COLOR_KEYFRAME, radii=0.001)
+        points = rr.Points3D(
+            poses[:, :3],
+            colors=_paths.COLOR_KEYFRAME,
+            radii=0.005,
+            labels=[f"kf {i}" for i in range(len(poses))],
+        )
+        clock.log_at(rec, f"{base}/trajectory/path", start, line, points, **kw)

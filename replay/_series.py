@@ -8,7 +8,7 @@ import numpy as np
 import rerun as rr
 
 from replay import _paths
-from replay._clock import Clock, rollout_start
+from replay._clock import Clock, rollout_start, shown_return
 from schemas import (
     DBNStateEstimate,
     EpisodeSummary,
@@ -73,7 +73,7 @@ def log_returns(
                 episode=[r.episode for _, r in ordered],
                 rollout=np.arange(len(ordered)),
             ),
-            columns=rr.Scalars.columns(scalars=[r.return_value for _, r in ordered]),
+            columns=rr.Scalars.columns(scalars=[shown_return(r) for _, r in ordered]),
         )
     if summaries:
         ordered_s = sorted(summaries, key=lambda p: p[1].episode)
@@ -136,13 +136,15 @@ def log_estimates(
             [e.goal_belief for _, e in belief],
             "g",
         )
-    if any(e.viterbi_goal or e.expected_goal for _, e in estimates):
+    if any(e.expected_goal for _, e in estimates):
         for name, color in (
             ("expected", _paths.COLOR_EXPECTED),
             ("observed", _paths.COLOR_OBSERVED),
         ):
             _style(rec, f"{base}/goal_state/{name}", [f"{name} goal state"], color)
     for t, e in estimates:
+        if not e.expected_goal:  # a rollout's segment, not an assessment of the whole skill
+            continue
         observed, expected = list(e.viterbi_goal), list(e.expected_goal)
         for name, vals in (("expected", expected), ("observed", observed)):
             if not vals:

@@ -41,10 +41,15 @@ def describe(msg: KflogMessage) -> tuple[str, str] | None:
         )
     if isinstance(msg, Rollout):
         kind = "mean skill" if msg.is_mean_rollout else f"rollout {msg.rollout_index}"
+        norm = (
+            f" (normalised {msg.normalised_return:.1f})"
+            if msg.normalised_return is not None
+            else ""
+        )
         gp = f", GP {msg.gp_mean:.1f}±{msg.gp_std or 0:.1f}" if msg.gp_mean is not None else ""
         return "DEBUG", (
             f"episode {msg.episode} {kind} ({msg.sampler}) a{msg.updated_state} "
-            f"theta {_fmt(msg.parameters[:3])}: return {msg.return_value:.2f}{gp}"
+            f"theta {_fmt(msg.parameters[:3])}: return {msg.return_value:.2f}{norm}{gp}"
         )
     if isinstance(msg, PolicyUpdate):
         shift = np.linalg.norm(np.subtract(msg.new_mean[:3], msg.old_mean[:3])) * 100

@@ -162,6 +162,7 @@ def log_session(
     _model.clear_failures_on_success(rec, obj, clock, g[EpisodeSummary])
     _model.log_candidates(rec, obj, clock, g[Rollout])
     _model.log_updates(rec, obj, clock, g[PolicyUpdate])
+    _model.log_trajectories(rec, obj, clock, g[Rollout])
     _series.log_returns(rec, run, label, color, clock, g[Rollout], g[EpisodeSummary])
     _series.log_step_rewards(rec, run, clock, g[StepReward])
     _series.log_estimates(rec, run, clock, g[DBNStateEstimate])

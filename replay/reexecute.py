@@ -6,9 +6,13 @@ joint position). The replayed end-effector path is compared sample by sample (bo
 10 Hz from the start of the motion) with the logged one, and the simulator's success
 test at the end with the logged ground truth.
 
-A rollout of a later sub-goal started, in the original run, from a restored mid-skill
-state; here the robot first moves to the rollout's logged start pose (from the start
-state, so the object is where ``reset`` puts it) and the report says so.
+A rollout of a sub-goal (s, e) started, in the improve run, from the simulator state
+saved at a keyframe of the latest mean-skill execution (``kflog.improve.SimRunner``).
+That state is rebuilt here by executing the mean skill's keyframe poses, one by one, up
+to the keyframe the rollout started from: the poses come from the trajectory of the
+latest ModelSnapshot before the rollout (the means the mean skill ran with), or from the
+latest mean-skill Rollout message. When that fails the robot moves straight to the logged
+start pose with the object in its start state, and the report says so.
 """
 
 from __future__ import annotations
@@ -19,9 +23,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from kflog.constants import Topic
-from kflog.errors import InputError
+from kflog.errors import InputError, KflogError
 from kflog.log import LogReader
-from schemas import EndEffectorPose, Keyframe, ObjectGroundTruth, Pose, Rollout
+from schemas import EndEffectorPose, Keyframe, ModelSnapshot, ObjectGroundTruth, Pose, Rollout
 
 #: A rollout whose logged start is farther than this (m) from the home pose gets a
 #: prefix move to that start.
@@ -46,6 +50,9 @@ class Segment:
         Logged ground truth at the end of the segment (None when the log has none).
     start_q : float or None
         Logged object joint position at the start (None: the task's default).
+    prefix : array of shape (P, 7)
+        Poses executed one by one before ``poses`` to rebuild the starting state (not
+        compared); P = 0 for demonstrations and mean-skill rollouts.
     notes : list of str
     """
 
@@ -56,6 +63,7 @@ class Segment:
     logged_ee: np.ndarray
     logged_truth: ObjectGroundTruth | None
     start_q: float | None
+    prefix: np.ndarray = field(default_factory=lambda: np.zeros((0, 7)))
     notes: list[str] = field(default_factory=list)
 
 
@@ -210,6 +218,9 @@ def rollout_segment(reader: LogReader, episode: int, rollout: int) -> Segment:
         )
     ee, truth = _stream(reader, r.start_time_ns or None, r.end_time_ns or None)
     _, truth0 = _stream(reader)
+    prefix, notes = np.zeros((0, 7)), []
+    if not r.is_mean_rollout and len(ee):
+        prefix, notes = _prefix(reader, r.start_time_ns, ee[0])
     return Segment(
         source=f"episode {episode} rollout {rollout}"
         + (" (mean skill)" if r.is_mean_rollout else ""),
@@ -219,7 +230,49 @@ def rollout_segment(reader: LogReader, episode: int, rollout: int) -> Segment:
         logged_ee=ee,
         logged_truth=truth[-1] if truth else None,
         start_q=truth0[0].joint_positions[0] if truth0 and truth0[0].joint_positions else None,
+        prefix=prefix,
+        notes=notes,
     )
+
+
+def _mean_poses(reader: LogReader, before_ns: int) -> tuple[np.ndarray | None, str]:
+    """Keyframe poses (K, 7) of the latest mean-skill execution before ``before_ns``."""
+    mean, snap = None, None
+    for m in reader.messages([Topic.ROLLOUT, Topic.MODEL_SNAPSHOT], end_ns=before_ns):
+        if isinstance(m.message, Rollout) and m.message.is_mean_rollout:
+            mean = m.message
+        elif isinstance(m.message, ModelSnapshot):
+            snap = m.message
+    if snap is not None:  # the mean skill executed after this snapshot ran with its means
+        from kflog.skill import skill_from_json
+
+        try:
+            skill = skill_from_json(snap.skill_json, source=f"{reader.path} snapshot")
+        except KflogError:
+            snap = None
+        else:
+            states = skill.trajectory().action_states
+            src = f"the trajectory of the model snapshot after episode {snap.after_episode}"
+            return np.asarray(skill.dbn.means_action_[states], dtype=float), src
+    if mean is not None:
+        poses = np.stack([p.to_array() for p in mean.commanded_poses])
+        return poses, f"the mean skill of episode {mean.episode}"
+    return None, "no mean-skill execution or readable model snapshot precedes the rollout"
+
+
+def _prefix(reader: LogReader, start_ns: int, start_pose: np.ndarray) -> tuple[np.ndarray, list]:
+    """Mean-skill poses to execute before a rollout so that it starts where it did."""
+    poses, src = _mean_poses(reader, start_ns)
+    if poses is None:
+        return np.zeros((0, 7)), [f"starting state not rebuilt: {src}"]
+    dist = np.linalg.norm(poses[:, :3] - start_pose[:3], axis=1)
+    j = int(np.argmin(dist))
+    if dist[j] > PREFIX_TOL_M:
+        return np.zeros((0, 7)), [
+            f"starting state not rebuilt: no keyframe of {src} is within {PREFIX_TOL_M} m of "
+            f"the rollout's start (nearest {dist[j]:.3f} m)"
+        ]
+    return poses[: j + 1], [f"starting state rebuilt by executing keyframes 0..{j} of {src}"]
 
 
 def path_distance(points: np.ndarray, path: np.ndarray) -> np.ndarray:
@@ -262,10 +315,13 @@ def reexecute(segment: Segment) -> ReplayReport:
 
     with PandaTaskEnv(segment.task) as env:
         options = None if segment.start_q is None else {"start_q": segment.start_q}
-        obs, _ = env.reset(seed=segment.seed, options=options)
+        env.reset(seed=segment.seed, options=options)
+        for pose in segment.prefix:  # one pose per execution, as the mean skill was run
+            env.execute(pose[None], capture_clouds=False, capture_keyframe_clouds=False)
         notes = list(segment.notes)
         logged = segment.logged_ee
-        gap = float(np.linalg.norm(logged[0, :3] - obs["ee_pose"][:3])) if len(logged) else 0.0
+        here = env.ee_pose()
+        gap = float(np.linalg.norm(logged[0, :3] - here[:3])) if len(logged) else 0.0
         if gap > PREFIX_TOL_M:
             env.execute(logged[:1], capture_clouds=False, capture_keyframe_clouds=False)
             notes.append(

@@ -80,7 +80,7 @@ def test_returns_failures_and_events(logs, tmp_path):
     )
     series = rrd[f"/returns/{s.run}/rollout"].series("Scalars:scalars", "rollout")
     assert [t for t, _ in series] == list(range(len(rollouts)))
-    np.testing.assert_allclose([v[0] for _, v in series], [r.return_value for r in rollouts])
+    np.testing.assert_allclose([v[0] for _, v in series], [r.normalised_return for r in rollouts])
     # failed states: per episode, the start and end states of the logged failures
     failures = [m for _, _, m in triples if isinstance(m, SubgoalFailure)]
     expected = {}

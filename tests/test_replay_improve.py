@@ -1,0 +1,77 @@
+"""A real `kflog.improve` log (learned in simulation, perturbed, repaired) in the viewer
+and re-executed rollout by rollout."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kflog.log import LogReader
+from replay.reexecute import reexecute, rollout_segment
+from replay.rrd_read import read_rrd
+from replay.view import log_files, new_stream
+from schemas import EpisodeSummary, Rollout, SubgoalFailure
+
+TASK = "close-box-1"
+
+
+@pytest.fixture(scope="module")
+def improve_log(tmp_path_factory) -> tuple[Path, list]:
+    from kflog.improve import improve, learn_sim_skill
+    from kflog.sim.teachers import PAPER_PERTURBATIONS
+    from learners.policy_search import SearchConfig
+
+    path = tmp_path_factory.mktemp("improve") / "bo_pi2.mcap"
+    skill = learn_sim_skill(TASK, seed=0, n_demos=4)
+    improve(
+        skill,
+        TASK,
+        dict(PAPER_PERTURBATIONS[TASK]),
+        "bo-pi2",
+        seed=0,
+        out=str(path),
+        config=SearchConfig(rollouts_per_episode=3, max_episodes=2),
+        progress=False,
+    )
+    return path, [m.message for m in LogReader(path).messages()]
+
+
+def test_view_of_a_real_improve_log(improve_log, tmp_path):
+    path, messages = improve_log
+    rec = new_stream()
+    rec.save(tmp_path / "v.rrd")
+    (viewed,) = log_files(rec, [path])
+    rec.flush()
+    rec.disconnect()
+    rrd, s = read_rrd(tmp_path / "v.rrd"), viewed.summary
+    assert s.kind == "improve" and s.method == "bo-pi2" and s.unreadable_snapshots == 0
+    rollouts = [m for m in messages if isinstance(m, Rollout)]
+    got = rrd[f"/returns/{s.run}/rollout"].series("Scalars:scalars", "rollout")
+    np.testing.assert_allclose([v[0] for _, v in got], [r.normalised_return for r in rollouts])
+    summaries = [m for m in messages if isinstance(m, EpisodeSummary)]
+    got = rrd[f"/returns/{s.run}/episode"].series("Scalars:scalars", "episode")
+    np.testing.assert_allclose([v[0] for _, v in got], [e.mean_return for e in summaries])
+    failed = {}
+    for f in (m for m in messages if isinstance(m, SubgoalFailure)):
+        failed.setdefault(f.episode, set()).update({f.subgoal.start_state, f.subgoal.end_state})
+    rows = rrd[f"{s.object_entity}/dbn/failed_states"].series("Points3D:class_ids", "episode")
+    assert {e: set(ids) for e, ids in rows} == failed
+    n_states = len(rrd[f"{s.object_entity}/dbn/action_emissions"].rows[0]["Ellipsoids3D:centers"])
+    assert n_states >= 5
+    assert f"{s.object_entity}/trajectory/path" in rrd
+
+
+def test_rollouts_replay_from_the_rebuilt_state(improve_log):
+    path, messages = improve_log
+    reader = LogReader(path)
+    rollouts = [m for m in messages if isinstance(m, Rollout)]
+    plain = next(r for r in rollouts if not r.is_mean_rollout)
+    mean = next(r for r in rollouts if r.is_mean_rollout)
+    for r in (plain, mean):
+        seg = rollout_segment(reader, r.episode, r.rollout_index)
+        assert (len(seg.prefix) > 0) == (not r.is_mean_rollout)
+        report = reexecute(seg)
+        assert report.path_dev_m.max() < 0.002, report.format()
+        assert report.outcome_matches is True, report.format()

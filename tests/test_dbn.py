@@ -11,16 +11,18 @@ from scipy.linalg import block_diag
 
 from learners import quaternion as quat
 from learners.dbn import PARAM_NAMES, DemoError, KeyframeDBN
+from learners.dbn._gaussian import full_covars
 
 
 def random_dbn(
     rng: np.random.Generator, l_a: int = 3, l_g: int = 2, d: int = 3, tau: float | None = 0.2,
-    spread: float = 1.0, noise: float = 0.1,
+    spread: float = 1.0, noise: float = 0.1, covariance_type: str = "full",
 ) -> KeyframeDBN:
     """A random fitted-looking DBN (constant terminal when ``tau`` is given)."""
     def cov(n: int, dim: int, scale: float) -> np.ndarray:
         a = rng.normal(size=(n, dim, dim)) * scale
-        return a @ a.transpose(0, 2, 1) + scale**2 * np.eye(dim)
+        c = a @ a.transpose(0, 2, 1) + scale**2 * np.eye(dim)
+        return c if covariance_type == "full" else np.diagonal(c, axis1=1, axis2=2).copy()
 
     # orientations within a cone, as in a task (the hemisphere rule needs < 90 deg spread)
     q = quat.normalize(np.array([0.0, 1.0, 0.0, 0.0]) + 0.4 * rng.normal(size=(l_a, 4)))
@@ -38,7 +40,7 @@ def random_dbn(
         "terminal_": term,
         "goal_occupancy_": np.ones((l_a, l_g)),
         "quat_reference_": q[0],
-        "covariance_type": "full",
+        "covariance_type": covariance_type,
         "reg_covar": 1e-4,
     }
     return KeyframeDBN.from_arrays(params)
@@ -53,8 +55,9 @@ def joint_hmm(model: KeyframeDBN) -> GaussianHMM:
     hmm.transmat_ = model.joint_transmat()
     pairs = list(itertools.product(range(l_a), range(l_g)))
     hmm.means_ = np.array([np.r_[model.means_action_[a], model.means_goal_[g]] for a, g in pairs])
-    hmm.covars_ = np.array([block_diag(model.covars_action_[a], model.covars_goal_[g])
-                            for a, g in pairs])
+    ca = full_covars(model.covars_action_, model.covariance_type)
+    cg = full_covars(model.covars_goal_, model.covariance_type)
+    hmm.covars_ = np.array([block_diag(ca[a], cg[g]) for a, g in pairs])
     return hmm
 
 
@@ -62,11 +65,11 @@ def random_data(model: KeyframeDBN, rng: np.random.Generator, lengths: list[int]
     return [model.sample(n_keyframes=m, random_state=rng)[:2] for m in lengths]
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_equals_joint_gaussian_hmm(seed):
+@pytest.mark.parametrize(("seed", "cov"), [(0, "full"), (1, "full"), (2, "diag")])
+def test_equals_joint_gaussian_hmm(seed, cov):
     rng = np.random.default_rng(seed)
     tau = 0.25
-    model = random_dbn(rng, l_a=3, l_g=2, d=3, tau=tau)
+    model = random_dbn(rng, l_a=3, l_g=2, d=3, tau=tau, covariance_type=cov)
     hmm = joint_hmm(model)
     demos = random_data(model, rng, [4, 2, 6])
     for x, y in demos:

@@ -20,6 +20,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import tempfile
@@ -214,7 +215,10 @@ def main() -> int:
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
+        load0 = os.getloadavg()[0]
         rows = throughput_rows(tmp, args.quick)
+        print(f"load average (1 min) before / after: {load0:.1f} / {os.getloadavg()[0]:.1f} "
+              f"on {os.cpu_count()} cores\n")
         print("| workload | method | messages/s | ratio vs plain |")
         print("|---|---|---:|---:|")
         for name, method, rate, ratio in rows:

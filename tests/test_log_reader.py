@@ -233,3 +233,11 @@ def test_plain_mcap_reader_decodes_kflog_logs_without_kflog(multi_chunk_log):
     assert by_topic[Topic.KEYFRAME].DESCRIPTOR.full_name == "kflog.Keyframe"
     assert by_topic[Topic.EE_POSE].pose.orientation.w == 1.0
     assert json.loads(meta["kflog.session"]["json"])["task"] == "t"
+
+
+def test_empty_log(tmp_path):
+    with LogWriter(tmp_path / "empty.mcap"):
+        pass
+    r = LogReader(tmp_path / "empty.mcap")
+    assert r.finalised and r.topics == {} and r.time_range is None and r.session is None
+    assert list(r.messages()) == []

@@ -24,6 +24,9 @@ from kflog.log import _index
 from kflog.log._codecs import decoder_for
 from kflog.log.writer import SCHEMA_VERSION_KEY
 
+#: Blocks with at most this many messages are decoded on the read-ahead workers.
+_DECODE_AHEAD_MAX = 16
+
 
 class RecoveredLogWarning(UserWarning):
     """A log had no footer (the recording crashed); its complete chunks were read."""
@@ -171,8 +174,13 @@ class LogReader:
         channels = self._index.channels
 
         def select(i: int, records: list[_index.RawMessage]) -> list[tuple]:
-            """On a worker: keep the wanted messages of block i, decoded if asked."""
+            """On a worker: keep the wanted messages of block i, decoded if asked.
+
+            Only blocks of few (large) messages are decoded here: decoding many small
+            ones is pure Python, which threads cannot overlap (the GIL).
+            """
             offset, out = blocks[i].offset, []
+            decode_here = decode and len(records) <= _DECODE_AHEAD_MAX
             for rec in records:
                 if not lo <= rec.log_time < hi:
                     continue
@@ -183,7 +191,7 @@ class LogReader:
                     raise LogFormatError(
                         self.path, offset, f"message on unknown channel id {rec.channel_id}"
                     )
-                value = self._decode(channel, rec, offset) if decode else None
+                value = self._decode(channel, rec, offset) if decode_here else None
                 out.append((channel, rec, offset, value))
             return out
 
@@ -196,6 +204,8 @@ class LogReader:
             while heap:
                 key, item = heapq.heappop(heap)
                 if not isinstance(item, int):
+                    if decode and item[3] is None:
+                        item = (*item[:3], self._decode(*item[:3]))
                     yield item
                     continue
                 for j, entry in enumerate(ahead.get(item)):

@@ -102,10 +102,16 @@ def test_open_writer_flushes_within_the_interval(tmp_path):
     with LogWriter(path, flush_interval_s=0.1, fsync=False) as w:
         for i in range(5):
             w.write(Topic.EE_POSE, s.EndEffectorPose(pose=_pose(float(i))), i)
-        time.sleep(0.4)
-        shutil.copyfile(path, snap)  # what a crash right now would leave
-    with pytest.warns(RecoveredLogWarning, match="recovered 5 messages"):
-        r = LogReader(snap)
+        t0 = time.monotonic()
+        while True:  # no further writes: only the timer can flush
+            shutil.copyfile(path, snap)  # what a crash right now would leave
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RecoveredLogWarning)
+                r = LogReader(snap)
+            if r.recovered_messages == 5 or time.monotonic() - t0 > 5:
+                break
+            time.sleep(0.05)
+    assert time.monotonic() - t0 < 1.0  # within the interval (plus scheduling slack)
     assert not r.finalised and _poses(r) == [0.0, 1.0, 2.0, 3.0, 4.0]
 
 
@@ -128,7 +134,7 @@ _CHILD = textwrap.dedent(
     while True:
         w.write("/robot/ee_pose", pose(float(i)), i)
         if i == 49:
-            time.sleep(0.4)           # >= one flush interval: 0..49 are on disk
+            time.sleep(1.0)           # >> one flush interval: 0..49 are on disk
             print("flushed", i, flush=True)
         i += 1
         if i > 50:

@@ -99,6 +99,7 @@ class LogWriter:
             self._fh, chunk_bytes=flush_bytes, compress_threads=compress_threads if threaded else 0
         )
         self._mcap.start(profile=MCAP_PROFILE, library=f"kflog/{__version__} {LIBRARY_IDENTIFIER}")
+        self._fh.flush()  # a crash from now on leaves a recognisable MCAP file
         self._topics: dict[str, tuple[type[s.KflogMessage], int]] = {}
         self._schema_ids: dict[type[s.KflogMessage], int] = {}
         self._ops: collections.deque[tuple[Any, ...]] = collections.deque()

@@ -1,6 +1,7 @@
 """Throughput and memory of kflog's log I/O against the plain ``mcap`` writer and reader.
 
-Workloads (identical message bytes on both sides):
+Workloads (the same message bytes on both sides, up to kflog's 8-byte width/height
+trailer on organised clouds):
 
 - clouds: organised 640x480 clouds, float32 x, y, z + packed rgba (4.9 MB each);
 - poses: ``EndEffectorPose`` messages (10 Hz log times), written as fast as possible.
@@ -10,6 +11,10 @@ messages built from the same arrays/values, and ``mcap.reader`` with the
 ``mcap_protobuf`` decoder reading the same file (protobuf objects, no validation).
 kflog's times include encoding from pydantic models, validation on read, numpy
 arrays out, and ``close()`` (so "sustained", not just enqueueing).
+
+"messages/s" is wall clock (best of 3); "CPU ms/message" is process CPU time summed
+over all threads (best of 3), which a busy shared machine distorts much less. Both
+ratios are plain / kflog time, so > 1 means kflog is faster (or cheaper).
 
 Usage::
 
@@ -85,9 +90,8 @@ def _plain_pose_bytes(m: s.EndEffectorPose, t: int) -> bytes:
     return pb.SerializeToString()
 
 
-def plain_write(path: Path, topic: str, msgs: list, n: int, pb_cls, encode: Callable) -> float:
-    """Seconds for the plain single-threaded mcap+zstd writer to write ``n`` messages."""
-    t0 = time.perf_counter()
+def plain_write(path: Path, topic: str, msgs: list, n: int, pb_cls, encode: Callable) -> None:
+    """The plain single-threaded mcap+zstd writer writes ``n`` messages."""
     with open(path, "wb") as fh:
         w = McapWriter(fh, chunk_size=4 << 20, compression=CompressionType.ZSTD)
         w.start()
@@ -100,41 +104,44 @@ def plain_write(path: Path, topic: str, msgs: list, n: int, pb_cls, encode: Call
             t = i * 100_000_000
             w.add_message(cid, t, encode(msgs[i % len(msgs)], t), t)
         w.finish()
-    return time.perf_counter() - t0
 
 
-def kflog_write(path: Path, topic: str, msgs: list, n: int, threaded: bool) -> float:
-    """Seconds for LogWriter to write ``n`` messages and close."""
-    t0 = time.perf_counter()
+def kflog_write(path: Path, topic: str, msgs: list, n: int, threaded: bool) -> None:
+    """LogWriter writes ``n`` messages and closes (fsync on, as by default)."""
     with LogWriter(path, threaded=threaded) as w:
         for i in range(n):
             w.write(topic, msgs[i % len(msgs)], i * 100_000_000)
-    return time.perf_counter() - t0
 
 
-def plain_read(path: Path) -> tuple[float, int]:
-    """Seconds (and count) for mcap's reader + protobuf decoder over every message."""
-    t0 = time.perf_counter()
-    k = 0
+def plain_read(path: Path) -> None:
+    """mcap's reader + the mcap_protobuf decoder over every message."""
     with open(path, "rb") as fh:
         for _ in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
-            k += 1
-    return time.perf_counter() - t0, k
+            pass
 
 
-def kflog_read(path: Path) -> tuple[float, int]:
-    """Seconds (and count) for LogReader to decode and validate every message."""
-    t0 = time.perf_counter()
-    k = sum(1 for _ in LogReader(path).messages())
-    return time.perf_counter() - t0, k
+def kflog_read(path: Path) -> None:
+    """LogReader decodes and validates every message."""
+    for _ in LogReader(path).messages():
+        pass
 
 
-def _best(fn: Callable[[], float], repeat: int) -> float:
-    return min(fn() for _ in range(repeat))
+def _best(fn: Callable[[], None], repeat: int) -> tuple[float, float]:
+    """Smallest wall-clock and smallest CPU (all threads) seconds over ``repeat`` runs."""
+    walls, cpus = [], []
+    for _ in range(repeat):
+        w0, c0 = time.perf_counter(), time.process_time()
+        fn()
+        walls.append(time.perf_counter() - w0)
+        cpus.append(time.process_time() - c0)
+    return min(walls), min(cpus)
 
 
-def throughput_rows(tmp: Path, quick: bool) -> list[tuple[str, str, float, float]]:
-    """(workload, method, messages/s, ratio to plain) rows."""
+Row = tuple[str, str, float, float, float, float]
+
+
+def throughput_rows(tmp: Path, quick: bool) -> list[Row]:
+    """(workload, method, messages/s, ratio, CPU ms/message, CPU ratio) rows."""
     rows = []
     n_cloud = 30 if quick else 90
     n_pose = 5_000 if quick else 20_000
@@ -153,18 +160,22 @@ def throughput_rows(tmp: Path, quick: bool) -> list[tuple[str, str, float, float
     return rows
 
 
-def _workload_rows(tmp, repeat, name, topic, msgs, n, pb_cls, enc) -> list:
+def _row(name: str, method: str, n: int, t: tuple, base: tuple) -> Row:
+    return (name, method, n / t[0], base[0] / t[0], 1e3 * t[1] / n, base[1] / t[1])
+
+
+def _workload_rows(tmp, repeat, name, topic, msgs, n, pb_cls, enc) -> list[Row]:
     p_plain, p_kflog = tmp / f"{name}.plain.mcap", tmp / f"{name}.kflog.mcap"
-    t_plain = _best(lambda: plain_write(p_plain, topic, msgs, n, pb_cls, enc), repeat)
-    rows = [(name, "write: plain mcap+zstd", n / t_plain, 1.0)]
+    base = _best(lambda: plain_write(p_plain, topic, msgs, n, pb_cls, enc), repeat)
+    rows = [_row(name, "write: plain mcap+zstd", n, base, base)]
     for threaded in (True, False):
         t = _best(lambda th=threaded: kflog_write(p_kflog, topic, msgs, n, th), repeat)
         label = "threaded" if threaded else "caller's thread"
-        rows.append((name, f"write: kflog ({label})", n / t, t_plain / t))
-    t_pr = _best(lambda: plain_read(p_kflog)[0], repeat)
-    t_kr = _best(lambda: kflog_read(p_kflog)[0], repeat)
-    rows.append((name, "read: plain mcap+protobuf", n / t_pr, 1.0))
-    rows.append((name, "read: kflog (validated)", n / t_kr, t_pr / t_kr))
+        rows.append(_row(name, f"write: kflog ({label})", n, t, base))
+    base = _best(lambda: plain_read(p_kflog), repeat)
+    rows.append(_row(name, "read: plain mcap+protobuf", n, base, base))
+    t = _best(lambda: kflog_read(p_kflog), repeat)
+    rows.append(_row(name, "read: kflog (validated)", n, t, base))
     return rows
 
 
@@ -219,10 +230,11 @@ def main() -> int:
         rows = throughput_rows(tmp, args.quick)
         print(f"load average (1 min) before / after: {load0:.1f} / {os.getloadavg()[0]:.1f} "
               f"on {os.cpu_count()} cores\n")
-        print("| workload | method | messages/s | ratio vs plain |")
-        print("|---|---|---:|---:|")
-        for name, method, rate, ratio in rows:
-            print(f"| {name} | {method} | {rate:,.1f} | {ratio:.2f}x |")
+        print("| workload | method | messages/s | ratio vs plain | CPU ms/message | CPU ratio |")
+        print("|---|---|---:|---:|---:|---:|")
+        for name, method, rate, ratio, cpu, cpu_ratio in rows:
+            print(f"| {name} | {method} | {rate:,.1f} | {ratio:.2f}x | {cpu:.3f} | "
+                  f"{cpu_ratio:.2f}x |")
         print()
         print("| clouds in log | log size | peak RSS writing | peak RSS reading |")
         print("|---:|---:|---:|---:|")

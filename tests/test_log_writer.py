@@ -87,6 +87,9 @@ def test_non_kflog_objects_bad_times_and_closed_writer_are_rejected(tmp_path):
         w.write(Topic.EE_POSE, {"pose": 1}, 20)
     with pytest.raises(InputError, match="Pose.*schemas.REGISTRY"):
         w.write(Topic.EE_POSE, _pose(), 20)
+    huge = s.Keyframe(index=2**70, pose=_pose())
+    with pytest.raises(InputError, match=r"field index = 1180591620717411303424"):
+        w.write(Topic.KEYFRAME, huge, 20)
     for bad in (-1, 2**64, 1.5, True):
         with pytest.raises(InputError, match="log_time_ns"):
             w.write(Topic.EE_POSE, s.EndEffectorPose(pose=_pose()), bad)

@@ -172,25 +172,37 @@ def message_class(model: type[KflogMessage]) -> type[Message]:
     return message_class_from_fds(file_descriptor_set(model), model.schema_name)
 
 
-def fill(pb: Message, obj: BaseModel) -> None:
-    """Copy the fields of ``obj`` into the empty protobuf message ``pb``."""
+def fill(pb: Message, obj: BaseModel, where: str = "") -> None:
+    """Copy the fields of ``obj`` into the empty protobuf message ``pb``.
+
+    Raises
+    ------
+    ValueError
+        Naming the field, if a value does not fit its protobuf type (an int beyond
+        64 bits, a string that is not valid UTF-8).
+    """
     for p in field_plan(type(obj)):
         value = getattr(obj, p.name)
         if value is None:
             continue
+        name = f"{where}{p.name}"
         if p.model is not None:
             if p.repeated:
                 container = getattr(pb, p.name)
-                for item in value:
-                    fill(container.add(), item)
+                for i, item in enumerate(value):
+                    fill(container.add(), item, f"{name}.{i}.")
             else:
                 sub = getattr(pb, p.name)
                 sub.SetInParent()
-                fill(sub, value)
-        elif p.repeated:
-            getattr(pb, p.name).extend(value)
-        else:
-            setattr(pb, p.name, value)
+                fill(sub, value, f"{name}.")
+            continue
+        try:
+            if p.repeated:
+                getattr(pb, p.name).extend(value)
+            else:
+                setattr(pb, p.name, value)
+        except (ValueError, TypeError, OverflowError) as exc:
+            raise ValueError(f"field {name} = {value!r} does not fit protobuf: {exc}") from exc
 
 
 def to_dict(pb: Message, model: type[BaseModel]) -> dict[str, Any]:

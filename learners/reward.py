@@ -18,10 +18,12 @@ Decisions (documented in docs/repair.md):
   at 10 Hz. With ``n`` expected stream samples per keyframe the filter uses
   ``P_n = (1 - 1/n) I + (1/n) P``: a keyframe transition happens on average once
   every ``n`` samples, so the expected dwell time matches the keyframe chain.
-- **Normalised return.** ``R = sum_t r_t`` with ``r_t = b_t . V`` in [0, 1];
-  the reported value is ``250 * R / T`` (T the number of steps), i.e. the mean
-  reward scaled to the paper's [0, 250] range; it does not depend on the length of
-  the segment.
+- **Tempered stream emissions.** The goal likelihoods of 10 Hz samples are raised to
+  a power kappa so that one goal state's mean is 16 nats from another's
+  (:func:`emission_scale`); with kappa = 1 the belief is a staircase.
+- **Normalised return.** ``R = sum_t r_t`` with ``r_t = b_t . V`` in [0, 1] is logged;
+  the value the learner uses and reports is the average-reward return with an
+  absorbing end, ``250 * r_T`` (:func:`normalised_return`), in the paper's [0, 250].
 """
 
 from __future__ import annotations
@@ -36,6 +38,8 @@ from scipy.special import logsumexp
 GAMMA = 0.9
 #: Upper end of the reported return range (the paper's tables).
 RETURN_SCALE = 250.0
+#: Evidence (nats) between neighbouring goal states' means (see :func:`emission_scale`).
+EVIDENCE_NATS = 16.0
 
 
 def final_goal_states(goal_paths: Sequence[np.ndarray]) -> np.ndarray:
@@ -54,6 +58,29 @@ def final_goal_states(goal_paths: Sequence[np.ndarray]) -> np.ndarray:
     if not goal_paths:
         raise ValueError("need at least one decoded demonstration to find final goal states")
     return np.unique([int(np.asarray(p)[-1]) for p in goal_paths])
+
+
+def final_states_from_terminal(
+    occupancy: np.ndarray, terminal: np.ndarray, min_count: float = 0.5
+) -> np.ndarray:
+    """Final goal states F when the demonstrations' Viterbi paths are not at hand.
+
+    ``occupancy(a, g) * tau(a, g)`` is the expected number of demonstrations ending in
+    (a, g) (tau is fitted as ends / occupancy); F holds the goal states where at least
+    ``min_count`` demonstrations are expected to end (the most likely one if none).
+
+    Parameters
+    ----------
+    occupancy, terminal : arrays of shape (n_action, n_goal)
+    min_count : float
+
+    Returns
+    -------
+    array of int, shape (n_final,)
+    """
+    ends = (np.asarray(occupancy, dtype=float) * np.asarray(terminal, dtype=float)).sum(axis=0)
+    final = np.flatnonzero(ends >= min_count)
+    return final if final.size else np.array([int(np.argmax(ends))])
 
 
 def occupancy_from_paths(
@@ -176,13 +203,16 @@ def gaussian_loglik(y: np.ndarray, means: np.ndarray, covars: np.ndarray) -> np.
     ----------
     y : array of shape (T, d)
     means : array of shape (k, d)
-    covars : array of shape (k, d, d)
+    covars : array of shape (k, d, d), or (k, d) diagonal variances
 
     Returns
     -------
     array of shape (T, k)
     """
     y = np.atleast_2d(np.asarray(y, dtype=float))
+    covars = np.asarray(covars, dtype=float)
+    if covars.ndim == 2:  # diagonal variances (k, d)
+        covars = np.stack([np.diag(c) for c in covars])
     out = np.empty((y.shape[0], means.shape[0]))
     d = y.shape[1]
     for j, (mu, cov) in enumerate(zip(means, covars, strict=True)):
@@ -237,6 +267,8 @@ class POMRPReward:
         Default belief before a rollout's first observation.
     means : array of shape (n_goal, d)
     covars : array of shape (n_goal, d, d)
+    emission_scale : float
+        Exponent kappa of the stream emission likelihoods (see :func:`emission_scale`).
     """
 
     values: np.ndarray
@@ -244,36 +276,66 @@ class POMRPReward:
     startprob: np.ndarray
     means: np.ndarray
     covars: np.ndarray
+    emission_scale: float = 1.0
 
     def beliefs(self, goal_obs: np.ndarray, prior: np.ndarray | None = None) -> np.ndarray:
         """Filtered goal beliefs, array of shape (T, n_goal), for goal_obs (T, d)."""
         prior = self.startprob if prior is None else prior
-        return forward_filter(
-            gaussian_loglik(goal_obs, self.means, self.covars), self.transition, prior
-        )
+        log_em = self.emission_scale * gaussian_loglik(goal_obs, self.means, self.covars)
+        return forward_filter(log_em, self.transition, prior)
 
     def rewards(self, beliefs: np.ndarray) -> np.ndarray:
         """Dense rewards r_t = b_t . V, array of shape (T,)."""
         return np.asarray(beliefs) @ self.values
 
 
+def emission_scale(means: np.ndarray, covars: np.ndarray, nats: float = EVIDENCE_NATS) -> float:
+    """Exponent kappa of the 10 Hz emission likelihoods (decision, docs/repair.md).
+
+    The goal Gaussians are fitted on ~5 keyframes per state with tiny covariances, so
+    one stream sample between two states already gives log-odds in the thousands and
+    the belief (hence the reward) is a staircase over the few goal states. Stream
+    samples are also strongly correlated (10 per keyframe). The likelihoods are
+    therefore raised to kappa such that moving from one state's mean to another's
+    costs ``nats`` of evidence (median over ordered pairs of states):
+    ``kappa = nats / median_{i != j} [log N(mu_i; mu_i, S_i) - log N(mu_j; mu_i, S_i)]``.
+
+    Returns
+    -------
+    float in (0, 1]
+    """
+    ll = gaussian_loglik(means, means, covars)  # ll[j, i] = log N(mu_j; mu_i, S_i)
+    gaps = [ll[i, i] - ll[j, i] for i in range(len(means)) for j in range(len(means)) if i != j]
+    if not gaps:
+        return 1.0
+    return float(min(1.0, nats / max(float(np.median(gaps)), 1e-12)))
+
+
 def normalised_return(rewards: np.ndarray) -> float:
-    """Return scaled to [0, 250]: ``250 * sum(r) / T`` (0 for an empty rollout)."""
+    """Average-reward return of a rollout with an absorbing end, scaled to [0, 250].
+
+    After a rollout the world stays as the rollout left it (the same absorbing reading
+    as for the values), so the return over a horizon H is ``sum_{t<=T} r_t + (H - T)
+    r_T``; divided by H it tends to the last reward ``r_T`` as H grows. The finite
+    mean ``sum(r) / T`` also counts *when* progress happened and ranked rollouts by
+    their true progress worse (docs/repair.md). Returns 0 for an empty rollout.
+    """
     r = np.asarray(rewards, dtype=float)
-    return float(RETURN_SCALE * r.sum() / r.size) if r.size else 0.0
+    return float(RETURN_SCALE * r[-1]) if r.size else 0.0
 
 
 def fit_pomrp_reward(
     *,
     transmat_goal: np.ndarray,
     occupancy: np.ndarray,
-    goal_paths: Sequence[np.ndarray],
+    goal_paths: Sequence[np.ndarray] | None,
     means_goal: np.ndarray,
     covars_goal: np.ndarray,
     startprob_goal: np.ndarray,
     terminal: np.ndarray | None = None,
     samples_per_keyframe: float = 10.0,
     gamma: float = GAMMA,
+    evidence_nats: float | None = EVIDENCE_NATS,
 ) -> POMRPReward:
     """Build the POMRP reward from a fitted DBN's goal part (ALGORITHMS.md §3).
 
@@ -282,8 +344,9 @@ def fit_pomrp_reward(
     transmat_goal : array of shape (n_action, n_goal, n_goal)
     occupancy : array of shape (n_action, n_goal)
         Posterior (or Viterbi) occupancy of (a, g) in the demonstrations.
-    goal_paths : sequence of int arrays
-        Viterbi goal paths of the demonstrations (their last states form F).
+    goal_paths : sequence of int arrays, or None
+        Viterbi goal paths of the demonstrations (their last states form F); None
+        derives F from ``terminal`` (:func:`final_states_from_terminal`).
     means_goal : array of shape (n_goal, d)
     covars_goal : array of shape (n_goal, d, d)
     startprob_goal : array of shape (n_goal,)
@@ -291,6 +354,8 @@ def fit_pomrp_reward(
     samples_per_keyframe : float
         Expected 10 Hz samples per keyframe segment (see :func:`stream_transition`).
     gamma : float
+    evidence_nats : float or None
+        Sets the emission exponent (:func:`emission_scale`); None keeps kappa = 1.
 
     Returns
     -------
@@ -298,22 +363,39 @@ def fit_pomrp_reward(
     """
     w = action_given_goal(occupancy)
     chain = goal_chain(transmat_goal, w, terminal)
-    values = state_values(chain, final_goal_states(goal_paths), gamma)
+    if goal_paths is not None:
+        final = final_goal_states(goal_paths)
+    elif terminal is not None:
+        final = final_states_from_terminal(occupancy, terminal)
+    else:
+        raise ValueError("need goal_paths or terminal to find the final goal states")
+    values = state_values(chain, final, gamma)
+    means = np.asarray(means_goal, dtype=float)
+    covars = np.asarray(covars_goal, dtype=float)
     return POMRPReward(
         values=values,
         transition=stream_transition(chain, samples_per_keyframe),
         startprob=np.asarray(startprob_goal, dtype=float),
-        means=np.asarray(means_goal, dtype=float),
-        covars=np.asarray(covars_goal, dtype=float),
+        means=means,
+        covars=covars,
+        emission_scale=emission_scale(means, covars, evidence_nats) if evidence_nats else 1.0,
     )
 
 
+def samples_per_keyframe(n_samples: int, n_keyframes: int) -> float:
+    """Expected stream samples per keyframe, max(1, n_samples / n_keyframes)."""
+    return max(1.0, n_samples / max(n_keyframes, 1))
+
+
 __all__ = [
+    "EVIDENCE_NATS",
     "GAMMA",
     "RETURN_SCALE",
     "POMRPReward",
     "action_given_goal",
+    "emission_scale",
     "final_goal_states",
+    "final_states_from_terminal",
     "fit_pomrp_reward",
     "forward_filter",
     "gaussian_loglik",
@@ -321,5 +403,6 @@ __all__ = [
     "normalised_return",
     "occupancy_from_paths",
     "state_values",
+    "samples_per_keyframe",
     "stream_transition",
 ]

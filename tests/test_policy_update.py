@@ -99,3 +99,17 @@ def test_distribution_samples_unit_quaternions_in_mean_hemisphere():
     assert np.all(s[:, 3:] @ d.mean[3:] >= 0)
     with pytest.raises(ValueError):
         d.mean[0] = 1.0
+
+
+def test_ceiling_keeps_covariance_below_initial_exploration():
+    ceiling = initial_covariance(0.03, 0.02)
+    old = SearchDistribution(_pose(0, 0, 0), ceiling)
+    far = np.array([_pose(0.2, 0, 0), _pose(0, -0.3, 0.1), _pose(0.05, 0.05, 0.05)])
+    new, _ = update(old, far, np.array([1.0, 2.0, 3.0]), cov_floor=0.0, cov_ceiling=ceiling)
+    inv = np.linalg.inv(np.linalg.cholesky(ceiling))
+    assert np.linalg.eigvalsh(inv @ new.covariance @ inv.T).max() <= 1.0 + 1e-9
+    # a covariance already below the ceiling is unchanged
+    near = np.array([_pose(0.001, 0, 0), _pose(0, 0.002, 0)])
+    a, _ = update(old, near, np.array([1.0, 2.0]), cov_floor=0.0, cov_ceiling=ceiling)
+    b, _ = update(old, near, np.array([1.0, 2.0]), cov_floor=0.0)
+    np.testing.assert_allclose(a.covariance, b.covariance, atol=1e-15)

@@ -103,6 +103,15 @@ def test_return_tracks_progress_on_synthetic_rollouts():
     assert spearmanr(returns, progress).statistic > 0.9
 
 
-def test_normalised_return_scales_mean_reward():
-    assert rw.normalised_return(np.array([1.0, 0.0])) == pytest.approx(125.0)
+def test_normalised_return_is_the_absorbing_average_reward():
+    assert rw.normalised_return(np.array([1.0, 0.2])) == pytest.approx(50.0)
+    assert rw.normalised_return(np.array([0.0, 0.0, 1.0])) == pytest.approx(250.0)
     assert rw.normalised_return(np.array([])) == 0.0
+
+
+def test_emission_scale_puts_neighbouring_means_the_set_evidence_apart():
+    means = np.array([[0.0], [1.0]])
+    covars = np.full((2, 1, 1), 1e-4)  # mean 1 is 5000 nats from mean 0
+    kappa = rw.emission_scale(means, covars, nats=16.0)
+    assert kappa == pytest.approx(16.0 / 5000.0)
+    assert rw.emission_scale(means, np.full((2, 1, 1), 10.0), nats=16.0) == 1.0

@@ -119,6 +119,7 @@ class UpdateRecord:
     returns: np.ndarray
     h: float
     cov_floor: float
+    cov_ceiling: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -221,10 +222,13 @@ class _Search:
         self.gp_data: dict[tuple[Pair, int], tuple[list[np.ndarray], list[float]]] = {}
         self.episode = 0
 
+    @property
+    def initial_cov(self) -> np.ndarray:
+        return initial_covariance(self.config.position_std, self.config.quaternion_std)
+
     def distribution(self, state: int) -> SearchDistribution:
         if state not in self.dists:
-            cov = initial_covariance(self.config.position_std, self.config.quaternion_std)
-            self.dists[state] = SearchDistribution(self.means[state], cov)
+            self.dists[state] = SearchDistribution(self.means[state], self.initial_cov)
         return self.dists[state]
 
     def rollouts(self, ps: _PairState) -> tuple[np.ndarray, np.ndarray]:
@@ -246,13 +250,13 @@ class _Search:
         cfg = self.config
         thetas, returns = self.rollouts(ps)
         old = self.distribution(ps.state)
-        new, weights = update(old, thetas, returns, cfg.h, cfg.cov_floor)
+        new, weights = update(old, thetas, returns, cfg.h, cfg.cov_floor, self.initial_cov)
         self.dists[ps.state] = new
         self.means[ps.state] = new.mean  # the policy is the model
         if self.observer is not None:
             self.observer.on_update(
                 UpdateRecord(self.episode, ps.pair, ps.state, old, new, weights, returns,
-                             cfg.h, cfg.cov_floor), self.means.copy())
+                             cfg.h, cfg.cov_floor, self.initial_cov), self.means.copy())
         result = self.runner.execute_mean(self.episode, self.means.copy())
         mean_ret = float(result.segment_returns.get(ps.pair, result.skill_return))
         xs, ys = self.gp_data[(ps.pair, ps.state)]

@@ -63,18 +63,45 @@ def floor_covariance(cov: np.ndarray, floor: float) -> np.ndarray:
     return 0.5 * (out + out.T)
 
 
+def ceil_covariance(cov: np.ndarray, ceiling: np.ndarray) -> np.ndarray:
+    """Shrink ``cov`` so that ``ceiling - cov`` is positive semi-definite.
+
+    In the coordinates whitened by ``ceiling`` (Cholesky factor L), eigenvalues of
+    ``L^-1 cov L^-T`` above 1 are set to 1.
+
+    Parameters
+    ----------
+    cov, ceiling : arrays of shape (d, d); ceiling positive definite
+
+    Returns
+    -------
+    array of shape (d, d), symmetric.
+    """
+    chol = np.linalg.cholesky(ceiling)
+    inv = np.linalg.inv(chol)
+    white = inv @ (0.5 * (cov + cov.T)) @ inv.T
+    vals, vecs = np.linalg.eigh(0.5 * (white + white.T))
+    out = chol @ ((vecs * np.minimum(vals, 1.0)) @ vecs.T) @ chol.T
+    return 0.5 * (out + out.T)
+
+
 def update(
     distribution: SearchDistribution,
     samples: np.ndarray,
     returns: np.ndarray,
     h: float = H,
     cov_floor: float = COVARIANCE_FLOOR,
+    cov_ceiling: np.ndarray | None = None,
 ) -> tuple[SearchDistribution, np.ndarray]:
     """One PI2-ES-Cov update.
 
     mu <- sum_k P_k theta_k (quaternions hemisphere-aligned to the old mean, averaged,
     re-normalised); Sigma <- sum_k P_k (theta_k - mu_old)(theta_k - mu_old)^T,
-    floored.
+    shrunk below ``cov_ceiling`` (if given), then floored.
+
+    The ceiling (the loop passes the initial exploration covariance) matters for
+    BO-PI2: UCB prefers candidates far from the data, i.e. in the tails of the
+    Gaussian, and a covariance re-estimated from them grows every episode.
 
     Parameters
     ----------
@@ -86,6 +113,7 @@ def update(
         Their returns R_k.
     h : float
     cov_floor : float
+    cov_ceiling : array of shape (7, 7), optional
 
     Returns
     -------
@@ -106,5 +134,7 @@ def update(
     new_mean = weighted_mean_pose(aligned, weights, old[3:7])
     diff = aligned - old
     cov = (diff * weights[:, None]).T @ diff
+    if cov_ceiling is not None:
+        cov = ceil_covariance(cov, np.asarray(cov_ceiling, dtype=float))
     new = SearchDistribution(new_mean, floor_covariance(cov, cov_floor))
     return new, weights

@@ -1,0 +1,72 @@
+"""``kflog improve``: repair a skill in simulation with BO-PI2 or PI2-ES-Cov, logging everything."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``improve`` subcommand."""
+    p = subparsers.add_parser(
+        "improve",
+        help="repair a (perturbed) skill in simulation by policy search",
+        description=(
+            "Perturb a learned skill, find its failed sub-goals (paper Alg. 1) and repair "
+            "them with BO-PI2 or PI2-ES-Cov in simulation, logging every rollout, reward, "
+            "belief, update, failure, episode summary and model snapshot to an MCAP file."
+        ),
+        epilog=("Example: kflog improve --skill skill.json --task close-box-1 --perturb paper "
+                "--method bo-pi2 --seed 0 --out run.mcap --json"),
+    )
+    p.add_argument("--skill", required=True, help="skill file (JSON) from kflog learn")
+    p.add_argument("--task", required=True, help="simulation task, e.g. close-box-1")
+    p.add_argument("--perturb", default="paper",
+                   help="'paper', 'none', or 'K:dx,dy,dz;...' with K the 1-based keyframe "
+                        "number and offsets in m (object frame), e.g. '3:0,0,0.09;4:0,0,0.06'")
+    p.add_argument("--method", choices=["bo-pi2", "pi2-es-cov"], default="bo-pi2")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help="MCAP log to write")
+    p.add_argument("--rollouts", type=int, default=None, help="rollouts per episode K")
+    p.add_argument("--max-episodes", type=int, default=None, help="episode budget per sub-goal")
+    p.add_argument("--candidates", type=int, default=None, help="BO-PI2 UCB candidates N")
+    p.add_argument("--alpha", type=float, default=None, help="BO-PI2 UCB weight")
+    p.add_argument("--width", type=int, default=80, help="camera width (pixels)")
+    p.add_argument("--height", type=int, default=60, help="camera height (pixels)")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``kflog improve``."""
+    from dataclasses import replace
+
+    from kflog.improve import improve, parse_perturbations
+    from kflog.sim.camera import CameraConfig
+    from kflog.sim.tasks import get_task
+    from learners.policy_search import SearchConfig
+
+    spec = get_task(args.task)
+    perturbations = parse_perturbations(args.perturb, dict(spec.perturbations))
+    cfg = SearchConfig()
+    if args.rollouts is not None:
+        cfg = replace(cfg, rollouts_per_episode=args.rollouts)
+    if args.max_episodes is not None:
+        cfg = replace(cfg, max_episodes=args.max_episodes)
+    result = improve(args.skill, args.task, perturbations, args.method, args.seed, out=args.out,
+                     camera=CameraConfig(width=args.width, height=args.height), config=cfg,
+                     n_candidates=args.candidates, alpha=args.alpha,
+                     progress=not args.no_progress and sys.stderr.isatty())
+    if args.json:
+        print(json.dumps(result.to_json()))
+    else:
+        verdict = "repaired" if result.success else "NOT repaired"
+        print(f"{args.method} on {args.task} (seed {args.seed}): {verdict} after "
+              f"{result.episodes} episodes; return {result.initial_return:.1f} -> "
+              f"{result.final_return:.1f} / 250; task success (ground truth) "
+              f"{result.task_success}, progress {result.progress:.2f}; displacement "
+              f"{100 * result.euclidean_displacement:.1f} cm / "
+              f"{result.angular_displacement * 57.2958:.1f} deg; log {args.out}")
+    return 0

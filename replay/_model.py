@@ -178,7 +178,7 @@ def log_candidates(
             for c in current
         ]
         points = rr.Points3D(
-            xyz, colors=colors.astype(np.uint8), radii=0.005, labels=labels, show_labels=False
+            xyz, colors=colors.astype(np.uint8), radii=0.008, labels=labels, show_labels=False
         )
         clock.log_at(
             rec,

@@ -63,12 +63,14 @@ def log_ee(
     tree: FrameTree,
     clock: Clock,
     poses: Sequence[tuple[int, EndEffectorPose]],
+    run_plots: str,
 ) -> None:
-    """Log the end-effector pose over time and its path.
+    """Log the end-effector pose over time, its path, and its position as a plot.
 
     The moving frame is ``.../ee`` (Transform3D columns + static axes). The path is
     ``.../ee_path``: a static line when the log has no rollouts, otherwise one strip per
     rollout logged at the rollout's start so the rollout timeline shows each in turn.
+    Positions in the object frame are also plotted as ``{run_plots}/ee_position``.
     """
     by_frame: dict[str, list[tuple[int, EndEffectorPose]]] = {}
     for t, p in poses:
@@ -84,6 +86,16 @@ def log_ee(
             columns=rr.Transform3D.columns(translation=arr[:, :3], quaternion=arr[:, 3:]),
         )
         _log_path(rec, f"{base}/ee_path", clock, times, arr[:, :3])
+        if frame == "object":
+            plot = f"{run_plots}/ee_position"
+            rec.log(plot, rr.SeriesLines(names=["x", "y", "z"]), static=True)
+            rec.send_columns(
+                plot,
+                indexes=clock.columns(times),
+                columns=rr.Scalars.columns(scalars=arr[:, :3].reshape(-1)).partition(
+                    [3] * len(times)
+                ),
+            )
 
 
 def _log_path(
@@ -92,7 +104,7 @@ def _log_path(
     if not clock.has_rollouts:
         rec.log(
             entity,
-            rr.LineStrips3D([xyz], colors=[_paths.COLOR_EE], radii=0.002),
+            rr.LineStrips3D([xyz], colors=[_paths.COLOR_EE], radii=0.0012),
             static=True,
         )
         return

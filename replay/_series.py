@@ -156,12 +156,15 @@ def log_estimates(
                 columns=rr.Scalars.columns(scalars=vals),
             )
             color = _paths.COLOR_EXPECTED if name == "expected" else _paths.COLOR_OBSERVED
-            clock.log_at(
-                rec,
-                f"{base}/goal_state_bars/{name}",
-                t,
-                rr.BarChart(np.asarray(vals, float), color=color),
+            # grouped bars: expected on the left, observed on the right of each keyframe
+            shift = 0.0 if name == "expected" else 0.4
+            bars = rr.BarChart(
+                np.asarray(vals, float),
+                color=color,
+                abscissa=np.arange(m, dtype=float) + shift,
+                widths=np.full(m, 0.4, dtype=np.float32),
             )
+            clock.log_at(rec, f"{base}/goal_state_bars/{name}", t, bars)
 
 
 def log_features(

@@ -129,6 +129,99 @@ def skill_json(means: np.ndarray, stds: float = 0.01) -> str:
     return json.dumps({"dbn": {"means_action_": means.tolist(), "covars_action_": covs.tolist()}})
 
 
+SUBGOAL = SubgoalPair(start_state=2, end_state=3)
+#: The repaired state's true (unperturbed) position.
+TARGET = KEYFRAMES[3]
+
+
+def _return(theta: np.ndarray, gain: float) -> float:
+    """Normalised return [0, 250] of a candidate position: falls off with its error."""
+    return float(250 * np.exp(-np.linalg.norm(theta - TARGET) / (0.03 * gain)))
+
+
+def _failure(t: int, episode: int) -> Triple:
+    return (
+        Topic.SUBGOAL_FAILURE,
+        t,
+        SubgoalFailure(
+            episode=episode,
+            keyframe_index=3,
+            subgoal=SUBGOAL,
+            expected_goal_state=2,
+            observed_goal_state=1,
+        ),
+    )
+
+
+def _rollout(
+    t: int,
+    ep: int,
+    k: int,
+    theta: np.ndarray,
+    start_xyz: np.ndarray,
+    sampler: str,
+    gain: float,
+    rng: np.random.Generator,
+) -> tuple[list[Triple], int, float]:
+    """One rollout's stream, step rewards and Rollout message; returns (triples, t, R)."""
+    ret = _return(theta, gain)
+    err = float(np.linalg.norm(theta - TARGET))
+    seg = np.concatenate([_segment(start_xyz, theta, 8), theta[None]])
+    progress = np.linspace(0.3, 1 - min(err / 0.1, 0.7), len(seg))
+    out = list(_stream(t, seg, progress, rng))
+    for j, p in enumerate(progress):
+        b = np.array([1 - p, p, 0.0, 0.0]) * 0.9 + 0.025
+        step = StepReward(
+            episode=ep, rollout=k, step=j, reward=float(p), goal_belief=(b / b.sum()).tolist()
+        )
+        out.append((Topic.STEP_REWARD, t + j * STREAM_PERIOD_NS, step))
+    end = t + len(seg) * STREAM_PERIOD_NS
+    out.append(
+        (
+            Topic.ROLLOUT,
+            end,
+            Rollout(
+                episode=ep,
+                rollout_index=k,
+                subgoal=SUBGOAL,
+                updated_state=3,
+                parameters=[*theta.tolist(), *DOWN.as_quat().tolist()],
+                commanded_poses=[_pose(theta)],
+                return_value=ret / 25,
+                normalised_return=ret,
+                sampler=sampler,
+                start_time_ns=t,
+                end_time_ns=end,
+            ),
+        )
+    )
+    return out, end, ret
+
+
+def _update(
+    t: int, ep: int, mean: np.ndarray, cov: np.ndarray, thetas: np.ndarray, rets: list[float]
+) -> tuple[Triple, np.ndarray, np.ndarray]:
+    """The PI2-ES-Cov update of ALGORITHMS.md §5.3 on the episode's rollouts."""
+    r = np.asarray(rets)
+    w = np.exp(10 * (r - r.min()) / (np.ptp(r) or 1.0))
+    w /= w.sum()
+    d = thetas - mean
+    new_mean, new_cov = w @ thetas, (w[:, None] * d).T @ d + np.eye(3) * 1e-6
+    msg = PolicyUpdate(
+        episode=ep,
+        subgoal=SUBGOAL,
+        updated_state=3,
+        old_mean=mean.tolist(),
+        new_mean=new_mean.tolist(),
+        old_covariance=Matrix.from_array(cov),
+        new_covariance=Matrix.from_array(new_cov),
+        weights=w.tolist(),
+        returns=list(rets),
+        rollout_indices=list(range(len(rets))),
+    )
+    return (Topic.POLICY_UPDATE, t, msg), new_mean, new_cov
+
+
 def improve(
     seed: int = 0,
     sampler: str = "bo-pi2",
@@ -138,154 +231,55 @@ def improve(
 ) -> list[Triple]:
     """A repair run: state 3 perturbed by 9 cm, sub-goal 2 -> 3 repaired over ``episodes``."""
     rng = np.random.default_rng(seed)
-    quat = DOWN.as_quat()
-    means = np.concatenate([KEYFRAMES, np.tile(quat, (5, 1))], axis=1)
-    target = means[3, :3].copy()
+    means = np.concatenate([KEYFRAMES, np.tile(DOWN.as_quat(), (5, 1))], axis=1)
     means[3, 1] -= 0.09
-    out: list[Triple] = [(Topic.SESSION, 0, _session("improve", seed))]
-    out.append(
-        (Topic.MODEL_SNAPSHOT, 0, ModelSnapshot(after_episode=-1, skill_json=skill_json(means)))
-    )
     t = STREAM_PERIOD_NS
-    out.append(
-        (
-            Topic.DBN_ESTIMATE,
-            t,
-            DBNStateEstimate(
-                source="initial assessment",
-                viterbi_action=[0, 1, 2, 3, 4],
-                viterbi_goal=[0, 0, 1, 1, 1],
-                expected_goal=[0, 0, 1, 2, 3],
-                goal_belief=[0.1, 0.8, 0.05, 0.05],
-            ),
-        )
+    estimate = DBNStateEstimate(
+        source="initial assessment",
+        viterbi_action=[0, 1, 2, 3, 4],
+        viterbi_goal=[0, 0, 1, 1, 1],
+        expected_goal=[0, 0, 1, 2, 3],
+        goal_belief=[0.1, 0.8, 0.05, 0.05],
     )
-    out.append(
-        (
-            Topic.SUBGOAL_FAILURE,
-            t,
-            SubgoalFailure(
-                episode=0,
-                keyframe_index=3,
-                subgoal=SubgoalPair(start_state=2, end_state=3),
-                expected_goal_state=2,
-                observed_goal_state=1,
-            ),
-        )
-    )
+    out: list[Triple] = [
+        (Topic.SESSION, 0, _session("improve", seed)),
+        (Topic.MODEL_SNAPSHOT, 0, ModelSnapshot(after_episode=-1, skill_json=skill_json(means))),
+        (Topic.DBN_ESTIMATE, t, estimate),
+        _failure(t, 0),
+    ]
     mean, cov = means[3, :3].copy(), np.eye(3) * 0.05**2
-    sub = SubgoalPair(start_state=2, end_state=3)
     for ep in range(episodes):
-        thetas, rets, idx = [], [], []
+        thetas, rets = [], []
         for k in range(rollouts):
             theta = rng.multivariate_normal(mean, cov)
-            err = float(np.linalg.norm(theta - target))
-            ret = float(250 * np.exp(-err / (0.03 * gain)))
-            seg = np.concatenate([_segment(means[2, :3], theta, 8), theta[None]])
-            progress = np.linspace(0.3, 1 - min(err / 0.1, 0.7), len(seg))
-            start = t
-            for trip in _stream(t, seg, progress, rng):
-                out.append(trip)
-            for j, p in enumerate(progress):
-                b = np.array([1 - p, p, 0.0, 0.0]) * 0.9 + 0.025
-                out.append(
-                    (
-                        Topic.STEP_REWARD,
-                        start + j * STREAM_PERIOD_NS,
-                        StepReward(
-                            episode=ep,
-                            rollout=k,
-                            step=j,
-                            reward=float(p),
-                            goal_belief=(b / b.sum()).tolist(),
-                        ),
-                    )
-                )
-            t += len(seg) * STREAM_PERIOD_NS
-            out.append(
-                (
-                    Topic.ROLLOUT,
-                    t,
-                    Rollout(
-                        episode=ep,
-                        rollout_index=k,
-                        subgoal=sub,
-                        updated_state=3,
-                        parameters=[*theta.tolist(), *quat.tolist()],
-                        commanded_poses=[_pose(means[2, :3]), _pose(theta)],
-                        return_value=ret / 25,
-                        normalised_return=ret,
-                        sampler=sampler,
-                        start_time_ns=start,
-                        end_time_ns=t,
-                    ),
-                )
-            )
+            trips, t, ret = _rollout(t, ep, k, theta, means[2, :3], sampler, gain, rng)
+            out += trips
             thetas.append(theta)
             rets.append(ret)
-            idx.append(k)
-        r = np.asarray(rets)
-        w = np.exp(10 * (r - r.min()) / (np.ptp(r) or 1.0))
-        w /= w.sum()
-        d = np.asarray(thetas) - mean
-        new_mean = w @ np.asarray(thetas)
-        new_cov = (w[:, None] * d).T @ d + np.eye(3) * 1e-6
-        out.append(
-            (
-                Topic.POLICY_UPDATE,
-                t,
-                PolicyUpdate(
-                    episode=ep,
-                    subgoal=sub,
-                    updated_state=3,
-                    old_mean=mean.tolist(),
-                    new_mean=new_mean.tolist(),
-                    old_covariance=Matrix.from_array(cov),
-                    new_covariance=Matrix.from_array(new_cov),
-                    weights=w.tolist(),
-                    returns=rets,
-                    rollout_indices=idx,
-                ),
-            )
-        )
-        mean, cov = new_mean, new_cov
+        update, mean, cov = _update(t, ep, mean, cov, np.asarray(thetas), rets)
         means[3, :3] = mean
-        mean_ret = float(250 * np.exp(-np.linalg.norm(mean - target) / (0.03 * gain)))
-        ok = bool(mean_ret > 150)
-        out.append(
+        mean_ret = _return(mean, gain)
+        ok = mean_ret > 150
+        summary = EpisodeSummary(
+            episode=ep,
+            subgoal=SUBGOAL,
+            updated_state=3,
+            mean_return=mean_ret,
+            best_rollout_return=max(rets),
+            subgoal_success=ok,
+            skill_success=ok,
+            euclidean_displacement=float(np.linalg.norm(mean - TARGET + [0, 0.09, 0])),
+        )
+        out += [
+            update,
+            (Topic.EPISODE_SUMMARY, t, summary),
             (
-                Topic.EPISODE_SUMMARY,
+                Topic.MODEL_SNAPSHOT,
                 t,
-                EpisodeSummary(
-                    episode=ep,
-                    subgoal=sub,
-                    updated_state=3,
-                    mean_return=mean_ret,
-                    best_rollout_return=max(rets),
-                    subgoal_success=ok,
-                    skill_success=ok,
-                    euclidean_displacement=float(
-                        np.linalg.norm(mean - KEYFRAMES[3] + [0, 0.09, 0])
-                    ),
-                ),
-            )
-        )
-        out.append(
-            (Topic.MODEL_SNAPSHOT, t, ModelSnapshot(after_episode=ep, skill_json=skill_json(means)))
-        )
+                ModelSnapshot(after_episode=ep, skill_json=skill_json(means)),
+            ),
+        ]
         if not ok:
-            out.append(
-                (
-                    Topic.SUBGOAL_FAILURE,
-                    t,
-                    SubgoalFailure(
-                        episode=ep + 1,
-                        keyframe_index=3,
-                        subgoal=sub,
-                        expected_goal_state=2,
-                        observed_goal_state=1,
-                    ),
-                )
-            )
+            out.append(_failure(t, ep + 1))
         t += STREAM_PERIOD_NS
     return out

@@ -19,12 +19,13 @@ from collections.abc import Sequence
 from enum import StrEnum
 
 import numpy as np
+import rerun as rr
 import rerun.blueprint as rrb
 
 from replay import _paths
 from replay._paths import Timeline
 from replay.log_to_rerun import RunSummary
-from schemas import Rollout
+from schemas import GoalFeatures, Rollout
 
 
 class Layout(StrEnum):
@@ -50,7 +51,7 @@ def _eye(run: RunSummary) -> rrb.EyeControls3D | None:
     lo, hi = np.asarray(run.bounds[0]), np.asarray(run.bounds[1])
     centre = 0.5 * (lo + hi)
     radius = max(float(np.linalg.norm(hi - lo)), 0.3)
-    position = centre + radius * np.array([1.1, -1.3, 0.8])
+    position = centre + radius * np.array([0.75, -0.9, 0.55])
     return rrb.EyeControls3D(
         position=position.tolist(), look_target=centre.tolist(), eye_up=[0.0, 0.0, 1.0]
     )
@@ -78,14 +79,27 @@ def _text(runs: Sequence[RunSummary]) -> rrb.TextLogView:
 
 
 def _plot(name: str, contents: list[str]) -> rrb.TimeSeriesView:
+    """A time series over the whole log (not a window following the time cursor)."""
+    whole = rr.TimeRange(start=rr.TimeRangeBoundary.infinite(), end=rr.TimeRangeBoundary.infinite())
     return rrb.TimeSeriesView(
-        origin="/", contents=contents, name=name, plot_legend=rrb.PlotLegend(visible=True)
+        origin="/",
+        contents=contents,
+        name=name,
+        plot_legend=rrb.PlotLegend(visible=True),
+        axis_x=rrb.TimeAxis(view_range=whole),
     )
 
 
 def _demonstration(runs: Sequence[RunSummary]) -> rrb.Container:
+    if any(r.has(GoalFeatures) for r in runs):
+        top = _plot("Goal features y", [f"{_paths.plots(r.run)}/goal_features/**" for r in runs])
+    else:
+        top = _plot(
+            "End-effector position (m, object frame)",
+            [f"{_paths.plots(r.run)}/ee_position" for r in runs],
+        )
     side = rrb.Vertical(
-        _plot("Goal features y", [f"{_paths.plots(r.run)}/goal_features/**" for r in runs]),
+        top,
         _plot(
             "True progress / goal belief",
             [

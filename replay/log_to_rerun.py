@@ -154,7 +154,7 @@ def log_session(
     log_transforms(rec, tree, clock, g[FrameTransform])
     rec.log(obj, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     _scene.log_clouds(rec, tree, clock, clouds)
-    _scene.log_ee(rec, tree, clock, g[EndEffectorPose])
+    _scene.log_ee(rec, tree, clock, g[EndEffectorPose], _paths.plots(run))
     _scene.log_keyframes(rec, tree, clock, g[Keyframe])
     snaps, bad = _model.log_snapshots(rec, obj, clock, g[ModelSnapshot])
     keyframes = {m.index: m for _, m in sorted(g[Keyframe], key=lambda p: p[0])}

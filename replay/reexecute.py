@@ -17,7 +17,7 @@ start pose with the object in its start state, and the report says so.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -332,7 +332,7 @@ def reexecute(segment: Segment) -> ReplayReport:
         truth = env.ground_truth()
     pos, ang = _deviation(logged, ex.ee_pose)
     kf = np.linalg.norm(ex.keyframe_ee_pose[:, :3] - segment.poses[:, :3], axis=1)
-    seg = Segment(**{**segment.__dict__, "notes": notes})
+    seg = replace(segment, notes=notes)
     t = ex.t_ns - (ex.t_ns[0] if ex.t_ns.size else 0)
     along = path_distance(ex.ee_pose[:, :3], logged[:, :3]) if len(logged) else np.zeros(0)
     return ReplayReport(seg, ex.ee_pose, pos, ang, kf, truth, t, along)

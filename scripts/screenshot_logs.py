@@ -1,20 +1,25 @@
 """Write the logs behind the README screenshots into a scratch directory.
 
-usage: python scripts/screenshot_logs.py DIR
+usage: python scripts/screenshot_logs.py DIR [--synthetic]
 
-Writes DIR/demo.mcap (a demonstration), DIR/bo_pi2.mcap and DIR/pi2_es_cov.mcap (repair
-runs of the two methods). Synthetic sessions (replay._synthetic) written with LogWriter;
-the pipeline's own `kflog record` / `kflog improve` logs can replace them.
+Writes DIR/demo.mcap (an expert demonstration recorded in the simulation, as
+`kflog record` does), DIR/bo_pi2.mcap and DIR/pi2_es_cov.mcap (repair runs of the two
+methods on close-box-1 with the paper's perturbation, as `kflog.improve.improve` writes
+them). With --synthetic the logs are synthetic sessions from replay._synthetic written
+with LogWriter (quick, for checking the viewer alone).
 """
 
 from __future__ import annotations
 
+import shutil
 import sys
 from pathlib import Path
 
 from kflog.log import LogWriter
 from replay import _synthetic
 from schemas import SessionInfo
+
+TASK = "close-box-1"
 
 
 def write(path: Path, triples: list) -> None:
@@ -26,17 +31,45 @@ def write(path: Path, triples: list) -> None:
                 w.write(topic, msg, t)
 
 
-def main(out: Path) -> int:
-    out.mkdir(parents=True, exist_ok=True)
+def synthetic(out: Path) -> None:
+    """Synthetic stand-ins for the three logs."""
     write(out / "demo.mcap", _synthetic.demonstration(seed=0))
-    write(out / "bo_pi2.mcap", _synthetic.improve(seed=0, sampler="bo-pi2", episodes=6, rollouts=6))
+    write(out / "bo_pi2.mcap", _synthetic.improve(seed=0, episodes=6, rollouts=6))
     write(
         out / "pi2_es_cov.mcap",
         _synthetic.improve(seed=1, sampler="pi2-es-cov", episodes=6, rollouts=6, gain=0.5),
     )
+
+
+def real(out: Path) -> None:
+    """The three logs from the pipeline itself (simulation, learning, repair)."""
+    from kflog.improve import improve, learn_sim_skill
+    from kflog.record import record_demonstrations
+    from kflog.sim.teachers import PAPER_PERTURBATIONS
+
+    (result,) = record_demonstrations(TASK, "expert", 1, 0, out / "rec")
+    shutil.move(result.path, out / "demo.mcap")
+    skill = learn_sim_skill(TASK, seed=0, n_demos=6)
+    perturbation = dict(PAPER_PERTURBATIONS[TASK])
+    for method, name in (("bo-pi2", "bo_pi2"), ("pi2-es-cov", "pi2_es_cov")):
+        r = improve(
+            skill, TASK, perturbation, method, seed=0, out=str(out / f"{name}.mcap"), progress=False
+        )
+        print(
+            f"{method}: success={r.success} episodes={r.episodes} "
+            f"return {r.initial_return:.1f} -> {r.final_return:.1f}"
+        )
+
+
+def main(out: Path, use_synthetic: bool) -> int:
+    out.mkdir(parents=True, exist_ok=True)
+    if use_synthetic:
+        synthetic(out)
+    else:
+        real(out)
     print(f"wrote demo.mcap, bo_pi2.mcap, pi2_es_cov.mcap in {out}")
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main(Path(sys.argv[1])))
+    sys.exit(main(Path(sys.argv[1]), "--synthetic" in sys.argv[2:]))

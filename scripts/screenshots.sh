@@ -29,7 +29,7 @@ if [ ! -d "$SCRATCH/node_modules/playwright-core" ]; then
 fi
 
 echo "screenshots: writing the logs"
-"$PY" scripts/screenshot_logs.py "$SCRATCH"
+"$PY" scripts/screenshot_logs.py "$SCRATCH" ${SYNTHETIC:+--synthetic}
 declare -A LOGS=(
     [demo]="$SCRATCH/demo.mcap"
     [repair]="$SCRATCH/bo_pi2.mcap"

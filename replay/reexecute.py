@@ -53,6 +53,9 @@ class Segment:
     prefix : array of shape (P, 7)
         Poses executed one by one before ``poses`` to rebuild the starting state (not
         compared); P = 0 for demonstrations and mean-skill rollouts.
+    chunked : bool
+        Execute ``poses`` one execution per pose (how the mean skill is run, each segment
+        starting from the measured pose) instead of one motion through all of them.
     notes : list of str
     """
 
@@ -64,6 +67,7 @@ class Segment:
     logged_truth: ObjectGroundTruth | None
     start_q: float | None
     prefix: np.ndarray = field(default_factory=lambda: np.zeros((0, 7)))
+    chunked: bool = False
     notes: list[str] = field(default_factory=list)
 
 
@@ -231,6 +235,7 @@ def rollout_segment(reader: LogReader, episode: int, rollout: int) -> Segment:
         logged_truth=truth[-1] if truth else None,
         start_q=truth0[0].joint_positions[0] if truth0 and truth0[0].joint_positions else None,
         prefix=prefix,
+        chunked=r.is_mean_rollout,
         notes=notes,
     )
 
@@ -328,11 +333,28 @@ def reexecute(segment: Segment) -> ReplayReport:
                 f"the logged segment starts {gap:.3f} m from the start pose: moved there "
                 "first, with the object in its start state"
             )
-        ex = env.execute(segment.poses, capture_clouds=False, capture_keyframe_clouds=False)
+        t, ee, reached = _run(env, segment.poses, segment.chunked)
         truth = env.ground_truth()
-    pos, ang = _deviation(logged, ex.ee_pose)
-    kf = np.linalg.norm(ex.keyframe_ee_pose[:, :3] - segment.poses[:, :3], axis=1)
+    pos, ang = _deviation(logged, ee)
+    kf = np.linalg.norm(reached[:, :3] - segment.poses[:, :3], axis=1)
     seg = replace(segment, notes=notes)
-    t = ex.t_ns - (ex.t_ns[0] if ex.t_ns.size else 0)
-    along = path_distance(ex.ee_pose[:, :3], logged[:, :3]) if len(logged) else np.zeros(0)
-    return ReplayReport(seg, ex.ee_pose, pos, ang, kf, truth, t, along)
+    along = path_distance(ee[:, :3], logged[:, :3]) if len(logged) else np.zeros(0)
+    return ReplayReport(seg, ee, pos, ang, kf, truth, t - (t[0] if t.size else 0), along)
+
+
+def _run(env, poses: np.ndarray, chunked: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Execute ``poses`` (K, 7) in one motion, or one execution per pose when ``chunked``.
+
+    Returns sample times (n,), end-effector poses (n, 7) and the pose reached at each
+    keyframe (K, 7). A chunk's first sample repeats the previous chunk's last one and is
+    dropped, as ``kflog.improve`` does.
+    """
+    chunks = [p[None] for p in poses] if chunked else [poses]
+    t, ee, reached = [], [], []
+    for chunk in chunks:
+        ex = env.execute(chunk, capture_clouds=False, capture_keyframe_clouds=False)
+        skip = 1 if t else 0
+        t += list(ex.t_ns[skip:])
+        ee += list(ex.ee_pose[skip:])
+        reached += list(ex.keyframe_ee_pose)
+    return np.asarray(t, dtype=np.int64), np.asarray(ee).reshape(-1, 7), np.asarray(reached)

@@ -123,6 +123,19 @@ def _log_path(
         )
 
 
+def keyframe_sequences(
+    keyframes: Sequence[tuple[int, Keyframe]],
+) -> list[list[tuple[int, Keyframe]]]:
+    """Split keyframes (in log-time order) into demonstrations: a new one starts whenever
+    the index does not increase (a learn log holds every demonstration's keyframes)."""
+    seqs: list[list[tuple[int, Keyframe]]] = []
+    for t, kf in sorted(keyframes, key=lambda p: p[0]):
+        if not seqs or kf.index <= seqs[-1][-1][1].index:
+            seqs.append([])
+        seqs[-1].append((t, kf))
+    return seqs
+
+
 def log_keyframes(
     rec: rr.RecordingStream,
     tree: FrameTree,
@@ -131,36 +144,24 @@ def log_keyframes(
 ) -> None:
     """Log each keyframe as a frame (Transform3D + axes) and all of them as labelled points.
 
-    A frame appears at the keyframe's log time; ``.../keyframes/points`` grows as keyframes
-    arrive, with a line through them in order.
+    A frame appears at the keyframe's log time on ``.../keyframes/{i}``; ``.../points``
+    grows as keyframes arrive, with a line through them in order. When the log holds
+    several demonstrations each gets its own ``.../keyframes/demo{n}`` sub-tree and colour.
     """
-    rows = sorted(keyframes, key=lambda p: p[0])
-    acc: list[tuple[int, Keyframe]] = []
-    for t, kf in rows:
-        base = f"{tree.entity(kf.frame_id)}/keyframes"
-        idx = clock.columns([t], keyframe=[kf.index])
-        rec.send_columns(
-            f"{base}/{kf.index}",
-            indexes=idx,
-            columns=[
-                *rr.Transform3D.columns(
-                    translation=[kf.pose.position], quaternion=[kf.pose.orientation]
-                ),
-                *rr.TransformAxes3D.columns(axis_length=[_paths.AXIS_LENGTH * 1.5]),
-            ],
-        )
-        acc = [(i, k) for i, k in acc if k.index != kf.index and k.frame_id == kf.frame_id]
-        acc.append((t, kf))
-        acc.sort(key=lambda p: p[1].index)
-        xyz = np.asarray([k.pose.position for _, k in acc])
-        labels = [f"kf {k.index}" + (f" {k.label}" if k.label else "") for _, k in acc]
-        points = rr.Points3D(
-            xyz,
-            colors=_paths.COLOR_KEYFRAME,
-            radii=0.006,
-            labels=labels,
-            class_ids=[k.index for _, k in acc],
-        )
-        clock.log_at(rec, f"{base}/points", t, points, keyframe=kf.index)
-        path = rr.LineStrips3D([xyz], colors=_paths.COLOR_KEYFRAME, radii=0.001)
-        clock.log_at(rec, f"{base}/path", t, path, keyframe=kf.index)
+    seqs = keyframe_sequences(keyframes)
+    for n, seq in enumerate(seqs):
+        color = _paths.COLOR_KEYFRAME if len(seqs) == 1 else _paths.RUN_COLORS[n % 6]
+        acc: list[Keyframe] = []
+        for t, kf in seq:
+            base = f"{tree.entity(kf.frame_id)}/keyframes" + (f"/demo{n}" if len(seqs) > 1 else "")
+            frame = rr.Transform3D(translation=kf.pose.position, quaternion=kf.pose.orientation)
+            axes = rr.TransformAxes3D(_paths.AXIS_LENGTH * 1.5)
+            clock.log_at(rec, f"{base}/{kf.index}", t, frame, axes, keyframe=kf.index)
+            acc.append(kf)
+            xyz = np.asarray([k.pose.position for k in acc])
+            labels = [f"kf {k.index}" + (f" {k.label}" if k.label else "") for k in acc]
+            points = rr.Points3D(
+                xyz, colors=color, radii=0.006, labels=labels, class_ids=[k.index for k in acc]
+            )
+            path = rr.LineStrips3D([xyz], colors=color, radii=0.001)
+            clock.log_at(rec, f"{base}/points", t, points, path, keyframe=kf.index)

@@ -25,7 +25,7 @@ import rerun.blueprint as rrb
 from replay import _paths
 from replay._paths import Timeline
 from replay.log_to_rerun import RunSummary
-from schemas import GoalFeatures, Rollout
+from schemas import DBNStateEstimate, EndEffectorPose, GoalFeatures, ObjectGroundTruth, Rollout
 
 
 class Layout(StrEnum):
@@ -91,26 +91,28 @@ def _plot(name: str, contents: list[str]) -> rrb.TimeSeriesView:
 
 
 def _demonstration(runs: Sequence[RunSummary]) -> rrb.Container:
+    """3D scene beside the plots this content supports (a learn log has no stream)."""
+    p = [_paths.plots(r.run) for r in runs]
+    side: list[rrb.View] = []
     if any(r.has(GoalFeatures) for r in runs):
-        top = _plot("Goal features y", [f"{_paths.plots(r.run)}/goal_features/**" for r in runs])
-    else:
-        top = _plot(
-            "End-effector position (m, object frame)",
-            [f"{_paths.plots(r.run)}/ee_position" for r in runs],
+        side.append(_plot("Goal features y", [f"{x}/goal_features/**" for x in p]))
+    elif any(r.has(EndEffectorPose) for r in runs):
+        side.append(
+            _plot("End-effector position (m, object frame)", [f"{x}/ee_position" for x in p])
         )
-    side = rrb.Vertical(
-        top,
-        _plot(
-            "True progress / goal belief",
-            [
-                f"{_paths.plots(r.run)}/{leaf}"
-                for r in runs
-                for leaf in ("progress", "dbn_goal_belief")
-            ],
-        ),
-        _text(runs),
+    if any(r.has(ObjectGroundTruth) for r in runs):
+        side.append(_plot("True progress", [f"{x}/progress" for x in p]))
+    if any(r.has(DBNStateEstimate) for r in runs):
+        side.append(_bars(runs[0]))
+    side.append(_text(runs))
+    return rrb.Horizontal(_scenes(runs), rrb.Vertical(*side), column_shares=[3, 2])
+
+
+def _bars(run: RunSummary) -> rrb.BarChartView:
+    return rrb.BarChartView(
+        origin=f"{_paths.plots(run.run)}/goal_state_bars",
+        name="Goal state per keyframe, latest assessment: expected (green), observed (red)",
     )
-    return rrb.Horizontal(_scenes(runs), side, column_shares=[3, 2])
 
 
 def _repair(run: RunSummary, runs: Sequence[RunSummary]) -> rrb.Container:
@@ -118,10 +120,7 @@ def _repair(run: RunSummary, runs: Sequence[RunSummary]) -> rrb.Container:
     side = rrb.Vertical(
         _plot("Return per rollout (points) and per episode (line)", [f"/returns/{run.run}/**"]),
         _plot("Goal belief while executing", [f"{p}/goal_belief", f"{p}/dbn_goal_belief"]),
-        rrb.BarChartView(
-            origin=f"{p}/goal_state_bars",
-            name="Goal state per keyframe, latest assessment: expected (green), observed (red)",
-        ),
+        _bars(run),
         _text(runs),
         row_shares=[3, 2, 2, 2],
     )

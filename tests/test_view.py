@@ -172,3 +172,47 @@ def test_cli_view_save_and_foreign(logs, tmp_path, capsys):
     assert [len(c) for c in clouds] == [50, 50]
     assert "/demo/world/object/camera_object_cloud" in rrd
     assert main(["view", str(tmp_path / "missing.mcap"), "--save", str(out)]) == 1
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_web_serves_the_viewer_from_the_package(logs):
+    import subprocess
+    import sys
+    import urllib.request
+
+    web, grpc = _free_port(), _free_port()
+    cmd = [
+        sys.executable,
+        "-m",
+        "kflog",
+        "view",
+        str(logs["demo"][0]),
+        "--web",
+        "--web-port",
+        str(web),
+        "--grpc-port",
+        str(grpc),
+        "--serve-seconds",
+        "30",
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        line = ""
+        while not line.startswith("web viewer:"):
+            line = proc.stdout.readline()
+            assert line, "kflog view --web exited without printing the address"
+        url = line.split()[2]
+        assert url.startswith(f"http://localhost:{web}/?url=rerun%2Bhttp")
+        with urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=10) as r:
+            assert "Rerun" in r.read().decode()
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+        proc.stdout.close()

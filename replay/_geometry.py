@@ -22,7 +22,7 @@ def transform_points(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
     -------
     array of shape (n, 3), float32
     """
-    if np.allclose(pose, [0, 0, 0, 0, 0, 0, 1]):
+    if not pose[:6].any() and pose[6] == 1.0:  # identity (cheaper than np.allclose)
         return np.asarray(points, dtype=np.float32)
     rot = Rotation.from_quat(pose[3:]).as_matrix()
     return (points @ rot.T + pose[:3]).astype(np.float32)

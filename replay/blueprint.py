@@ -133,7 +133,10 @@ def _comparison(runs: Sequence[RunSummary]) -> rrb.Container:
         _plot("Return per episode (mean skill)", [f"/returns/{r.run}/episode" for r in rollouts]),
         _plot("Return per rollout", [f"/returns/{r.run}/rollout" for r in rollouts]),
     )
-    scenes = rrb.Horizontal(*[_scene(r) for r in rollouts[:3]])
+    scenes: rrb.Container = rrb.Horizontal(*[_scene(r) for r in rollouts[:3]], name="Repairs")
+    others = [r for r in runs if not r.has(Rollout)] + rollouts[3:]
+    if others:  # demonstrations, learn logs, more repair runs: one tab each
+        scenes = rrb.Tabs(scenes, *[_scene(r) for r in others], name="3D")
     return rrb.Vertical(top, scenes, _text(runs), row_shares=[3, 3, 1])
 
 

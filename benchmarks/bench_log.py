@@ -106,9 +106,11 @@ def plain_write(path: Path, topic: str, msgs: list, n: int, pb_cls, encode: Call
         w.finish()
 
 
-def kflog_write(path: Path, topic: str, msgs: list, n: int, threaded: bool) -> None:
+def kflog_write(
+    path: Path, topic: str, msgs: list, n: int, threaded: bool, level: int = 3
+) -> None:
     """LogWriter writes ``n`` messages and closes (fsync on, as by default)."""
-    with LogWriter(path, threaded=threaded) as w:
+    with LogWriter(path, threaded=threaded, compression_level=level) as w:
         for i in range(n):
             w.write(topic, msgs[i % len(msgs)], i * 100_000_000)
 
@@ -137,7 +139,7 @@ def _best(fn: Callable[[], None], repeat: int) -> tuple[float, float]:
     return min(walls), min(cpus)
 
 
-Row = tuple[str, str, float, float, float, float]
+Row = tuple[str, str, float, float, float, float, str]
 
 
 def throughput_rows(tmp: Path, quick: bool) -> list[Row]:
@@ -160,18 +162,20 @@ def throughput_rows(tmp: Path, quick: bool) -> list[Row]:
     return rows
 
 
-def _row(name: str, method: str, n: int, t: tuple, base: tuple) -> Row:
-    return (name, method, n / t[0], base[0] / t[0], 1e3 * t[1] / n, base[1] / t[1])
+def _row(name: str, method: str, n: int, t: tuple, base: tuple, path: Path | None = None) -> Row:
+    size = f"{path.stat().st_size / 1e6:,.1f}" if path is not None else ""
+    return (name, method, n / t[0], base[0] / t[0], 1e3 * t[1] / n, base[1] / t[1], size)
 
 
 def _workload_rows(tmp, repeat, name, topic, msgs, n, pb_cls, enc) -> list[Row]:
     p_plain, p_kflog = tmp / f"{name}.plain.mcap", tmp / f"{name}.kflog.mcap"
     base = _best(lambda: plain_write(p_plain, topic, msgs, n, pb_cls, enc), repeat)
-    rows = [_row(name, "write: plain mcap+zstd", n, base, base)]
-    for threaded in (True, False):
-        t = _best(lambda th=threaded: kflog_write(p_kflog, topic, msgs, n, th), repeat)
+    rows = [_row(name, "write: plain mcap+zstd", n, base, base, p_plain)]
+    for threaded, level in ((True, 1), (True, 3), (False, 3)):
+        t = _best(lambda th=threaded, lv=level: kflog_write(p_kflog, topic, msgs, n, th, lv),
+                  repeat)
         label = "threaded" if threaded else "caller's thread"
-        rows.append(_row(name, f"write: kflog ({label})", n, t, base))
+        rows.append(_row(name, f"write: kflog ({label}, zstd {level})", n, t, base, p_kflog))
     base = _best(lambda: plain_read(p_kflog), repeat)
     rows.append(_row(name, "read: plain mcap+protobuf", n, base, base))
     t = _best(lambda: kflog_read(p_kflog), repeat)
@@ -230,11 +234,12 @@ def main() -> int:
         rows = throughput_rows(tmp, args.quick)
         print(f"load average (1 min) before / after: {load0:.1f} / {os.getloadavg()[0]:.1f} "
               f"on {os.cpu_count()} cores\n")
-        print("| workload | method | messages/s | ratio vs plain | CPU ms/message | CPU ratio |")
-        print("|---|---|---:|---:|---:|---:|")
-        for name, method, rate, ratio, cpu, cpu_ratio in rows:
+        print("| workload | method | messages/s | ratio vs plain | CPU ms/message | CPU ratio "
+              "| file MB |")
+        print("|---|---|---:|---:|---:|---:|---:|")
+        for name, method, rate, ratio, cpu, cpu_ratio, size in rows:
             print(f"| {name} | {method} | {rate:,.1f} | {ratio:.2f}x | {cpu:.3f} | "
-                  f"{cpu_ratio:.2f}x |")
+                  f"{cpu_ratio:.2f}x | {size} |")
         print()
         print("| clouds in log | log size | peak RSS writing | peak RSS reading |")
         print("|---:|---:|---:|---:|")

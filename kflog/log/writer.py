@@ -60,6 +60,9 @@ class LogWriter:
         Largest uncompressed chunk; a chunk is sealed and written once it grows past this.
     compress_threads : int
         zstd worker threads when ``threaded`` (chunks are still written in order).
+    compression_level : int
+        zstd level. 3 (zstd's and ``mcap``'s default) shrinks organised clouds to ~75 %
+        at ~30 ms per 640x480 cloud; 1 gives ~89 % at a third of the CPU.
     max_queue_bytes : int
         In threaded mode, ``write`` blocks while more than this many encoded bytes
         wait for the background thread (bounds memory when the disk is slow).
@@ -82,6 +85,7 @@ class LogWriter:
         flush_interval_s: float = 1.0,
         flush_bytes: int = 4 << 20,
         compress_threads: int = 2,
+        compression_level: int = 3,
         max_queue_bytes: int = 64 << 20,
         fsync: bool = True,
     ) -> None:
@@ -96,7 +100,10 @@ class LogWriter:
         except OSError as exc:
             raise InputError(f"cannot create log {self.path}: {exc}") from exc
         self._mcap = ChunkedMcapWriter(
-            self._fh, chunk_bytes=flush_bytes, compress_threads=compress_threads if threaded else 0
+            self._fh,
+            chunk_bytes=flush_bytes,
+            compress_threads=compress_threads if threaded else 0,
+            level=compression_level,
         )
         self._mcap.start(profile=MCAP_PROFILE, library=f"kflog/{__version__} {LIBRARY_IDENTIFIER}")
         self._fh.flush()  # a crash from now on leaves a recognisable MCAP file

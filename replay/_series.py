@@ -75,6 +75,7 @@ def log_returns(
             ),
             columns=rr.Scalars.columns(scalars=[shown_return(r) for _, r in ordered]),
         )
+        _log_gp(rec, f"{base}/gp_prediction", label, color, clock, ordered)
     if summaries:
         ordered_s = sorted(summaries, key=lambda p: p[1].episode)
         times = [t for t, _ in ordered_s]
@@ -86,6 +87,36 @@ def log_returns(
             indexes=cols,
             columns=rr.Scalars.columns(scalars=[s.mean_return for _, s in ordered_s]),
         )
+
+
+def _log_gp(
+    rec: rr.RecordingStream,
+    entity: str,
+    label: str,
+    color: tuple[int, int, int, int],
+    clock: Clock,
+    ordered: Sequence[tuple[int, Rollout]],
+) -> None:
+    """BO-PI2's GP prediction of each executed candidate's return (crosses)."""
+    rows = [(i, t, r) for i, (t, r) in enumerate(ordered) if r.gp_mean is not None]
+    if not rows:
+        return
+    rec.log(
+        entity,
+        rr.SeriesPoints(
+            names=[f"{label} GP prediction"], colors=[color], markers=["cross"], marker_sizes=[4.0]
+        ),
+        static=True,
+    )
+    rec.send_columns(
+        entity,
+        indexes=clock.columns(
+            [rollout_start(t, r) for _, t, r in rows],
+            episode=[r.episode for _, _, r in rows],
+            rollout=[i for i, _, _ in rows],
+        ),
+        columns=rr.Scalars.columns(scalars=[r.gp_mean for _, _, r in rows]),
+    )
 
 
 def log_step_rewards(

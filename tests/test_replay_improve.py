@@ -50,6 +50,10 @@ def test_view_of_a_real_improve_log(improve_log, tmp_path):
     rollouts = [m for m in messages if isinstance(m, Rollout)]
     got = rrd[f"/returns/{s.run}/rollout"].series("Scalars:scalars", "rollout")
     np.testing.assert_allclose([v[0] for _, v in got], [r.normalised_return for r in rollouts])
+    gp = rrd[f"/returns/{s.run}/gp_prediction"].series("Scalars:scalars", "rollout")
+    assert [(k, v[0]) for k, v in gp] == [
+        (k, r.gp_mean) for k, r in enumerate(rollouts) if r.gp_mean is not None
+    ]
     summaries = [m for m in messages if isinstance(m, EpisodeSummary)]
     got = rrd[f"/returns/{s.run}/episode"].series("Scalars:scalars", "episode")
     np.testing.assert_allclose([v[0] for _, v in got], [e.mean_return for e in summaries])

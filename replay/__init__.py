@@ -1,0 +1,14 @@
+"""Inspection in Rerun and re-execution in the simulation (see docs/views.md).
+
+* :mod:`replay.view` -- ``log_files(rec, paths)``: logs to a ``rr.RecordingStream`` and
+  sends the blueprint; ``new_stream()`` makes a stream without global state.
+* :mod:`replay.log_to_rerun` -- ``log_session(rec, triples, run=...)`` for any iterable of
+  ``(topic, log_time_ns, message)``.
+* :mod:`replay.blueprint` -- ``build_blueprint(summaries)``, a pure function.
+* :mod:`replay.rrd_read` -- ``read_rrd(path)``: a saved ``.rrd`` back as rows.
+* :mod:`replay.reexecute` -- ``demonstration_segment``, ``rollout_segment``,
+  ``reexecute(segment) -> ReplayReport``.
+
+Nothing here is imported by ``kflog`` or ``learners`` at import time; rerun is imported
+only by these modules.
+"""

@@ -88,9 +88,18 @@ def repair_skill(
         success=bool(r.task_success), subgoal_success=bool(r.success),
         euclidean_displacement_cm=100.0 * r.euclidean_displacement,
         angular_displacement_deg=float(np.degrees(r.angular_displacement)),
-        returns_per_episode=list(getattr(r, "returns_per_episode", []) or []),
+        returns_per_episode=_episode_returns(out) if out is not None else [],
     )
     return json.loads(json.dumps(d, default=float))
+
+
+def _episode_returns(log: str | Path) -> list[float]:
+    """Return of the mean skill after each episode, read back from an improve log."""
+    from kflog.constants import Topic
+    from kflog.log import LogReader
+
+    return [float(m.message.mean_return)
+            for m in LogReader(log).messages(Topic.EPISODE_SUMMARY) if m.message.episode > 0]
 
 
 def combine_rrd(logs: Sequence[str | Path], out: str | Path) -> Path | None:

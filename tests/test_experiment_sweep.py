@@ -1,0 +1,55 @@
+"""A real (tiny) sweep in simulation: results, resume, crash isolation, the Ray backend."""
+
+import json
+
+import pytest
+
+from kflog.experiment import ExperimentConfig, run_sweep, write_report
+from kflog.experiment.config import Case
+
+TINY = dict(tasks=("close-box-1",), seeds=(0,), n_demos=2, max_episodes=1)
+
+
+def test_local_sweep_resumes_and_isolates_crashes(tmp_path):
+    config = ExperimentConfig(**TINY)
+    outcomes = run_sweep(config, tmp_path, jobs=2, progress=False)
+    assert [o.status for o in outcomes] == ["done"]
+    d = Case("expert", "close-box-1", 0).directory(tmp_path)
+    for method in ("bo-pi2", "pi2-es-cov"):
+        result = json.loads((d / f"{method}.json").read_text())
+        assert result["method"] == method and result["episodes"] >= 1
+        assert 0.0 <= result["final_return"] <= 250.0
+        assert (d / f"{method}.mcap").stat().st_size > 0
+    first = (d / "bo-pi2.json").read_text()
+    # a second invocation redoes nothing
+    again = run_sweep(config, tmp_path, jobs=2, progress=False)
+    assert [o.status for o in again] == ["skipped"]
+    assert (d / "bo-pi2.json").read_text() == first
+    # an unknown task crashes its own case only; finished work stays
+    bad = ExperimentConfig(**{**TINY, "tasks": ("close-box-1", "no-such-task")})
+    mixed = run_sweep(bad, tmp_path, jobs=2, progress=False)
+    status = {o.case.task: o.status for o in mixed}
+    assert status == {"close-box-1": "skipped", "no-such-task": "crashed"}
+    crashed = [f"{o.case.name}: {o.detail}" for o in mixed if o.status == "crashed"]
+    assert "no-such-task" in crashed[0]
+    md = write_report(tmp_path, bad, "kflog experiment (test)", 1.0, crashed).read_text()
+    assert "| close-box-1 | bo-pi2 | 1 |" in md and "Crashed cases" in md
+
+
+def test_settings_change_is_refused(tmp_path):
+    run_sweep(ExperimentConfig(**{**TINY, "tasks": ()}), tmp_path, progress=False)
+    with pytest.raises(Exception, match="other settings"):
+        run_sweep(ExperimentConfig(**{**TINY, "tasks": (), "n_demos": 3}), tmp_path,
+                  progress=False)
+
+
+def test_ray_backend_runs_the_same_sweep(tmp_path):
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        outcomes = run_sweep(ExperimentConfig(**TINY), tmp_path, backend="ray", progress=False)
+    finally:
+        ray.shutdown()
+    assert [o.status for o in outcomes] == ["done"]
+    d = Case("expert", "close-box-1", 0).directory(tmp_path)
+    assert json.loads((d / "pi2-es-cov.json").read_text())["method"] == "pi2-es-cov"

@@ -108,7 +108,8 @@ def _log_path(
             static=True,
         )
         return
-    counter = clock.rollout_counter(times)
+    # group by rollout; samples before the first rollout (the initial assessment) are -1
+    counter = np.searchsorted(clock.rollout_starts, times, side="right") - 1
     starts, strips = [], []
     for k in np.unique(counter):
         sel = counter == k

@@ -4,9 +4,11 @@ A log holds (topics from ``kflog.constants.Topic``):
 
 - ``SESSION``: SessionInfo (kind ``"demonstration"``), also the MCAP metadata record;
 - ``TF``: the static world -> object FrameTransform at t = 0;
-- ``KEYFRAME`` and ``KEYFRAME_CLOUD``: one Keyframe (measured tool pose in the object
-  frame when the keyframe was reached, the teacher's label, no goal features yet) and
-  one object PointCloud per keyframe, at the keyframe instant;
+- ``KEYFRAME`` and ``KEYFRAME_CLOUD``: one Keyframe (the pose the teacher marked, in
+  the object frame, with the teacher's label and no goal features yet) and one object
+  PointCloud per keyframe, at the instant the robot reached it. The measured tool pose
+  at that instant is on ``EE_POSE`` (it differs by a few mm where the tool presses on
+  the object, e.g. a lid that is already shut);
 - ``EE_POSE``, ``OBJECT_CLOUD``, ``GROUND_TRUTH``: the 10 Hz streams (object frame).
 
 Log times are nanoseconds of simulated time since the demonstration started. Demo ``d``
@@ -49,10 +51,10 @@ class DemoResult:
     ----------
     path : Path
         The MCAP log.
-    commanded : array of shape (m, 7)
-        The teacher's keyframe poses (object frame).
     keyframes : array of shape (m, 7)
-        The measured tool poses when each keyframe was reached (what the log holds).
+        The teacher's keyframe poses (object frame; what the log holds on ``KEYFRAME``).
+    measured : array of shape (m, 7)
+        The measured tool poses when each keyframe was reached.
     labels : list of str
     success : bool
         The task's physical success test at the end of the demonstration.
@@ -61,8 +63,8 @@ class DemoResult:
     """
 
     path: Path
-    commanded: np.ndarray
     keyframes: np.ndarray
+    measured: np.ndarray
     labels: list[str]
     success: bool
     n_samples: int
@@ -103,7 +105,7 @@ def write_demonstration(path: Path, session: SessionInfo, object_pose_world: np.
                 w.write(Topic.OBJECT_CLOUD, _cloud(ex.clouds[i]), t)
         for k, i in enumerate(ex.keyframe_sample):
             t = times[int(i)]
-            w.write(Topic.KEYFRAME, Keyframe(index=k, pose=Pose.from_array(ex.keyframe_ee_pose[k]),
+            w.write(Topic.KEYFRAME, Keyframe(index=k, pose=Pose.from_array(ex.commanded[k]),
                                              frame_id=Frame.OBJECT.value, label=labels[k]), t)
             if ex.keyframe_clouds:
                 w.write(Topic.KEYFRAME_CLOUD, _cloud(ex.keyframe_clouds[k]), t)
@@ -138,8 +140,8 @@ def record_demonstration(env: PandaTaskEnv, path: str | Path, *, teacher: str, s
     path = Path(path)
     write_demonstration(path, session, env.object_pose_world, ex, labels, t0)
     final = ex.final_ground_truth
-    return DemoResult(path=path, commanded=poses, keyframes=ex.keyframe_ee_pose, labels=labels,
-                      success=bool(final is not None and final.success),
+    return DemoResult(path=path, keyframes=ex.commanded, measured=ex.keyframe_ee_pose,
+                      labels=labels, success=bool(final is not None and final.success),
                       n_samples=len(ex.t_ns))
 
 

@@ -219,7 +219,7 @@ class PandaTaskEnv:
         capture_keyframe_clouds : bool
             Capture the object cloud at each keyframe instant.
         """
-        poses = np.asarray(poses, dtype=float).reshape(-1, 7)
+        poses = np.array(poses, dtype=float).reshape(-1, 7)
         poses[:, 3:] /= np.linalg.norm(poses[:, 3:], axis=1, keepdims=True)
         rec = _Recorder(self, capture_clouds)
         rec.sample()

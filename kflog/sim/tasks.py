@@ -174,8 +174,9 @@ TASKS: dict[str, TaskSpec] = {
         crop_max=(0.34, 0.2, 0.42),
         home_tcp=tuple(_kf(-0.2, 0.0, 0.36)),
     ),
-    # Box 2 with the lid closed: the fingertips, pointing forward, slide under the front
-    # lip, lift it and push it over past vertical.
+    # Box 2 with the lid closed: the fingertips, tilted 30 deg forward, slide under the
+    # front lip and lift it while the hand turns with the lid; the hand then turns to
+    # point forward and pushes the lid over past vertical.
     "open-box-2": TaskSpec(
         name="open-box-2",
         object_name="box2",
@@ -189,20 +190,23 @@ TASKS: dict[str, TaskSpec] = {
         joint_friction=0.45,
         keyframes=np.array(
             [
-                _kf(-0.20, 0.0, 0.09, 45.0),  # approach, in front of and below the lip
-                _kf(-0.12, 0.0, 0.09, 45.0),  # fingertips under the lip
-                _kf(-0.0775, 0.0, 0.225, 45.0),  # lift to ~35 deg
-                _kf(0.123, 0.0, 0.319, 45.0),  # push over past vertical
-                _kf(-0.05, 0.0, 0.33, 45.0),  # retreat
+                _kf(-0.20, 0.0, 0.075, 30.0),  # approach, in front of and below the lip
+                _kf(-0.125, 0.0, 0.075, 30.0),  # fingertips under the lip
+                _kf(-0.127, 0.0, 0.155, 10.0),  # lift to ~20 deg, the hand turning with the lid
+                _kf(-0.091, 0.0, 0.247, -15.0),  # lift to ~45 deg
+                _kf(-0.075, 0.0, 0.245, 60.0),  # turn the hand under the lid to push forward
+                _kf(0.101, 0.0, 0.30, 60.0),  # push over past vertical
+                _kf(-0.06, 0.0, 0.33, 60.0),  # retreat
             ]
         ),
-        labels=("approach", "under-lip", "lift", "push-over", "retreat"),
+        labels=("approach", "under-lip", "lift", "lift-high", "turn-hand", "push-over",
+                "retreat"),
         perturbations=((1, (-0.05, 0.0, 0.0)), (3, _up(0.104))),
         camera_eye=(0.45, -0.75, 0.55),
         camera_target=(0.0, 0.0, 0.12),
         crop_min=(-0.2, -0.2, -0.02),
         crop_max=(0.34, 0.2, 0.42),
-        home_tcp=tuple(_kf(-0.25, 0.0, 0.25, 45.0)),
+        home_tcp=tuple(_kf(-0.25, 0.0, 0.25, 30.0)),
     ),
     # Cabinet with a drawer: hook the fingertips behind the bar handle and pull.
     "open-drawer": TaskSpec(

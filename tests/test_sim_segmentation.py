@@ -75,3 +75,13 @@ def test_camera_config_is_validated():
         CameraConfig(width=4, height=4)
     with pytest.raises(ValueError, match="noise_std"):
         CameraConfig(noise_std=-1.0)
+
+
+@pytest.mark.slow
+def test_segmentation_at_low_resolution():
+    # the clustering radius follows the pixel footprint, so sparse surfaces stay attached
+    for task in TASKS:
+        with PandaTaskEnv(task, camera=CameraConfig(width=80, height=60)) as env:
+            env.reset(seed=0)
+            _, mask, sim = env.segment(with_mask=True)
+            assert mask_iou(mask, sim) >= 0.9, task

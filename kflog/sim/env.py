@@ -69,7 +69,7 @@ class PandaTaskEnv:
                  gui: bool = False, segmentation: SegmentationConfig | None = None) -> None:
         self.task = get_task(task) if isinstance(task, str) else task
         self.camera_config = camera or CameraConfig()
-        self.segmentation = segmentation or SegmentationConfig()
+        self.segmentation = segmentation or self._default_segmentation()
         self.world = PandaWorld(self.task, gui=gui)
         self.world_T_object = self.world.world_T_object
         self.object_T_world = np.linalg.inv(self.world_T_object)
@@ -85,6 +85,18 @@ class PandaTaskEnv:
         self.world.set_object_q(self.task.start_q)
         self._initial = self.world.save()
         self._closed = False
+
+    def _default_segmentation(self) -> SegmentationConfig:
+        """Segmentation defaults with the clustering radius scaled to the pixel footprint.
+
+        At low resolution, neighbouring image rows land several cm apart on surfaces seen
+        at a grazing angle (a lid top), so DBSCAN's radius grows with the footprint.
+        """
+        cfg = self.camera_config
+        dist = float(np.linalg.norm(np.subtract(self.task.camera_eye, self.task.camera_target)))
+        footprint = dist * 2.0 * np.tan(np.deg2rad(cfg.fov_v_deg) / 2.0) / cfg.height
+        base = SegmentationConfig()
+        return SegmentationConfig(cluster_eps=max(base.cluster_eps, 3.5 * footprint))
 
     # ------------------------------------------------------------------ frames
     def to_world(self, pose: np.ndarray) -> np.ndarray:

@@ -56,7 +56,10 @@ def _means(key: int, offset: float) -> np.ndarray:
     return m
 
 
-@pytest.mark.parametrize("sampler", [GPUCBSampler(n_candidates=32), GaussianSampler()])
+BO = GPUCBSampler(n_candidates=32, gp_restarts=0)
+
+
+@pytest.mark.parametrize("sampler", [BO, GaussianSampler()])
 def test_both_methods_repair_a_perturbed_end_state(sampler):
     rec = Recorder()
     result = run_search(ToyRunner(), sampler, _means(2, 0.06), observer=rec, seed=0,
@@ -77,9 +80,9 @@ def test_both_methods_repair_a_perturbed_end_state(sampler):
 def test_switches_to_the_start_state_when_the_end_state_does_not_help():
     # only state 1 (the start of pair (1, 2)) matters; keyframe 2 still flags the failure
     runner = ToyRunner(key=1)
-    cfg = SearchConfig(rollouts_per_episode=4, patience=2, max_episodes=8)
+    cfg = SearchConfig(rollouts_per_episode=4, patience=2, max_episodes=6)
     rec = Recorder()
-    result = run_search(runner, GPUCBSampler(n_candidates=32), _means(1, 0.05), config=cfg,
+    result = run_search(runner, BO, _means(1, 0.05), config=cfg,
                         observer=rec, seed=1)
     states = [e.state for e in rec.episodes]
     assert states[:2] == [2, 2] and 1 in states
@@ -92,6 +95,7 @@ def test_already_successful_skill_runs_no_episode():
 
 
 def test_same_seed_same_search():
-    a = run_search(ToyRunner(), GPUCBSampler(n_candidates=16), _means(2, 0.06), seed=5)
-    b = run_search(ToyRunner(), GPUCBSampler(n_candidates=16), _means(2, 0.06), seed=5)
+    cfg = SearchConfig(rollouts_per_episode=3, max_episodes=2)
+    a = run_search(ToyRunner(), BO, _means(2, 0.06), config=cfg, seed=5)
+    b = run_search(ToyRunner(), BO, _means(2, 0.06), config=cfg, seed=5)
     assert a.means.tobytes() == b.means.tobytes() and a.episodes == b.episodes

@@ -113,3 +113,13 @@ def test_ceiling_keeps_covariance_below_initial_exploration():
     a, _ = update(old, near, np.array([1.0, 2.0]), cov_floor=0.0, cov_ceiling=ceiling)
     b, _ = update(old, near, np.array([1.0, 2.0]), cov_floor=0.0)
     np.testing.assert_allclose(a.covariance, b.covariance, atol=1e-15)
+
+
+def test_return_differences_below_resolution_do_not_get_full_eagerness():
+    from learners.policy_search.update import RETURN_RESOLUTION
+
+    w = rollout_weights(np.array([145.0, 145.0 + 1e-7]))
+    np.testing.assert_allclose(w, [0.5, 0.5], atol=1e-6)
+    half = 0.5 * RETURN_RESOLUTION  # a difference of half the resolution: exponent h / 2
+    e = math.exp(5.0)
+    np.testing.assert_allclose(rollout_weights(np.array([0.0, half])), [1 / (1 + e), e / (1 + e)])

@@ -47,7 +47,10 @@ class SearchConfig:
         On the [0, 250] return scale: an episode whose mean-skill return improves by
         less than this (2% of the range) counts as stalled.
     patience : int
-        Stalled episodes in a row before the updated state switches (s <-> e).
+        Stalled episodes in a row before the updated state switches (s <-> e). One:
+        with an 8-episode budget, two stalled episodes on the wrong state (e.g. the
+        press of a lid that was never pulled over) cost a quarter of it; a wrong switch
+        is undone after one more stalled episode.
     position_std, quaternion_std : float
         Initial exploration std (m; per quaternion component).
     """
@@ -57,7 +60,7 @@ class SearchConfig:
     h: float = H
     cov_floor: float = COVARIANCE_FLOOR
     switch_threshold: float = 5.0
-    patience: int = 2
+    patience: int = 1
     position_std: float = POSITION_STD
     quaternion_std: float = QUATERNION_STD
 

@@ -81,22 +81,29 @@ class GaussianSampler:
         return Proposal(distribution.sample(1, rng)[0])
 
 
-def make_gp(random_state: int) -> GaussianProcessRegressor:
+#: Extra random restarts of the GP's marginal-likelihood optimisation.
+GP_RESTARTS = 2
+
+
+def make_gp(random_state: int, restarts: int = GP_RESTARTS) -> GaussianProcessRegressor:
     """GP on 3-D positions: constant * squared-exponential + white noise.
 
     Length scale starts at 5 cm (the size of the perturbations) within [5 mm, 1 m];
-    hyper-parameters by marginal likelihood with 2 restarts; targets normalised.
+    hyper-parameters by marginal likelihood (``restarts`` extra random starts);
+    targets normalised.
     """
     kernel = ConstantKernel(1.0, (1e-2, 1e2)) * RBF(0.05, (5e-3, 1.0)) + WhiteKernel(
         1e-2, (1e-6, 1.0)
     )
     return GaussianProcessRegressor(
-        kernel=kernel, normalize_y=True, n_restarts_optimizer=2, random_state=random_state
+        kernel=kernel, normalize_y=True, n_restarts_optimizer=restarts,
+        random_state=random_state
     )
 
 
 def gp_predict(
-    positions: np.ndarray, returns: np.ndarray, query: np.ndarray, random_state: int
+    positions: np.ndarray, returns: np.ndarray, query: np.ndarray, random_state: int,
+    restarts: int = GP_RESTARTS,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Fit the GP on (positions (n, 3), returns (n,)) and predict at query (q, 3).
 
@@ -104,7 +111,7 @@ def gp_predict(
     -------
     mu, sigma : arrays of shape (q,)
     """
-    gp = make_gp(random_state)
+    gp = make_gp(random_state, restarts)
     with warnings.catch_warnings():
         # a length scale or noise at its bound is expected with a handful of points
         warnings.simplefilter("ignore", ConvergenceWarning)
@@ -119,6 +126,7 @@ class GPUCBSampler:
 
     n_candidates: int = N_CANDIDATES
     alpha: float = ALPHA
+    gp_restarts: int = GP_RESTARTS
     name: str = "bo-pi2"
 
     def propose(
@@ -131,7 +139,7 @@ class GPUCBSampler:
         if y.size == 0:
             return Proposal(candidates[0])
         seed = int(rng.integers(2**31 - 1))
-        mu, sigma = gp_predict(positions, y, candidates[:, :3], seed)
+        mu, sigma = gp_predict(positions, y, candidates[:, :3], seed, self.gp_restarts)
         best = int(np.argmax(ucb(mu, sigma, self.alpha)))
         return Proposal(candidates[best], float(mu[best]), float(max(sigma[best], 0.0)))
 

@@ -17,10 +17,17 @@ H = 10.0
 #: Covariance floor (variance, in pose coordinates): (5 mm)^2. About the expert noise
 #: of the demonstrations; below it rollouts differ less than the execution noise.
 COVARIANCE_FLOOR = 0.005**2
+#: Smallest return difference that counts (units of the [0, 250] scale). Min-max
+#: normalisation would otherwise blow float noise between rollouts that all reached the
+#: same goal state (returns 145.0 and 145.0000001) up to the full eagerness h.
+RETURN_RESOLUTION = 1.0
 
 
 def rollout_weights(returns: np.ndarray, h: float = H) -> np.ndarray:
-    """P_k = exp(h (R_k - min R) / (max R - min R)) / sum (uniform if all equal).
+    """P_k = exp(h (R_k - min R) / max(max R - min R, RETURN_RESOLUTION)) / sum.
+
+    Uniform when all returns are equal; differences below ``RETURN_RESOLUTION`` get
+    proportionally less eagerness.
 
     Parameters
     ----------
@@ -40,7 +47,7 @@ def rollout_weights(returns: np.ndarray, h: float = H) -> np.ndarray:
     span = r.max() - r.min()
     if span <= 0.0:
         return np.full(r.size, 1.0 / r.size)
-    e = np.exp(h * (r - r.min()) / span)
+    e = np.exp(h * (r - r.min()) / max(span, RETURN_RESOLUTION))
     return e / e.sum()
 
 

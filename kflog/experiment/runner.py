@@ -9,6 +9,7 @@ skips finished work. ``--backend ray`` runs the same worker function as Ray task
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import time
@@ -76,14 +77,28 @@ def prepare_output(config: ExperimentConfig, out: Path) -> None:
         cfg.write_text(config.to_json())
 
 
-def _run_subprocess(case: Case, out: Path) -> CaseOutcome:
+def worker_env(jobs: int) -> dict[str, str]:
+    """Environment of a worker: native thread pools sized to this worker's share of cores.
+
+    numpy/scipy (OpenBLAS), scikit-learn and open3d (OpenMP) otherwise each start one
+    thread per core in every worker, and ``--jobs 2`` on 2 cores ran slower than 1.
+    """
+    threads = str(max(1, (os.cpu_count() or 1) // max(1, jobs)))
+    env = dict(os.environ)
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        env.setdefault(var, threads)
+    return env
+
+
+def _run_subprocess(case: Case, out: Path, jobs: int) -> CaseOutcome:
     t0 = time.perf_counter()
     cmd = [sys.executable, "-m", "kflog.experiment.worker", str(out), case.suite, case.task,
            str(case.seed)]
     log = case.directory(out) / "worker.log"
     log.parent.mkdir(parents=True, exist_ok=True)
     with log.open("w") as fh:
-        proc = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, check=False)
+        proc = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, check=False,
+                              env=worker_env(jobs))
     dt = time.perf_counter() - t0
     if proc.returncode != 0:
         tail = log.read_text(errors="replace").strip().splitlines()[-1:] or [""]
@@ -154,6 +169,6 @@ def _run_local(
     cases: Iterable[Case], out: Path, jobs: int, on_done: Callable[[CaseOutcome], None]
 ) -> None:
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
-        futures = [pool.submit(_run_subprocess, c, out) for c in cases]
+        futures = [pool.submit(_run_subprocess, c, out, jobs) for c in cases]
         for f in as_completed(futures):
             on_done(f.result())

@@ -71,6 +71,8 @@ def test_execution_streams_are_10hz_and_keyframes_are_reached(envs):
     assert np.all(np.diff(ex.keyframe_sample) > 0) and ex.keyframe_sample[-1] == n - 1
     assert len(ex.keyframe_clouds) == len(poses)
     np.testing.assert_array_equal(ex.keyframe_ee_pose, ex.ee_pose[ex.keyframe_sample])
+    # quaternions stay in one hemisphere (qx > 0, fingers-down reference): no sign flips
+    assert (ex.ee_pose[:, 3] > 0.5).all() and (poses[:, 3] > 0.5).all()
     # in free space (approach, retreat) the tool reaches the commanded pose within 1 cm
     for k in (0, len(poses) - 1):
         assert np.linalg.norm(ex.keyframe_ee_pose[k, :3] - poses[k, :3]) < 0.01

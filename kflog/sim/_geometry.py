@@ -1,9 +1,25 @@
-"""Small pose helpers shared by the simulation: poses are arrays (x, y, z, qx, qy, qz, qw)."""
+"""Small pose helpers shared by the simulation: poses are arrays (x, y, z, qx, qy, qz, qw).
+
+Quaternions are returned in the hemisphere of ``REFERENCE_QUAT`` (fingers pointing
+down), i.e. with ``qx >= 0``: every tool orientation of the tasks is far from the
+hemisphere boundary, so logged quaternions never flip sign along a motion (a
+``w >= 0`` rule would, since those orientations have ``w`` close to 0).
+"""
 
 from __future__ import annotations
 
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
+
+#: Fingers pointing straight down (x, y, z, w): the hemisphere reference.
+REFERENCE_QUAT = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+def canonical_quat(q: np.ndarray) -> np.ndarray:
+    """Quaternion(s) of shape (..., 4) flipped into the hemisphere of ``REFERENCE_QUAT``."""
+    q = np.array(q, dtype=float)
+    sign = np.where(q @ REFERENCE_QUAT < 0, -1.0, 1.0)
+    return q * sign[..., None] if q.ndim > 1 else q * sign
 
 
 def pose_to_matrix(pose: np.ndarray) -> np.ndarray:
@@ -16,10 +32,8 @@ def pose_to_matrix(pose: np.ndarray) -> np.ndarray:
 
 
 def matrix_to_pose(m: np.ndarray) -> np.ndarray:
-    """Return the pose of shape (7,) of a 4x4 homogeneous matrix (quaternion with w >= 0)."""
-    q = Rotation.from_matrix(m[:3, :3]).as_quat()
-    if q[3] < 0:
-        q = -q
+    """Return the pose of shape (7,) of a 4x4 homogeneous matrix (canonical quaternion)."""
+    q = canonical_quat(Rotation.from_matrix(m[:3, :3]).as_quat())
     return np.concatenate([m[:3, 3], q])
 
 
@@ -64,7 +78,7 @@ def tool_quat(pitch_deg: float = 0.0, yaw_deg: float = 0.0) -> np.ndarray:
         "y", -pitch_deg, degrees=True
     ) * down
     q = r.as_quat()
-    return q if q[3] >= 0 else -q
+    return canonical_quat(q)
 
 
 def interpolate(a: np.ndarray, b: np.ndarray, s: np.ndarray) -> np.ndarray:

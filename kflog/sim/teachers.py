@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from kflog.sim._geometry import canonical_quat
 from kflog.sim.tasks import TASKS, TaskSpec, get_task
 
 EXPERT_POS_STD = 0.005
@@ -39,8 +40,7 @@ def _noisy(poses: np.ndarray, rng: np.random.Generator, pos_std: float,
     out[:, :3] += rng.normal(0.0, pos_std, (len(out), 3))
     rotvec = rng.normal(0.0, np.deg2rad(rot_std_deg), (len(out), 3))
     q = (Rotation.from_rotvec(rotvec) * Rotation.from_quat(out[:, 3:])).as_quat()
-    q[q[:, 3] < 0] *= -1.0
-    out[:, 3:] = q
+    out[:, 3:] = canonical_quat(q)
     return out
 
 

@@ -122,9 +122,9 @@ def plain_read(path: Path) -> None:
             pass
 
 
-def kflog_read(path: Path) -> None:
+def kflog_read(path: Path, verify_crcs: bool = True) -> None:
     """LogReader decodes and validates every message."""
-    for _ in LogReader(path).messages():
+    for _ in LogReader(path, verify_crcs=verify_crcs).messages():
         pass
 
 
@@ -178,8 +178,10 @@ def _workload_rows(tmp, repeat, name, topic, msgs, n, pb_cls, enc) -> list[Row]:
         rows.append(_row(name, f"write: kflog ({label}, zstd {level})", n, t, base, p_kflog))
     base = _best(lambda: plain_read(p_kflog), repeat)
     rows.append(_row(name, "read: plain mcap+protobuf", n, base, base))
-    t = _best(lambda: kflog_read(p_kflog), repeat)
-    rows.append(_row(name, "read: kflog (validated)", n, t, base))
+    for crc in (True, False):
+        t = _best(lambda c=crc: kflog_read(p_kflog, c), repeat)
+        label = "validated" + ("" if crc else ", no CRC check")
+        rows.append(_row(name, f"read: kflog ({label})", n, t, base))
     return rows
 
 

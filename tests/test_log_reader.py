@@ -241,3 +241,27 @@ def test_empty_log(tmp_path):
     r = LogReader(tmp_path / "empty.mcap")
     assert r.finalised and r.topics == {} and r.time_range is None and r.session is None
     assert list(r.messages()) == []
+
+
+def test_crc_check_catches_corruption_that_still_decodes(tmp_path):
+    from mcap.writer import CompressionType
+
+    from kflog.log._codecs import encoder_for
+
+    path = tmp_path / "raw.mcap"
+    enc = encoder_for(s.Keyframe)
+    with open(path, "wb") as fh:  # uncompressed chunks, so a byte can be changed in place
+        w = McapWriter(fh, compression=CompressionType.NONE)
+        w.start()
+        sid = w.register_schema(enc.schema_name, "protobuf", enc.schema_data)
+        cid = w.register_channel(Topic.KEYFRAME, "protobuf", sid, {SCHEMA_VERSION_KEY: "1"})
+        kf = s.Keyframe(index=0, pose=_ee(0.0).pose, label="approach")
+        w.add_message(cid, 1, enc.encode(kf, 1), 1)
+        w.finish()
+    data = bytearray(path.read_bytes())
+    data[data.index(b"approach")] = ord("X")
+    path.write_bytes(bytes(data))
+    with pytest.raises(LogFormatError, match="CRC"):
+        list(LogReader(path).messages())
+    (m,) = list(LogReader(path, verify_crcs=False).messages())
+    assert m.message.label == "Xpproach"

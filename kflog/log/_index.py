@@ -63,6 +63,7 @@ class FileIndex:
     end_time: int | None = None
     valid_end: int = 0  # end of the last complete record kept
     scanned_messages: int = 0  # messages found by scanning (0 when finalised)
+    verify_crcs: bool = True  # check each chunk's CRC32 when reading messages
 
     @property
     def bytes_dropped(self) -> int:
@@ -242,7 +243,7 @@ def _messages_in(records: bytes | memoryview) -> list[RawMessage]:
     return out
 
 
-def _chunk_messages(body: bytes) -> list[RawMessage]:
+def _chunk_messages(body: bytes, verify_crc: bool) -> list[RawMessage]:
     start, end, size, crc, clen = _CHUNK_HEAD.unpack_from(body, 0)
     compression = str(body[32 : 32 + clen], "utf-8")
     (rlen,) = struct.unpack_from("<Q", body, 32 + clen)
@@ -252,7 +253,7 @@ def _chunk_messages(body: bytes) -> list[RawMessage]:
     records = _decompress(compression, memoryview(body)[data_start : data_start + rlen], size)
     if len(records) != size:
         raise ValueError(f"chunk decompresses to {len(records)} bytes, header says {size}")
-    if crc and zlib.crc32(records) != crc:
+    if verify_crc and crc and zlib.crc32(records) != crc:
         raise ValueError(f"chunk CRC mismatch (stored {crc:#010x})")
     return _messages_in(records)
 
@@ -272,7 +273,7 @@ def read_block(index: FileIndex, fd: int, block: Block) -> list[RawMessage]:
             return _messages_in(fh_record(opcode, body))
         if opcode != Opcode.CHUNK:
             raise ValueError(f"expected a chunk record, found opcode 0x{opcode:02x}")
-        return _chunk_messages(body)
+        return _chunk_messages(body, index.verify_crcs)
     except Exception as exc:
         _fail(index.path, block.offset, "unreadable chunk", exc)
         raise  # unreachable

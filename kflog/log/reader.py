@@ -59,6 +59,9 @@ class LogReader:
     ----------
     path : str or Path
         The MCAP file.
+    verify_crcs : bool
+        Check every chunk's CRC32 while reading messages (catches corruption that still
+        decompresses; costs ~15 % of the CPU time of reading point clouds).
 
     Raises
     ------
@@ -71,9 +74,10 @@ class LogReader:
         If the file was not finalised; says how many messages were recovered.
     """
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, *, verify_crcs: bool = True) -> None:
         self.path = Path(path)
         self._index = _index.build_index(self.path)
+        self._index.verify_crcs = verify_crcs
         self._decoders: dict[int, Callable[[bytes], s.KflogMessage]] = {}
         self._foreign: list[TopicInfo] = []
         self._topics: dict[str, TopicInfo] = {}

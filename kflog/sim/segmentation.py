@@ -95,40 +95,48 @@ def segment_object(points: np.ndarray, crop_min: np.ndarray, crop_max: np.ndarra
     cfg = config or SegmentationConfig()
     thr = cfg.plane_threshold if plane_threshold is None else plane_threshold
     pts = np.asarray(points, dtype=float)
+    idx = np.flatnonzero(_workspace_mask(pts, crop_min, crop_max, robot_links, cfg))
+    out = np.zeros(len(pts), dtype=bool)
+    if len(idx) >= cfg.cluster_min_points:
+        out[idx[_largest_cluster_above_table(pts[idx], float(crop_min[2]), cfg, thr)]] = True
+    return out
+
+
+def _workspace_mask(pts: np.ndarray, crop_min: np.ndarray, crop_max: np.ndarray,
+                    robot_links: list[LinkBox] | None, cfg: SegmentationConfig) -> np.ndarray:
+    """Finite points inside the crop box and outside every (padded) robot link box."""
     keep = np.isfinite(pts).all(axis=1)
     keep[keep] = np.all((pts[keep] >= crop_min) & (pts[keep] <= crop_max), axis=1)
     if robot_links:
         idx = np.flatnonzero(keep)
         keep[idx[_inside_links(pts[idx], robot_links, cfg.self_filter_padding)]] = False
-    out = np.zeros(len(pts), dtype=bool)
-    idx = np.flatnonzero(keep)
-    if len(idx) < cfg.cluster_min_points:
-        return out
-    sub = pts[idx]
-    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(sub))
-    down = pcd.voxel_down_sample(cfg.voxel_size)
+    return keep
+
+
+def _largest_cluster_above_table(sub: np.ndarray, floor_z: float, cfg: SegmentationConfig,
+                                 thr: float) -> np.ndarray:
+    """Mask over ``sub`` (n, 3) of the largest DBSCAN cluster above the table plane."""
+    down = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(sub)).voxel_down_sample(
+        cfg.voxel_size)
     dpts = np.asarray(down.points)
-    band = np.flatnonzero(dpts[:, 2] < crop_min[2] + cfg.support_band)
+    band = np.flatnonzero(dpts[:, 2] < floor_z + cfg.support_band)
     plane = _table_plane(down.select_by_index(band.tolist()), cfg, thr)
+    above = np.ones(len(sub), dtype=bool)
     if plane is not None:
         down = down.select_by_index(np.flatnonzero(dpts @ plane[:3] + plane[3] > thr).tolist())
         above = sub @ plane[:3] + plane[3] > thr
-    else:
-        above = np.ones(len(sub), dtype=bool)
+    sel = np.zeros(len(sub), dtype=bool)
     if len(down.points) < cfg.cluster_min_points:
-        return out
+        return sel
     labels = np.asarray(down.cluster_dbscan(eps=cfg.cluster_eps,
                                             min_points=cfg.cluster_min_points))
     if labels.max(initial=-1) < 0:
-        return out
+        return sel
     best = int(np.argmax(np.bincount(labels[labels >= 0])))
     obj_down = np.asarray(down.points)[labels == best]
-    dist, _ = cKDTree(obj_down).query(sub[above], k=1,
-                                      distance_upper_bound=cfg.cluster_eps)
-    sel = np.zeros(len(sub), dtype=bool)
+    dist, _ = cKDTree(obj_down).query(sub[above], k=1, distance_upper_bound=cfg.cluster_eps)
     sel[np.flatnonzero(above)[np.isfinite(dist)]] = True
-    out[idx[sel]] = True
-    return out
+    return sel
 
 
 def mask_iou(a: np.ndarray, b: np.ndarray) -> float:

@@ -66,8 +66,8 @@ def _fmt(xs: list[float], pct: bool = False, digits: int = 1) -> str:
 def table(rows: list[dict]) -> str:
     """Markdown table of the results beside the paper's."""
     lines = ["| task | method | runs | success (assessment) | success (ground truth) | "
-             "term. episodes | return /250 | disp. cm / deg | paper success / return / "
-             "episodes |", "|---|---|---|---|---|---|---|---|---|"]
+             "term. episodes (all / successful) | return /250 | disp. cm / deg | "
+             "paper success / return / episodes |", "|---|---|---|---|---|---|---|---|---|"]
     for task in TASKS:
         for method in METHODS:
             rs = [r for r in rows if r["task"] == task and r["method"] == method]
@@ -77,7 +77,9 @@ def table(rows: list[dict]) -> str:
             lines.append(
                 f"| {task} | {method} | {len(rs)} | {_fmt([r['success'] for r in rs], True)} | "
                 f"{_fmt([r['task_success'] for r in rs], True)} | "
-                f"{_fmt([r['episodes'] for r in rs])} | {_fmt([r['final_return'] for r in rs])} | "
+                f"{_fmt([r['episodes'] for r in rs])} / "
+                f"{_fmt([r['episodes'] for r in rs if r['success']])} | "
+                f"{_fmt([r['final_return'] for r in rs])} | "
                 f"{_fmt([100 * r['euclidean_displacement'] for r in rs])} / "
                 f"{_fmt([np.degrees(r['angular_displacement']) for r in rs])} | "
                 f"{p[0]}% / {p[1]} / {p[2]} |")
@@ -87,7 +89,8 @@ def table(rows: list[dict]) -> str:
             lines.append(f"| **all** | {method} | {len(rs)} | "
                          f"{_fmt([r['success'] for r in rs], True)} | "
                          f"{_fmt([r['task_success'] for r in rs], True)} | "
-                         f"{_fmt([r['episodes'] for r in rs])} | "
+                         f"{_fmt([r['episodes'] for r in rs])} / "
+                         f"{_fmt([r['episodes'] for r in rs if r['success']])} | "
                          f"{_fmt([r['final_return'] for r in rs])} | - | "
                          f"{'95% / 182 / 4.5' if method == 'bo-pi2' else '40% / 71.5 / 5.7'} |")
     return "\n".join(lines)
@@ -168,7 +171,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--reward", action="store_true", help="validate the reward instead")
     ap.add_argument("--rollouts", type=int, default=24, help="executions per task (--reward)")
     ap.add_argument("--figure", default="docs/repair_reward.png")
+    ap.add_argument("--from-jsonl", default="", help="only print the tables of a results file")
     args = ap.parse_args(argv)
+    if args.from_jsonl:
+        rows = [json.loads(line) for line in Path(args.from_jsonl).read_text().splitlines()]
+        print(table(rows) + "\n\n" + head_to_head(rows))
+        return 0
     tasks = [t for t in args.tasks.split(",") if t]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.workers) as pool:

@@ -25,8 +25,9 @@ import schemas as s
 from kflog.constants import STREAM_PERIOD_NS, Topic
 from kflog.errors import InputError
 from kflog.log import LogWriter
-from learners.policy_search import EpisodeRecord, RolloutContext, UpdateRecord
-from learners.subgoals import Assessment
+from learners.policy_search import EpisodeRecord, MeanExecution, RolloutContext, UpdateRecord
+from learners.reward import fit_pomrp_reward, normalised_return
+from learners.subgoals import Assessment, assess_subgoals
 
 
 def parse_perturbations(text: str, paper: dict[int, np.ndarray] | None = None) -> dict[
@@ -302,17 +303,11 @@ class SimRunner:
         return j_start, j_e
 
     def _segment_return(self, run: _Run, j_start: int, j_e: int) -> float:
-        from learners.reward import normalised_return
-
         lo = int(run.kf_sample[j_start]) if j_start >= 0 else 0
         return normalised_return(run.rewards[lo: int(run.kf_sample[j_e]) + 1])
 
-    def execute_mean(self, episode: int, means: np.ndarray):
+    def execute_mean(self, episode: int, means: np.ndarray) -> MeanExecution:
         """Execute the whole mean skill, assess it and log it (episode -1: initial)."""
-        from learners.policy_search import MeanExecution
-        from learners.reward import normalised_return
-        from learners.subgoals import assess_subgoals
-
         dbn = self.skill.dbn
         for a in range(len(means)):
             dbn.set_action_mean(a, means[a])
@@ -365,8 +360,6 @@ class SimRunner:
     # ------------------------------------------------------------ rollouts
     def rollout(self, context: RolloutContext, means: np.ndarray, theta: np.ndarray) -> float:
         """Execute one segment rollout and return its normalised return."""
-        from learners.reward import normalised_return
-
         self.current = context
         pair, state = context.pair, context.state
         j_e = self.windows[pair][1]
@@ -418,8 +411,6 @@ def expected_samples_per_keyframe(poses: np.ndarray) -> float:
 
 def skill_reward(skill, samples_per_keyframe: float):
     """The POMRP reward (:mod:`learners.reward`) of a skill's DBN goal chain."""
-    from learners.reward import fit_pomrp_reward
-
     dbn = skill.dbn
     return fit_pomrp_reward(
         transmat_goal=dbn.transmat_goal_, occupancy=dbn.goal_occupancy_, goal_paths=None,

@@ -24,6 +24,11 @@ from kflog.log import _index
 from kflog.log._codecs import decoder_for
 from kflog.log.writer import SCHEMA_VERSION_KEY
 
+
+def _first(pair: tuple) -> tuple:
+    return pair[0]
+
+
 #: Blocks with at most this many messages are decoded on the read-ahead workers.
 _DECODE_AHEAD_MAX = 16
 
@@ -208,13 +213,27 @@ class LogReader:
             while heap:
                 key, item = heapq.heappop(heap)
                 if not isinstance(item, int):
-                    if decode and item[3] is None:
-                        item = (*item[:3], self._decode(*item[:3]))
-                    yield item
+                    yield self._finish(item, decode)
                     continue
-                for j, entry in enumerate(ahead.get(item)):
-                    k = (entry[1].log_time, entry[2], j) if ordered else (key[0], 1, j)
+                entries = ahead.get(item)
+                keys = [
+                    (e[1].log_time, e[2], j) if ordered else (key[0], 1, j)
+                    for j, e in enumerate(entries)
+                ]
+                if keys and (not heap or max(keys) < heap[0][0]):
+                    # Nothing else comes before this block's last message (the usual
+                    # case: time-disjoint chunks): yield it sorted, skipping the heap.
+                    for _, entry in sorted(zip(keys, entries, strict=True), key=_first):
+                        yield self._finish(entry, decode)
+                    continue
+                for k, entry in zip(keys, entries, strict=True):
                     heapq.heappush(heap, (k, entry))
+
+    def _finish(self, entry: tuple, decode: bool) -> tuple:
+        """Decode an entry on this thread if the worker left it undecoded."""
+        if decode and entry[3] is None:
+            return (*entry[:3], self._decode(*entry[:3]))
+        return entry
 
     def _decode(self, channel: Channel, msg: _index.RawMessage, offset: int) -> s.KflogMessage:
         try:

@@ -265,3 +265,20 @@ def test_crc_check_catches_corruption_that_still_decodes(tmp_path):
         list(LogReader(path).messages())
     (m,) = list(LogReader(path, verify_crcs=False).messages())
     assert m.message.label == "Xpproach"
+
+
+def test_overlapping_chunks_still_come_out_in_log_time_order(tmp_path):
+    path = tmp_path / "overlap.mcap"
+    rng = np.random.default_rng(3)
+    times = rng.permutation(400) * 10  # written in random time order, many small chunks
+    with LogWriter(path, flush_bytes=512, threaded=False, fsync=False) as w:
+        for i, t in enumerate(times):
+            if i % 2:
+                w.write(Topic.EE_POSE, _ee(float(t)), int(t))
+            else:
+                w.write(Topic.KEYFRAME, s.Keyframe(index=i, pose=_ee(0).pose), int(t))
+    r = LogReader(path)
+    got = [m.log_time_ns for m in r.messages()]
+    assert got == sorted(int(t) for t in times)
+    got = [m.log_time_ns for m in r.messages(Topic.EE_POSE, start_ns=1000, end_ns=3000)]
+    assert got == sorted(int(t) for i, t in enumerate(times) if i % 2 and 1000 <= t < 3000)

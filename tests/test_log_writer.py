@@ -232,3 +232,16 @@ def test_signal_finalises_then_chains_to_the_previous_handler(tmp_path):
         assert signal.getsignal(signal.SIGTERM) is not None
     finally:
         signal.signal(signal.SIGTERM, prev)
+
+
+def test_writer_left_open_is_finalised_at_interpreter_exit(tmp_path):
+    path = tmp_path / "open.mcap"
+    code = (
+        "import sys, schemas as s; from kflog.log import LogWriter\n"
+        "w = LogWriter(sys.argv[1])\n"
+        "w.write('/k', s.Keyframe(index=0, pose=s.Pose(position=[0, 0, 0],"
+        " orientation=[0, 0, 0, 1])), 5)\n"
+    )
+    subprocess.run([sys.executable, "-c", code, str(path)], check=True, timeout=60)
+    r = LogReader(path)
+    assert r.finalised and r.topics["/k"].count == 1

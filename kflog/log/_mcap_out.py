@@ -147,7 +147,13 @@ class ChunkedMcapWriter:
         if self._pool is None:
             self._write_chunk(c, _compress(c.pieces, self._level))
             return
-        self._in_flight.append((c, self._pool.submit(_compress, c.pieces, self._level)))
+        try:
+            fut = self._pool.submit(_compress, c.pieces, self._level)
+        except RuntimeError:  # interpreter shutting down (atexit): no new futures
+            self.write_done(block=True)
+            self._write_chunk(c, _compress(c.pieces, self._level))
+            return
+        self._in_flight.append((c, fut))
         self.write_done(block=len(self._in_flight) > self._max_in_flight)
 
     def write_done(self, block: bool = False) -> None:

@@ -2,11 +2,13 @@
 
 Handlers are installed when the first writer opens (only from the main thread, the
 only place Python allows it) and the previous ones are restored when the last
-writer closes, unless someone else replaced ours in between.
+writer closes, unless someone else replaced ours in between. Writers still open when
+the interpreter exits normally are finalised by an ``atexit`` hook.
 """
 
 from __future__ import annotations
 
+import atexit
 import os
 import signal
 import threading
@@ -59,6 +61,12 @@ def _uninstall() -> None:
             signal.signal(sig, prev if prev is not None else signal.SIG_DFL)
     _previous.clear()
     _installed = False
+
+
+@atexit.register
+def _close_all_at_exit() -> None:
+    for w in list(_open):
+        w._close_from_signal()
 
 
 def register(writer: _Closable) -> None:

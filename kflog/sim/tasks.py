@@ -132,9 +132,9 @@ TASKS: dict[str, TaskSpec] = {
         keyframes=np.array(
             [
                 _kf(0.15, 0.0, 0.28),  # approach, above and behind the lid
-                _kf(0.145, 0.0, 0.19),  # behind the lid, fingertips below its edge
-                _kf(0.0, 0.0, 0.17),  # pull: lid over the top to ~45 deg
-                _kf(-0.025, 0.0, 0.084),  # press the lid shut
+                _kf(0.145, 0.0, 0.21),  # behind the lid, fingertips 2 cm below its edge
+                _kf(0.0, 0.0, 0.17, -25.0),  # pull: lid over the top to ~45 deg
+                _kf(-0.025, 0.0, 0.092, -25.0),  # press the lid shut
                 _kf(-0.06, 0.0, 0.24),  # retreat
             ]
         ),
@@ -160,9 +160,9 @@ TASKS: dict[str, TaskSpec] = {
         keyframes=np.array(
             [
                 _kf(0.20, 0.0, 0.42),
-                _kf(0.195, 0.0, 0.29),
-                _kf(-0.005, 0.0, 0.25),
-                _kf(-0.04, 0.0, 0.128),
+                _kf(0.195, 0.0, 0.33),
+                _kf(-0.005, 0.0, 0.25, -25.0),
+                _kf(-0.04, 0.0, 0.136, -25.0),
                 _kf(-0.08, 0.0, 0.30),
             ]
         ),

@@ -7,7 +7,10 @@ import warnings
 
 from kflog.log import LogReader, RecoveredLogWarning
 
-EXAMPLE = "Example: kflog info demos/demo_000.mcap"
+EXAMPLE = (
+    "Example: kflog record --task close-box-1 --demos 1 --out demos/ && "
+    "kflog info demos/close-box-1_expert_s0_d00.mcap"
+)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

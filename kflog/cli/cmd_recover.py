@@ -6,7 +6,10 @@ import argparse
 
 from kflog.log import recover
 
-EXAMPLE = "Example: kflog recover crashed.mcap repaired.mcap && kflog info repaired.mcap"
+EXAMPLE = (
+    "Example: kflog recover demos/close-box-1_expert_s0_d00.mcap repaired.mcap && "
+    "kflog info repaired.mcap"
+)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

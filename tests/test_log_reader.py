@@ -215,7 +215,8 @@ def test_cli_info_reports_session_topics_and_state(multi_chunk_log, tmp_path, ca
 def test_cli_help_has_example(cmd, capsys):
     with pytest.raises(SystemExit):
         cli_main([cmd, "--help"])
-    assert f"Example: kflog {cmd}" in capsys.readouterr().out
+    out = " ".join(capsys.readouterr().out.split())  # argparse wraps the epilog
+    assert "Example: kflog" in out and f"kflog {cmd} demos/" in out
 
 
 def test_plain_mcap_reader_decodes_kflog_logs_without_kflog(multi_chunk_log):

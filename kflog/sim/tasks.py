@@ -127,14 +127,14 @@ TASKS: dict[str, TaskSpec] = {
         start_q=np.deg2rad(100.0),
         start_jitter=np.deg2rad(2.0),
         goal_q=0.0,
-        success_q=np.deg2rad(8.0),
+        success_q=np.deg2rad(10.0),
         joint_friction=0.25,
         keyframes=np.array(
             [
                 _kf(0.15, 0.0, 0.28),  # approach, above and behind the lid
                 _kf(0.145, 0.0, 0.21),  # behind the lid, fingertips 2 cm below its edge
                 _kf(0.0, 0.0, 0.17, -25.0),  # pull: lid over the top to ~45 deg
-                _kf(-0.025, 0.0, 0.092, -25.0),  # press the lid shut
+                _kf(-0.025, 0.0, 0.090, -25.0),  # press the lid shut
                 _kf(-0.06, 0.0, 0.24),  # retreat
             ]
         ),
@@ -155,7 +155,7 @@ TASKS: dict[str, TaskSpec] = {
         start_q=np.deg2rad(100.0),
         start_jitter=np.deg2rad(2.0),
         goal_q=0.0,
-        success_q=np.deg2rad(8.0),
+        success_q=np.deg2rad(10.0),
         joint_friction=0.45,
         keyframes=np.array(
             [

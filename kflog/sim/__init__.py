@@ -12,18 +12,31 @@ Quick use::
 Poses are (x, y, z, qx, qy, qz, qw) in the object frame; see ``docs/simulation.md``.
 """
 
-from kflog.robot import Execution, Robot
-from kflog.sim.camera import KINECT_V1, CameraConfig
-from kflog.sim.env import EnvState, PandaTaskEnv
-from kflog.sim.segmentation import SegmentationConfig, mask_iou, segment_object
-from kflog.sim.tasks import TASK_NAMES, TASKS, TCP_OFFSET, TaskSpec, get_task
-from kflog.sim.teachers import (
-    PAPER_PERTURBATIONS,
-    TEACHERS,
-    expert_keyframes,
-    naive_keyframes,
-    perturb,
-)
+import importlib
+from typing import Any
+
+# Imported lazily (PEP 562): ``kflog --help`` and ``kflog.sim.tasks`` users do not pay
+# for pybullet and open3d until they use the simulation.
+_WHERE = {
+    "Execution": "kflog.robot", "Robot": "kflog.robot",
+    "KINECT_V1": "kflog.sim.camera", "CameraConfig": "kflog.sim.camera",
+    "EnvState": "kflog.sim.env", "PandaTaskEnv": "kflog.sim.env",
+    "SegmentationConfig": "kflog.sim.segmentation", "mask_iou": "kflog.sim.segmentation",
+    "segment_object": "kflog.sim.segmentation",
+    "TASK_NAMES": "kflog.sim.tasks", "TASKS": "kflog.sim.tasks",
+    "TCP_OFFSET": "kflog.sim.tasks", "TaskSpec": "kflog.sim.tasks",
+    "get_task": "kflog.sim.tasks",
+    "PAPER_PERTURBATIONS": "kflog.sim.teachers", "TEACHERS": "kflog.sim.teachers",
+    "expert_keyframes": "kflog.sim.teachers", "naive_keyframes": "kflog.sim.teachers",
+    "perturb": "kflog.sim.teachers",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _WHERE:
+        return getattr(importlib.import_module(_WHERE[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "KINECT_V1",

@@ -81,13 +81,25 @@ class FrameTransform(KflogMessage):
     rotation: Quat
 
 
+def _rows_contiguous(v: object, dtype: type[np.generic]) -> np.ndarray:
+    """``v`` as an array of ``dtype`` whose rows are contiguous; no copy if it already is.
+
+    Rows may be further apart than their size (views of interleaved point data).
+    """
+    a = np.asarray(v, dtype=dtype)
+    if a.ndim == 2 and a.strides[1] == a.itemsize and a.strides[0] >= a.shape[1] * a.itemsize:
+        return a
+    return np.ascontiguousarray(a)
+
+
 class PointCloud(KflogMessage):
     """A point cloud in ``frame_id`` with origin ``pose``. Encoded as ``foxglove.PointCloud``.
 
     ``points`` is a float32 array of shape (n_points, 3) in metres; ``colors`` is None
-    or a uint8 array of shape (n_points, 4) (r, g, b, a). An organised cloud (a depth
-    image) keeps ``width``/``height``; points of invalid pixels are NaN only in
-    organised clouds, where ``height * width == n_points``.
+    or a uint8 array of shape (n_points, 4) (r, g, b, a). Each row is contiguous; rows
+    may be further apart (clouds read from a log are views of their interleaved data).
+    An organised cloud (a depth image) keeps ``width``/``height``; points of invalid
+    pixels are NaN only in organised clouds, where ``height * width == n_points``.
     """
 
     schema_name = "foxglove.PointCloud"
@@ -103,7 +115,7 @@ class PointCloud(KflogMessage):
     @field_validator("points")
     @classmethod
     def _points_shape(cls, v: np.ndarray) -> np.ndarray:
-        v = np.ascontiguousarray(v, dtype=np.float32)
+        v = _rows_contiguous(v, np.float32)
         if v.ndim != 2 or v.shape[1] != 3:
             raise ValueError(f"points must have shape (n_points, 3) (got {v.shape})")
         return v
@@ -113,7 +125,7 @@ class PointCloud(KflogMessage):
     def _colors_shape(cls, v: np.ndarray | None) -> np.ndarray | None:
         if v is None:
             return None
-        v = np.ascontiguousarray(v, dtype=np.uint8)
+        v = _rows_contiguous(v, np.uint8)
         if v.ndim != 2 or v.shape[1] != 4:
             raise ValueError(f"colors must have shape (n_points, 4) uint8 rgba (got {v.shape})")
         return v

@@ -283,3 +283,43 @@ def test_overlapping_chunks_still_come_out_in_log_time_order(tmp_path):
     assert got == sorted(int(t) for t in times)
     got = [m.log_time_ns for m in r.messages(Topic.EE_POSE, start_ns=1000, end_ns=3000)]
     assert got == sorted(int(t) for i, t in enumerate(times) if i % 2 and 1000 <= t < 3000)
+
+
+def test_big_clouds_are_writable_views_small_ones_do_not_pin_their_chunk(tmp_path, make_cloud):
+    big, small = make_cloud(200_000, seed=1), make_cloud(10, seed=2)
+    path = tmp_path / "clouds.mcap"
+    with LogWriter(path, threaded=False, fsync=False) as w:
+        w.write(Topic.OBJECT_CLOUD, big, 1)  # a chunk to itself (3.2 MB)
+        for i in range(2_000):  # a chunk of many poses with a small cloud inside
+            w.write(Topic.EE_POSE, _ee(0.001 * i), 10 + i)
+        w.write(Topic.OBJECT_CLOUD, small, 5_000)
+    got = [m.message for m in LogReader(path).messages(Topic.OBJECT_CLOUD)]
+    np.testing.assert_array_equal(got[0].points, big.points)
+    np.testing.assert_array_equal(got[0].colors, big.colors)
+    np.testing.assert_array_equal(got[1].points, small.points)
+    for c in got:
+        assert c.points.dtype == np.float32 and c.colors.dtype == np.uint8
+        assert c.points.flags.writeable and c.colors.flags.writeable
+        assert c.points.strides[1] == 4 and c.colors.strides[1] == 1
+    assert got[0].points.base is not None  # a view of the decompressed chunk, no copy
+    assert got[1].points.base.nbytes == 10 * 16  # a copy: the pose chunk can be freed
+    with LogWriter(tmp_path / "again.mcap", threaded=False, fsync=False) as w:
+        w.write(Topic.OBJECT_CLOUD, got[0], 1)  # strided views encode as well
+    (again,) = [m.message for m in LogReader(tmp_path / "again.mcap").messages()]
+    np.testing.assert_array_equal(again.points, big.points)
+    np.testing.assert_array_equal(again.colors, big.colors)
+    got[0].points[0] = 1.0  # arrays are the caller's to change
+
+
+def test_point_cloud_keeps_row_contiguous_views_and_copies_the_rest():
+    inter = np.zeros((5, 4), np.float32)
+    view = inter[:, :3]
+    assert s.PointCloud(points=view).points.base is inter  # no copy
+    fortran = np.asfortranarray(np.ones((5, 3), np.float32))
+    assert s.PointCloud(points=fortran).points.flags.c_contiguous
+    rev = np.ones((5, 3), np.float32)[::-1]
+    assert s.PointCloud(points=rev).points.flags.c_contiguous
+    f64 = s.PointCloud(points=np.ones((5, 3)), colors=np.full((5, 4), 7))
+    assert f64.points.dtype == np.float32 and f64.colors.dtype == np.uint8
+    with pytest.raises(ValueError, match="finite"):
+        s.PointCloud(points=np.where(np.eye(5, 4, dtype=bool), np.nan, inter)[:, :3])

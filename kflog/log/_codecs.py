@@ -227,6 +227,25 @@ def _cloud_arrays(
     return points, colors
 
 
+def _interleaved_arrays(
+    payload: memoryview, stride: int
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Points and colours of kflog's layout: x, y, z float32 (+ rgba uint8) per point.
+
+    When the payload is most of a writable buffer (a decompressed chunk holding little
+    else), the arrays are strided views of it: no copy, and keeping them alive keeps
+    at most about twice their size. Otherwise (read-only buffers, small clouds in big
+    chunks) they are contiguous copies, so a small cloud never pins a whole chunk.
+    """
+    raw = np.frombuffer(payload, dtype=np.uint8).reshape(-1, stride)
+    base = payload.obj if isinstance(payload.obj, bytes | bytearray) else payload
+    if payload.readonly or 2 * len(payload) < len(base):
+        raw = raw.copy()
+    points = raw[:, :12].view(np.float32)  # (n, 3), rows `stride` bytes apart
+    colors = raw[:, 12:16] if stride == 16 else None
+    return points, colors
+
+
 def _decode_cloud(data: bytes | memoryview) -> s.PointCloud:
     head, payload, extra = _split_cloud(data)
     pb = PbPointCloud.FromString(head)
@@ -235,12 +254,8 @@ def _decode_cloud(data: bytes | memoryview) -> s.PointCloud:
         stride in (12, 16)
         and tuple(pb.fields) == _cloud_fields(stride == 16)
         and len(payload) % stride == 0
-    ):  # kflog's own layout: two slices instead of per-field gathers
-        raw = np.frombuffer(payload, dtype=np.uint32).reshape(-1, stride // 4)
-        points = np.ascontiguousarray(raw[:, :3]).view(np.float32)
-        colors = None
-        if stride == 16:
-            colors = np.ascontiguousarray(raw[:, 3]).view(np.uint8).reshape(-1, 4)
+    ):  # kflog's own layout: views or two slices instead of per-field gathers
+        points, colors = _interleaved_arrays(payload, stride)
     else:
         points, colors = _cloud_arrays(pb, payload)
     return s.PointCloud(

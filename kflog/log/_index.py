@@ -215,9 +215,9 @@ class RawMessage(NamedTuple):
     data: memoryview
 
 
-def _decompress(compression: str, data: memoryview, size: int) -> bytes | memoryview:
+def _decompress(compression: str, data: memoryview, size: int) -> bytes | bytearray | memoryview:
     if compression == "zstd":
-        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+        return _unzstd(data, size)
     if compression == "":
         return data
     if compression == "lz4":
@@ -225,6 +225,28 @@ def _decompress(compression: str, data: memoryview, size: int) -> bytes | memory
 
         return lz4.frame.decompress(bytes(data))
     raise ValueError(f"unsupported chunk compression {compression!r}")
+
+
+def _unzstd(data: memoryview, size: int) -> bytes | bytearray:
+    """zstd-decompress a chunk into a writable buffer, so arrays may be views of it.
+
+    A frame that declares a different content size than the chunk header is left to
+    the size check of the caller (decompressed with ``max_output_size``).
+    """
+    if zstandard.frame_content_size(data) != size:
+        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+    out = bytearray(size)
+    view, pos = memoryview(out), 0
+    # One input read for the whole frame: fewer GIL round trips than the default.
+    with zstandard.ZstdDecompressor().stream_reader(data, read_size=max(1, len(data))) as r:
+        while pos < size:
+            got = r.readinto(view[pos:])
+            if not got:
+                raise ValueError(f"chunk decompresses to {pos} bytes, header says {size}")
+            pos += got
+        if r.read(1):
+            raise ValueError(f"chunk decompresses to more than the {size} bytes its header says")
+    return out
 
 
 def _messages_in(records: bytes | memoryview) -> list[RawMessage]:

@@ -65,11 +65,11 @@ class ChunkedMcapWriter:
     compress_threads : int
         Worker threads for compression; 0 compresses on the calling thread.
     level : int
-        zstd level (3 is zstd's and ``mcap``'s default).
+        zstd level (kflog's default 1; 3 is zstd's and ``mcap``'s default).
     """
 
     def __init__(
-        self, fh: BinaryIO, *, chunk_bytes: int, compress_threads: int = 2, level: int = 3
+        self, fh: BinaryIO, *, chunk_bytes: int, compress_threads: int = 2, level: int = 1
     ) -> None:
         self._fh = fh
         self._pos = 0

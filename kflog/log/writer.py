@@ -61,8 +61,10 @@ class LogWriter:
     compress_threads : int
         zstd worker threads when ``threaded`` (chunks are still written in order).
     compression_level : int
-        zstd level. 3 (zstd's and ``mcap``'s default) shrinks organised clouds to ~75 %
-        at ~30 ms per 640x480 cloud; 1 gives ~89 % at a third of the CPU.
+        zstd level. 1 (the default) compresses a 640x480 cloud in about a third of the
+        CPU time of level 3 (zstd's and ``mcap``'s default), which is what lets the
+        threaded writer sustain a 30 Hz Kinect on a busy 2-core machine; its files are
+        ~19 % larger. Use 3 when disk space matters more than CPU.
     max_queue_bytes : int
         In threaded mode, ``write`` blocks while more than this many encoded bytes
         wait for the background thread (bounds memory when the disk is slow).
@@ -85,7 +87,7 @@ class LogWriter:
         flush_interval_s: float = 1.0,
         flush_bytes: int = 4 << 20,
         compress_threads: int = 2,
-        compression_level: int = 3,
+        compression_level: int = 1,
         max_queue_bytes: int = 64 << 20,
         fsync: bool = True,
     ) -> None:

@@ -17,6 +17,7 @@ import numpy as np
 from kflog.constants import Topic
 from kflog.errors import InputError, KflogError
 from kflog.log import LogReader, RecoveredLogWarning
+from schemas import Keyframe
 
 
 @dataclass(frozen=True)
@@ -42,13 +43,35 @@ class Demonstration:
     times_ns: np.ndarray
 
 
+def _sequences(kfs: dict[int, Keyframe]) -> list[list[int]]:
+    """Keyframe times grouped into executions: a new one starts where the index drops."""
+    seqs: list[list[int]] = []
+    for t in sorted(kfs):
+        if not seqs or kfs[t].index <= kfs[seqs[-1][-1]].index:
+            seqs.append([])
+        seqs[-1].append(t)
+    return seqs
+
+
+def _repaired(reader: LogReader) -> bool:
+    last = None
+    for m in reader.messages(Topic.EPISODE_SUMMARY):
+        last = m.message
+    return bool(last is not None and last.skill_success)
+
+
 def read_demonstration(path: str | Path) -> Demonstration:
-    """Read one demonstration log.
+    """Read one demonstration from a log.
+
+    A demonstration log (``kflog record``) holds one keyframe sequence. A rollout log
+    (``kflog improve``) holds one per executed mean skill; its last one, the repaired
+    skill, is the demonstration, and only when the repair succeeded.
 
     Raises
     ------
     InputError
-        If the file is unreadable, has no session, or keyframes lack their cloud.
+        If the file is unreadable, has no session, keyframes lack their cloud, or a
+        rollout log's repair did not succeed.
     """
     path = Path(path)
     if not path.is_file():
@@ -61,13 +84,22 @@ def read_demonstration(path: str | Path) -> Demonstration:
             kfs, clouds = {}, {}
             for m in reader.messages([Topic.KEYFRAME, Topic.KEYFRAME_CLOUD]):
                 (kfs if m.topic == Topic.KEYFRAME else clouds)[m.log_time_ns] = m.message
+            repaired = session is not None and session.kind == "improve" and _repaired(reader)
     except KflogError as exc:
         raise InputError(f"{path}: cannot read the demonstration: {exc}") from exc
     if session is None:
         raise InputError(f"{path}: no session info (metadata 'kflog.session'); not a kflog log?")
     if not kfs:
         raise InputError(f"{path}: no keyframes on topic {Topic.KEYFRAME}")
-    times = sorted(kfs, key=lambda t: kfs[t].index)
+    seqs = _sequences(kfs)
+    if session.kind == "improve":
+        if not repaired:
+            raise InputError(f"{path}: the repair in this rollout log did not succeed, so "
+                             "its executions are no demonstration of the skill")
+        seqs = seqs[-1:]
+    elif len(seqs) > 1:
+        raise InputError(f"{path}: {len(seqs)} keyframe sequences in one {session.kind} log")
+    times = seqs[0]
     missing = [kfs[t].index for t in times if t not in clouds]
     if missing:
         raise InputError(

@@ -25,6 +25,7 @@ import schemas as s
 from kflog.constants import STREAM_PERIOD_NS, Topic
 from kflog.errors import InputError
 from kflog.log import LogWriter
+from learners import quaternion as quat
 from learners.policy_search import EpisodeRecord, MeanExecution, RolloutContext, UpdateRecord
 from learners.reward import fit_pomrp_reward, normalised_return
 from learners.subgoals import Assessment, assess_subgoals
@@ -104,6 +105,19 @@ class ImproveLog:
                 self._w(Topic.OBJECT_CLOUD, clouds[i], t)
             if ground_truth:
                 self._w(Topic.GROUND_TRUTH, ground_truth[i], t)
+
+    def keyframes(self, t_ns: np.ndarray, poses: np.ndarray, clouds: list,
+                  action_states: np.ndarray) -> None:
+        """The executed keyframes of a mean skill, as in a demonstration log.
+
+        Keyframe k (the commanded pose) and the object cloud at its instant, so
+        ``kflog learn`` can refit the DBN from a rollout log.
+        """
+        for k, t in enumerate(t_ns):
+            self._w(Topic.KEYFRAME, s.Keyframe(index=k, pose=s.Pose.from_array(poses[k]),
+                                               label=f"action state {action_states[k]}"), t)
+            if clouds[k] is not None:
+                self._w(Topic.KEYFRAME_CLOUD, clouds[k], t)
 
     def rewards(self, episode: int, rollout: int, t_ns: np.ndarray, rewards: np.ndarray,
                 beliefs: np.ndarray) -> None:
@@ -340,7 +354,11 @@ class SimRunner:
         ll, obs_a, obs_g = decoded
         log, ctx = self.log, self.current
         t = log.clock.place(run.t_ns)
-        log.stream(t, run.ee, self._cloud_msgs(run.clouds), run.ground_truth)
+        clouds = self._cloud_msgs(run.clouds)
+        log.stream(t, run.ee, clouds, run.ground_truth)
+        kf = run.kf_sample.astype(int)
+        log.keyframes(t[kf], quat.normalize_poses(np.asarray(poses)), [clouds[i] for i in kf],
+                      self.traj.action_states)
         log.rewards(episode, self.k, t, run.rewards, run.beliefs)
         log.estimate(f"episode {episode} mean skill", goal_belief=run.beliefs[-1],
                      viterbi=(obs_a, obs_g), expected_goal=self.traj.goal_states,

@@ -34,7 +34,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tasks", nargs="+", choices=ALL_TASKS, default=list(ALL_TASKS))
     p.add_argument("--jobs", type=int, default=2, help="parallel worker processes (default 2)")
     p.add_argument("--backend", choices=["local", "ray"], default="local")
-    p.add_argument("--max-episodes", type=int, default=10)
+    p.add_argument("--max-episodes", type=int, default=8,
+                   help="episode budget per sub-goal (default 8)")
     p.add_argument("--demos", type=int, default=6, help="demonstrations per case (default 6)")
     p.add_argument("--out", type=Path, required=True, help="results directory")
     p.add_argument("--no-rrd", action="store_true", help="skip the combined .rrd")

@@ -44,7 +44,7 @@ class ExperimentConfig:
     n_demos: int = 6
     camera_width: int = 80
     camera_height: int = 60
-    max_episodes: int = 10
+    max_episodes: int = 8
     extra: dict[str, str] = field(default_factory=dict)
 
     def to_json(self) -> str:

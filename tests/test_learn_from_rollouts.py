@@ -1,0 +1,42 @@
+"""``kflog learn`` refits the DBN from a rollout (improve) log: the repaired execution."""
+
+import pytest
+
+from kflog.cli import main
+from kflog.constants import Topic
+from kflog.demos import read_demonstration
+from kflog.errors import InputError
+from kflog.log import LogReader
+from kflog.pipeline import learn_skill_from_logs, record_demonstrations, repair_skill
+from kflog.skill import load_skill
+
+
+def test_refit_from_a_repaired_rollout_log(tmp_path):
+    logs = record_demonstrations(task="close-box-1", teacher="expert", n_demos=6, seed=0,
+                                 out_dir=tmp_path / "demos", progress=False)
+    learn_skill_from_logs(logs, out=tmp_path / "skill.json", random_state=0)
+    r = repair_skill(skill_path=tmp_path / "skill.json", task="close-box-1", method="bo-pi2",
+                     seed=0, out=tmp_path / "bo.mcap", max_episodes=8)
+    assert r["subgoal_success"]
+    reader = LogReader(tmp_path / "bo.mcap")
+    n_exec = reader.topics[Topic.EPISODE_SUMMARY].count
+    # every mean execution has its keyframes: the initial one (episode 0) and one per episode
+    assert reader.topics[Topic.KEYFRAME].count == 5 * (n_exec + 1)
+    repaired = read_demonstration(tmp_path / "bo.mcap")
+    assert repaired.poses.shape == (5, 7) and len(repaired.clouds) == 5
+    out = tmp_path / "refit.json"
+    assert main(["learn", *map(str, logs), str(tmp_path / "bo.mcap"), "--out", str(out)]) == 0
+    skill = load_skill(out)
+    assert [d.file for d in skill.demos][-1].endswith("bo.mcap") and len(skill.demos) == 7
+
+
+def test_failed_repair_is_not_a_demonstration(tmp_path):
+    logs = record_demonstrations(task="close-box-1", teacher="expert", n_demos=6, seed=0,
+                                 out_dir=tmp_path / "demos", progress=False)
+    learn_skill_from_logs(logs, out=tmp_path / "skill.json", random_state=0)
+    r = repair_skill(skill_path=tmp_path / "skill.json", task="close-box-1", method="pi2-es-cov",
+                     seed=0, out=tmp_path / "pi2.mcap", max_episodes=1)
+    if r["subgoal_success"]:
+        pytest.skip("one PI2-ES-Cov episode already repaired the skill")
+    with pytest.raises(InputError, match=r"pi2\.mcap: the repair .* did not succeed"):
+        read_demonstration(tmp_path / "pi2.mcap")

@@ -1,0 +1,148 @@
+"""Logging of a repair run: every rollout, reward, estimate, update, failure, episode.
+
+``ImproveLog`` writes the messages of ``schemas.learning`` (and the 10 Hz streams and
+keyframes of each execution) to one MCAP log; ``Clock`` keeps one session time across
+the simulator resets of a run. Used by :mod:`kflog.improve`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+import schemas as s
+from kflog.constants import STREAM_PERIOD_NS, Topic
+from kflog.log import LogWriter
+from learners.policy_search import EpisodeRecord, UpdateRecord
+from learners.subgoals import Assessment
+
+
+class Clock:
+    """Session time (ns) across resets: every execution continues after the last one."""
+
+    def __init__(self) -> None:
+        self.now_ns = 0
+
+    def place(self, t_ns: np.ndarray) -> np.ndarray:
+        """Shift an execution's times (ns from its own start) to follow the last one."""
+        t = np.asarray(t_ns, dtype=np.int64)
+        out = t - (t[0] if t.size else 0) + self.now_ns + STREAM_PERIOD_NS
+        if out.size:
+            self.now_ns = int(out[-1])
+        return out
+
+    def tick(self) -> int:
+        """A fresh timestamp for a message that has no stream time of its own."""
+        self.now_ns += 1
+        return self.now_ns
+
+
+def _pair(p: tuple[int, int]) -> s.SubgoalPair:
+    return s.SubgoalPair(start_state=int(p[0]), end_state=int(p[1]))
+
+
+class ImproveLog:
+    """Writes an improve run's messages; every method is a no-op when ``writer`` is None."""
+
+    def __init__(self, writer: LogWriter | None) -> None:
+        self.writer = writer
+        self.clock = Clock()
+
+    def _w(self, topic: str, msg: s.KflogMessage, t: int | None = None) -> None:
+        if self.writer is not None:
+            self.writer.write(topic, msg, self.clock.tick() if t is None else int(t))
+
+    def stream(self, t_ns: np.ndarray, ee_poses: np.ndarray, clouds: list | None = None,
+               ground_truth: list | None = None) -> None:
+        """10 Hz end-effector poses, object clouds and ground truth (already placed times)."""
+        for i, t in enumerate(t_ns):
+            self._w(Topic.EE_POSE, s.EndEffectorPose(pose=s.Pose.from_array(ee_poses[i])), t)
+            if clouds is not None and clouds[i] is not None:
+                self._w(Topic.OBJECT_CLOUD, clouds[i], t)
+            if ground_truth:
+                self._w(Topic.GROUND_TRUTH, ground_truth[i], t)
+
+    def keyframes(self, t_ns: np.ndarray, poses: np.ndarray, clouds: list,
+                  action_states: np.ndarray) -> None:
+        """The executed keyframes of a mean skill, as in a demonstration log.
+
+        Keyframe k (the commanded pose) and the object cloud at its instant, so
+        ``kflog learn`` can refit the DBN from a rollout log.
+        """
+        for k, t in enumerate(t_ns):
+            self._w(Topic.KEYFRAME, s.Keyframe(index=k, pose=s.Pose.from_array(poses[k]),
+                                               label=f"action state {action_states[k]}"), t)
+            if clouds[k] is not None:
+                self._w(Topic.KEYFRAME_CLOUD, clouds[k], t)
+
+    def rewards(self, episode: int, rollout: int, t_ns: np.ndarray, rewards: np.ndarray,
+                beliefs: np.ndarray) -> None:
+        """One StepReward per stream sample."""
+        for i, t in enumerate(t_ns):
+            self._w(Topic.STEP_REWARD, s.StepReward(
+                episode=episode, rollout=rollout, step=i, reward=float(rewards[i]),
+                goal_belief=beliefs[i].tolist()), t)
+
+    def rollout(self, *, episode: int, index: int, pair: tuple[int, int], state: int,
+                theta: np.ndarray, commanded: np.ndarray, rewards: np.ndarray,
+                normalised: float, sampler: str, gp: tuple[float | None, float | None],
+                is_mean: bool, t_ns: np.ndarray) -> None:
+        """The Rollout message (parameters, commanded poses, returns, GP prediction)."""
+        start = int(t_ns[0]) if len(t_ns) else self.clock.now_ns
+        end = int(t_ns[-1]) if len(t_ns) else self.clock.now_ns
+        self._w(Topic.ROLLOUT, s.Rollout(
+            episode=episode, rollout_index=index, subgoal=_pair(pair), updated_state=state,
+            parameters=[float(v) for v in theta],
+            commanded_poses=[s.Pose.from_array(p) for p in commanded],
+            return_value=float(np.sum(rewards)), normalised_return=float(normalised),
+            gp_mean=gp[0], gp_std=gp[1], sampler=sampler, is_mean_rollout=is_mean,
+            start_time_ns=start, end_time_ns=end))
+
+    def estimate(self, source: str, *, goal_belief: np.ndarray | None = None,
+                 viterbi: tuple[np.ndarray, np.ndarray] | None = None,
+                 expected_goal: np.ndarray | None = None, log_likelihood: float | None = None,
+                 keyframe_index: int | None = None, t: int | None = None) -> None:
+        """A DBNStateEstimate (belief and/or Viterbi states)."""
+        va, vg = viterbi if viterbi is not None else ([], [])
+        self._w(Topic.DBN_ESTIMATE, s.DBNStateEstimate(
+            source=source, keyframe_index=keyframe_index,
+            goal_belief=[] if goal_belief is None else np.asarray(goal_belief).tolist(),
+            viterbi_action=[int(v) for v in va], viterbi_goal=[int(v) for v in vg],
+            expected_goal=[] if expected_goal is None else [int(v) for v in expected_goal],
+            log_likelihood=log_likelihood), t)
+
+    def update(self, rec: UpdateRecord, rollouts: int) -> None:
+        """PolicyUpdate of the search's episode ``rec.episode`` (logged as episode + 1)."""
+        self._w(Topic.POLICY_UPDATE, s.PolicyUpdate(
+            episode=rec.episode + 1, subgoal=_pair(rec.pair), updated_state=rec.state,
+            old_mean=rec.old.mean.tolist(), new_mean=rec.new.mean.tolist(),
+            old_covariance=s.Matrix.from_array(rec.old.covariance),
+            new_covariance=s.Matrix.from_array(rec.new.covariance),
+            weights=rec.weights.tolist(), returns=rec.returns.tolist(),
+            rollout_indices=list(range(rollouts)), h=rec.h, covariance_floor=rec.cov_floor))
+
+    def failures(self, episode: int, assessment: Assessment, expected: np.ndarray,
+                 observed_goal: np.ndarray, observed_action: np.ndarray) -> None:
+        """One SubgoalFailure per failed keyframe that forms a sub-goal pair."""
+        for i in assessment.failed_keyframes:
+            if i == 0:
+                continue
+            pair = (int(observed_action[i - 1]), int(observed_action[i]))
+            if pair[0] == pair[1]:
+                continue
+            self._w(Topic.SUBGOAL_FAILURE, s.SubgoalFailure(
+                episode=episode, keyframe_index=i, subgoal=_pair(pair),
+                expected_goal_state=int(expected[i]), observed_goal_state=int(observed_goal[i])))
+
+    def episode(self, rec: EpisodeRecord) -> None:
+        """EpisodeSummary (search episode ``rec.episode`` logged as episode + 1)."""
+        self._w(Topic.EPISODE_SUMMARY, s.EpisodeSummary(
+            episode=rec.episode + 1, subgoal=_pair(rec.pair), updated_state=rec.state,
+            mean_return=rec.skill_return, best_rollout_return=rec.best_rollout_return,
+            subgoal_success=rec.subgoal_success, skill_success=rec.skill_success,
+            euclidean_displacement=rec.euclidean_displacement,
+            angular_displacement=rec.angular_displacement))
+
+    def snapshot(self, after_episode: int, skill_json: str) -> None:
+        """ModelSnapshot of the whole skill."""
+        self._w(Topic.MODEL_SNAPSHOT, s.ModelSnapshot(after_episode=after_episode,
+                                                      skill_json=skill_json))

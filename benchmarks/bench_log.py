@@ -7,33 +7,44 @@ trailer on organised clouds):
 - poses: ``EndEffectorPose`` messages (10 Hz log times), written as fast as possible.
 
 "plain" is the single-threaded ``mcap.writer.Writer`` (zstd chunks) fed protobuf
-messages built from the same arrays/values, and ``mcap.reader`` with the
-``mcap_protobuf`` decoder reading the same file (protobuf objects, no validation).
-kflog's times include encoding from pydantic models, validation on read, numpy
-arrays out, and ``close()`` (so "sustained", not just enqueueing).
+messages built from the same arrays/values, at zstd level 3 (``mcap``'s own, which
+calls ``zstandard.compress(data)``) and at level 1 (the same writer with that call
+given level 1), and ``mcap.reader`` with the ``mcap_protobuf`` decoder reading the
+same file (protobuf objects, no validation, no CRC check). Every kflog writer row is
+compared with the plain writer at the same zstd level; kflog's default is threaded,
+level 1. Reads are of the file kflog writes with its defaults. kflog's times include
+encoding from pydantic models, validation on read, numpy arrays out, and ``close()``
+(so "sustained", not just enqueueing).
 
-"messages/s" is wall clock (best of 3); "CPU ms/message" is process CPU time summed
-over all threads (best of 3), which a busy shared machine distorts much less. Both
-ratios are plain / kflog time, so > 1 means kflog is faster (or cheaper).
+Every method runs once per round, the methods of a workload interleaved within a
+round so a change of machine load hits them alike; the table has medians over the
+rounds. "messages/s" is wall clock; "CPU ms/message" is process CPU time summed over
+all threads, which a busy shared machine distorts much less. Both ratios are
+plain / kflog time (median time of plain over median time of kflog), so > 1 means
+kflog is faster (or cheaper).
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_log.py            # full table (~1-2 min)
-    .venv/bin/python benchmarks/bench_log.py --quick    # smaller runs
+    .venv/bin/python benchmarks/bench_log.py            # full table (~3-5 min)
+    .venv/bin/python benchmarks/bench_log.py --quick    # smaller runs, 2 rounds
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
+from unittest import mock
 
+import mcap.writer
 import numpy as np
+import zstandard
 from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
 from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud as PbPointCloud
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame as PbPoseInFrame
@@ -90,9 +101,24 @@ def _plain_pose_bytes(m: s.EndEffectorPose, t: int) -> bytes:
     return pb.SerializeToString()
 
 
-def plain_write(path: Path, topic: str, msgs: list, n: int, pb_cls, encode: Callable) -> None:
-    """The plain single-threaded mcap+zstd writer writes ``n`` messages."""
-    with open(path, "wb") as fh:
+class _ZstdAtLevel:
+    """Stands in for the ``zstandard`` module inside ``mcap.writer``: compress at ``level``."""
+
+    def __init__(self, level: int) -> None:
+        self.level = level
+
+    def compress(self, data: bytes) -> bytes:
+        return zstandard.compress(data, self.level)
+
+
+def plain_write(
+    path: Path, topic: str, msgs: list, n: int, pb_cls, encode: Callable, level: int = 3
+) -> None:
+    """The plain single-threaded mcap+zstd writer writes ``n`` messages at zstd ``level``."""
+    with (
+        mock.patch.object(mcap.writer, "zstandard", _ZstdAtLevel(level)),
+        open(path, "wb") as fh,
+    ):
         w = McapWriter(fh, chunk_size=4 << 20, compression=CompressionType.ZSTD)
         w.start()
         sid = w.register_schema(
@@ -107,7 +133,7 @@ def plain_write(path: Path, topic: str, msgs: list, n: int, pb_cls, encode: Call
 
 
 def kflog_write(
-    path: Path, topic: str, msgs: list, n: int, threaded: bool, level: int = 3
+    path: Path, topic: str, msgs: list, n: int, threaded: bool = True, level: int = 1
 ) -> None:
     """LogWriter writes ``n`` messages and closes (fsync on, as by default)."""
     with LogWriter(path, threaded=threaded, compression_level=level) as w:
@@ -128,26 +154,28 @@ def kflog_read(path: Path, verify_crcs: bool = True) -> None:
         pass
 
 
-def _best(fn: Callable[[], None], repeat: int) -> tuple[float, float]:
-    """Smallest wall-clock and smallest CPU (all threads) seconds over ``repeat`` runs."""
-    walls, cpus = [], []
-    for _ in range(repeat):
-        w0, c0 = time.perf_counter(), time.process_time()
-        fn()
-        walls.append(time.perf_counter() - w0)
-        cpus.append(time.process_time() - c0)
-    return min(walls), min(cpus)
+def _median_times(methods: dict[str, Callable[[], None]], rounds: int) -> dict[str, tuple]:
+    """Median wall-clock and CPU (all threads) seconds of each method, interleaved."""
+    walls: dict[str, list[float]] = {k: [] for k in methods}
+    cpus: dict[str, list[float]] = {k: [] for k in methods}
+    for _ in range(rounds):
+        for name, fn in methods.items():
+            w0, c0 = time.perf_counter(), time.process_time()
+            fn()
+            walls[name].append(time.perf_counter() - w0)
+            cpus[name].append(time.process_time() - c0)
+    return {k: (statistics.median(walls[k]), statistics.median(cpus[k])) for k in methods}
 
 
 Row = tuple[str, str, float, float, float, float, str]
 
 
 def throughput_rows(tmp: Path, quick: bool) -> list[Row]:
-    """(workload, method, messages/s, ratio, CPU ms/message, CPU ratio) rows."""
+    """(workload, method, messages/s, ratio, CPU ms/message, CPU ratio, file MB) rows."""
     rows = []
     n_cloud = 30 if quick else 90
     n_pose = 5_000 if quick else 20_000
-    repeat = 1 if quick else 3
+    rounds = 2 if quick else 5
     pose = [
         s.EndEffectorPose(pose=s.Pose(position=[0.1 * i, 0.2, 0.3], orientation=[0, 0, 0, 1]))
         for i in range(10)
@@ -158,31 +186,67 @@ def throughput_rows(tmp: Path, quick: bool) -> list[Row]:
         ("poses", Topic.EE_POSE, pose, n_pose, PbPoseInFrame, _plain_pose_bytes),
     ]
     for w in work:
-        rows += _workload_rows(tmp, repeat, *w)
+        rows += _workload_rows(tmp, rounds, *w)
     return rows
 
 
-def _row(name: str, method: str, n: int, t: tuple, base: tuple, path: Path | None = None) -> Row:
-    size = f"{path.stat().st_size / 1e6:,.1f}" if path is not None else ""
+def _row(name: str, method: str, n: int, t: tuple, base: tuple, size: str = "") -> Row:
     return (name, method, n / t[0], base[0] / t[0], 1e3 * t[1] / n, base[1] / t[1], size)
 
 
-def _workload_rows(tmp, repeat, name, topic, msgs, n, pb_cls, enc) -> list[Row]:
-    p_plain, p_kflog = tmp / f"{name}.plain.mcap", tmp / f"{name}.kflog.mcap"
-    base = _best(lambda: plain_write(p_plain, topic, msgs, n, pb_cls, enc), repeat)
-    rows = [_row(name, "write: plain mcap+zstd", n, base, base, p_plain)]
-    for threaded, level in ((True, 1), (True, 3), (False, 3)):
-        t = _best(lambda th=threaded, lv=level: kflog_write(p_kflog, topic, msgs, n, th, lv),
-                  repeat)
-        label = "threaded" if threaded else "caller's thread"
-        rows.append(_row(name, f"write: kflog ({label}, zstd {level})", n, t, base, p_kflog))
-    base = _best(lambda: plain_read(p_kflog), repeat)
-    rows.append(_row(name, "read: plain mcap+protobuf", n, base, base))
-    for crc in (True, False):
-        t = _best(lambda c=crc: kflog_read(p_kflog, c), repeat)
-        label = "validated" + ("" if crc else ", no CRC check")
-        rows.append(_row(name, f"read: kflog ({label})", n, t, base))
+#: (label, threaded, zstd level) of the kflog writer rows; the first is the default.
+_KFLOG_WRITERS = (
+    ("threaded, zstd 1: default", True, 1),
+    ("caller's thread, zstd 1", False, 1),
+    ("threaded, zstd 3", True, 3),
+    ("caller's thread, zstd 3", False, 3),
+)
+
+
+def _workload_rows(tmp, rounds, name, topic, msgs, n, pb_cls, enc) -> list[Row]:
+    paths = {}
+
+    def job(label: str, fn: Callable[[Path], None]) -> Callable[[], None]:
+        paths[label] = tmp / f"{name}.{len(paths)}.mcap"
+        return lambda: fn(paths[label])
+
+    writers = {
+        f"plain mcap+zstd {lv}": job(
+            f"plain mcap+zstd {lv}",
+            lambda p, lv=lv: plain_write(p, topic, msgs, n, pb_cls, enc, lv),
+        )
+        for lv in (3, 1)
+    }
+    for label, threaded, lv in _KFLOG_WRITERS:
+        writers[f"kflog ({label})"] = job(
+            f"kflog ({label})", lambda p, th=threaded, lv=lv: kflog_write(p, topic, msgs, n, th, lv)
+        )
+    times = _median_times(writers, rounds)
+    rows = []
+    for lv in (3, 1):
+        base = times[f"plain mcap+zstd {lv}"]
+        rows.append(_row(name, f"write: plain mcap+zstd {lv}", n, base, base,
+                         _mb(paths[f"plain mcap+zstd {lv}"])))
+        for label, _, level in _KFLOG_WRITERS:
+            if level == lv:
+                key = f"kflog ({label})"
+                rows.append(_row(name, f"write: {key} vs plain zstd {lv}", n, times[key], base,
+                                 _mb(paths[key])))
+    default = paths[f"kflog ({_KFLOG_WRITERS[0][0]})"]
+    kflog_write(default, topic, msgs, n)  # the file every reader reads
+    readers = {
+        "plain mcap+protobuf": lambda: plain_read(default),
+        "kflog (validated, CRC checked: default)": lambda: kflog_read(default),
+        "kflog (validated, no CRC check)": lambda: kflog_read(default, False),
+    }
+    times = _median_times(readers, rounds)
+    base = times["plain mcap+protobuf"]
+    rows += [_row(name, f"read: {k}", n, t, base) for k, t in times.items()]
     return rows
+
+
+def _mb(path: Path) -> str:
+    return f"{path.stat().st_size / 1e6:,.1f}"
 
 
 _CHILD = """

@@ -24,6 +24,7 @@ from foxglove_schemas_protobuf.Pose_pb2 import Pose as PbPose
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame as PbPoseInFrame
 from google.protobuf.descriptor_pb2 import FileDescriptorSet
 from google.protobuf.message import Message
+from google.protobuf.timestamp_pb2 import Timestamp
 from mcap_protobuf.schema import build_file_descriptor_set
 
 import schemas as s
@@ -68,6 +69,11 @@ def _varint(n: int) -> bytes:
             return bytes(out)
 
 
+def _set_stamp(stamp: Timestamp, t: int) -> None:
+    """``stamp.FromNanoseconds(t)`` for t >= 0 (the writer checks), without its overhead."""
+    stamp.seconds, stamp.nanos = divmod(t, 1_000_000_000)
+
+
 def _set_pose(pb: PbPose, pose: s.Pose) -> None:
     pb.position.x, pb.position.y, pb.position.z = pose.position
     o = pb.orientation
@@ -81,7 +87,7 @@ def _get_pose(pb: PbPose) -> s.Pose:
 
 def _encode_pose_in_frame(m: s.EndEffectorPose, t: int) -> bytes:
     pb = PbPoseInFrame(frame_id=m.frame_id)
-    pb.timestamp.FromNanoseconds(t)
+    _set_stamp(pb.timestamp, t)
     _set_pose(pb.pose, m.pose)
     return pb.SerializeToString()
 
@@ -93,7 +99,7 @@ def _decode_pose_in_frame(data: bytes) -> s.EndEffectorPose:
 
 def _encode_transform(m: s.FrameTransform, t: int) -> bytes:
     pb = PbFrameTransform(parent_frame_id=m.parent_frame_id, child_frame_id=m.child_frame_id)
-    pb.timestamp.FromNanoseconds(t)
+    _set_stamp(pb.timestamp, t)
     tr, r = pb.translation, pb.rotation
     tr.x, tr.y, tr.z = m.translation
     r.x, r.y, r.z, r.w = m.rotation
@@ -125,7 +131,7 @@ def _encode_cloud(m: s.PointCloud, t: int) -> bytearray:
     stride = 12 if m.colors is None else 16
     fields = _cloud_fields(stride == 16)
     head = PbPointCloud(frame_id=m.frame_id, point_stride=stride, fields=fields)
-    head.timestamp.FromNanoseconds(t)
+    _set_stamp(head.timestamp, t)
     _set_pose(head.pose, m.pose)
     # The data field (number 6, length-delimited) is written by hand straight into the
     # output buffer: one copy of the points instead of three.

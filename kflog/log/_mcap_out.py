@@ -119,7 +119,10 @@ class ChunkedMcapWriter:
         c = self._chunk
         if c.n_messages == 0:
             c.start = c.end = log_time
-        c.start, c.end = min(c.start, log_time), max(c.end, log_time)
+        elif log_time < c.start:
+            c.start = log_time
+        elif log_time > c.end:
+            c.end = log_time
         c.index.setdefault(channel_id, []).append((log_time, c.size))
         head = _MSG_HEAD.pack(Opcode.MESSAGE, 22 + len(data), channel_id, 0, log_time, log_time)
         c.pieces += (head, data)
@@ -127,8 +130,10 @@ class ChunkedMcapWriter:
         c.n_messages += 1
         self._counts[channel_id] = self._counts.get(channel_id, 0) + 1
         self._n_messages += 1
-        self._t_min = log_time if self._t_min is None else min(self._t_min, log_time)
-        self._t_max = max(self._t_max, log_time)
+        if self._t_min is None or log_time < self._t_min:
+            self._t_min = log_time
+        if log_time > self._t_max:
+            self._t_max = log_time
         if c.size >= self._chunk_bytes:
             self.seal()
 

@@ -133,10 +133,13 @@ def plain_write(
 
 
 def kflog_write(
-    path: Path, topic: str, msgs: list, n: int, threaded: bool = True, level: int = 1
+    path: Path, topic: str, msgs: list, n: int, threaded: bool = True, level: int = 1,
+    compress_threads: int = 0,
 ) -> None:
     """LogWriter writes ``n`` messages and closes (fsync on, as by default)."""
-    with LogWriter(path, threaded=threaded, compression_level=level) as w:
+    with LogWriter(
+        path, threaded=threaded, compression_level=level, compress_threads=compress_threads
+    ) as w:
         for i in range(n):
             w.write(topic, msgs[i % len(msgs)], i * 100_000_000)
 
@@ -194,12 +197,14 @@ def _row(name: str, method: str, n: int, t: tuple, base: tuple, size: str = "") 
     return (name, method, n / t[0], base[0] / t[0], 1e3 * t[1] / n, base[1] / t[1], size)
 
 
-#: (label, threaded, zstd level) of the kflog writer rows; the first is the default.
+#: (label, threaded, zstd level, compress threads) of the kflog writer rows; the first
+#: is the default.
 _KFLOG_WRITERS = (
-    ("threaded, zstd 1: default", True, 1),
-    ("caller's thread, zstd 1", False, 1),
-    ("threaded, zstd 3", True, 3),
-    ("caller's thread, zstd 3", False, 3),
+    ("threaded, zstd 1: default", True, 1, 0),
+    ("threaded + 2 zstd threads, zstd 1", True, 1, 2),
+    ("caller's thread, zstd 1", False, 1, 0),
+    ("threaded, zstd 3", True, 3, 0),
+    ("caller's thread, zstd 3", False, 3, 0),
 )
 
 
@@ -217,9 +222,10 @@ def _workload_rows(tmp, rounds, name, topic, msgs, n, pb_cls, enc) -> list[Row]:
         )
         for lv in (3, 1)
     }
-    for label, threaded, lv in _KFLOG_WRITERS:
+    for label, threaded, lv, ct in _KFLOG_WRITERS:
         writers[f"kflog ({label})"] = job(
-            f"kflog ({label})", lambda p, th=threaded, lv=lv: kflog_write(p, topic, msgs, n, th, lv)
+            f"kflog ({label})",
+            lambda p, th=threaded, lv=lv, ct=ct: kflog_write(p, topic, msgs, n, th, lv, ct),
         )
     times = _median_times(writers, rounds)
     rows = []
@@ -227,7 +233,7 @@ def _workload_rows(tmp, rounds, name, topic, msgs, n, pb_cls, enc) -> list[Row]:
         base = times[f"plain mcap+zstd {lv}"]
         rows.append(_row(name, f"write: plain mcap+zstd {lv}", n, base, base,
                          _mb(paths[f"plain mcap+zstd {lv}"])))
-        for label, _, level in _KFLOG_WRITERS:
+        for label, _, level, _ in _KFLOG_WRITERS:
             if level == lv:
                 key = f"kflog ({label})"
                 rows.append(_row(name, f"write: {key} vs plain zstd {lv}", n, times[key], base,

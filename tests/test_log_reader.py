@@ -323,3 +323,20 @@ def test_point_cloud_keeps_row_contiguous_views_and_copies_the_rest():
     assert f64.points.dtype == np.float32 and f64.colors.dtype == np.uint8
     with pytest.raises(ValueError, match="finite"):
         s.PointCloud(points=np.where(np.eye(5, 4, dtype=bool), np.nan, inter)[:, :3])
+
+
+def test_zstd_chunks_decompress_into_writable_buffers_and_sizes_are_checked():
+    import zstandard
+
+    from kflog.log._index import _decompress
+
+    data = bytes(range(256)) * 1000
+    framed = zstandard.ZstdCompressor(level=1).compress(data)  # declares its size
+    out = _decompress("zstd", memoryview(framed), len(data))
+    assert isinstance(out, bytearray) and out == data
+    streamed = zstandard.ZstdCompressor(level=1).compressobj()  # other tools: no size
+    unsized = streamed.compress(data) + streamed.flush()
+    assert zstandard.frame_content_size(unsized) == -1
+    assert _decompress("zstd", memoryview(unsized), len(data)) == data
+    # A header claiming another size: decompressed as it is, the caller's check fails.
+    assert len(_decompress("zstd", memoryview(framed), len(data) + 1)) == len(data)

@@ -187,12 +187,14 @@ def test_descriptor_is_derived_from_the_model():
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.fixed_dictionaries({m: st.lists(strat, min_size=1, max_size=2) for m, strat in
-                              STRATEGIES.items()}), st.booleans())
-def test_round_trip_every_message_type(batches, threaded):
+                              STRATEGIES.items()}),
+       st.sampled_from([(True, 0), (True, 2), (False, 0)]))  # (threaded, compress_threads)
+def test_round_trip_every_message_type(batches, mode):
+    threaded, compress_threads = mode
     written = []
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / "rt.mcap"
-        with LogWriter(path, threaded=threaded) as w:
+        with LogWriter(path, threaded=threaded, compress_threads=compress_threads) as w:
             t = 0
             for model, msgs in batches.items():
                 for m in msgs:

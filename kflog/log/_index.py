@@ -333,7 +333,12 @@ class Prefetcher:
         while self._next < min(len(self._blocks), i + 1 + self._depth):
             self._futures[self._next] = self._pool.submit(self._read, self._next)
             self._next += 1
-        return self._futures.pop(i).result()
+        future = self._futures.pop(i)
+        if future.cancel():
+            # No worker has started it (on a busy machine they may not get a core):
+            # doing it here beats waiting for one to be scheduled.
+            return self._read(i)
+        return future.result()
 
     def __enter__(self) -> Prefetcher:
         return self

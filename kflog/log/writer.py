@@ -59,7 +59,11 @@ class LogWriter:
     flush_bytes : int
         Largest uncompressed chunk; a chunk is sealed and written once it grows past this.
     compress_threads : int
-        zstd worker threads when ``threaded`` (chunks are still written in order).
+        zstd worker threads when ``threaded`` (chunks are still written in order); 0
+        (the default) compresses on the background thread itself. Workers only pay when
+        cores are free: on the shared 2-core machine at load 7-8, 2 workers sustained
+        12-17 clouds/s and 0 sustained 25-38/s (GIL and CPU contention between the
+        threads); see docs/log_format.md, Benchmark.
     compression_level : int
         zstd level. 1 (the default) compresses a 640x480 cloud in about a third of the
         CPU time of level 3 (zstd's and ``mcap``'s default), which is what lets the
@@ -86,7 +90,7 @@ class LogWriter:
         threaded: bool = True,
         flush_interval_s: float = 1.0,
         flush_bytes: int = 4 << 20,
-        compress_threads: int = 2,
+        compress_threads: int = 0,
         compression_level: int = 1,
         max_queue_bytes: int = 64 << 20,
         fsync: bool = True,

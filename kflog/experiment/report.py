@@ -18,7 +18,8 @@ from kflog.experiment.paper import PAPER_EXPERT, PAPER_EXPERT_AVG, PAPER_NAIVE_A
 from kflog.experiment.stats import Interval, mean_ci, wilson
 
 RESULT_FIELDS = {
-    "success": "skill success after repair (bool)",
+    "success": "skill success after repair: the simulator's physical test (bool)",
+    "subgoal_success": "the method's own test: the sub-goal assessment finds no failure (bool)",
     "episodes": "episodes used: until success, or the budget when never successful",
     "final_return": "return of the final mean skill, normalised to [0, 250]",
     "returns_per_episode": "return of the mean skill after each episode (list)",
@@ -44,8 +45,10 @@ def load_runs(out: Path, suite: str) -> tuple[list[dict], list[dict]]:
 def summarise(runs: list[dict]) -> dict[str, dict[str, Interval]]:
     """Intervals of each metric for one group of runs (one task and method)."""
     succ = [bool(r["success"]) for r in runs]
+    assessed = [bool(r.get("subgoal_success", r["success"])) for r in runs]
     return {
         "success": wilson(sum(succ), len(succ)),
+        "assessed": wilson(sum(assessed), len(assessed)),
         "return": mean_ci([r["final_return"] for r in runs]),
         "episodes": mean_ci([r["episodes"] for r in runs]),
         "euc": mean_ci([r.get("euclidean_displacement_cm", np.nan) for r in runs]),
@@ -73,8 +76,9 @@ def _paper(suite: str, task: str, method: str) -> tuple[float, float, float] | N
 def results_table(suite: str, runs: list[dict], tasks: list[str]) -> str:
     """Markdown table of our numbers (95% CI) beside the paper's."""
     groups = _group(runs)
-    head = ("| task | method | n | success % | paper | return | paper | term. episodes | paper "
-            "| euc. cm | ang. deg |\n|---|---|---|---|---|---|---|---|---|---|---|\n")
+    head = ("| task | method | n | success % | paper | assessed % | return | paper "
+            "| term. episodes | paper | euc. cm | ang. deg |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|---|\n")
     rows = []
     for task in [*tasks, "all"]:
         for method in METHODS:
@@ -86,6 +90,7 @@ def results_table(suite: str, runs: list[dict], tasks: list[str]) -> str:
             ps = [f"{v:g}" for v in p] if p else ["-"] * 3
             rows.append(
                 f"| {task} | {method} | {len(g)} | {s['success'].fmt(100, 0)} | {ps[0]} | "
+                f"{s['assessed'].fmt(100, 0)} | "
                 f"{s['return'].fmt(1, 0)} | {ps[1]} | {s['episodes'].fmt(1, 1)} | {ps[2]} | "
                 f"{s['euc'].fmt(1, 1)} | {s['ang'].fmt(1, 1)} |"
             )
@@ -148,11 +153,13 @@ def write_report(out: Path, config: ExperimentConfig, command: str, wall_seconds
     if runs:
         plot_returns(runs, tasks, out / f"returns_{config.suite}.png")
     excluded = [c for c in cases if c.get("excluded")]
-    md = [f"# kflog results: {config.suite} suite\n",
+    md = [f"# kflog results: {config.suite} suite\n\n",
           f"Command: `{command}`  \nWall time: {wall_seconds:.0f} s  \n"
-          f"Runs: {len(runs)}; cases excluded: {len(excluded)}; crashed: {len(crashed)}\n",
-          "Ours: simulation, 95% confidence intervals in brackets. Paper: real robot, 5 repeats.\n",
-          results_table(config.suite, runs, tasks), head_to_head(runs)]
+          f"Runs: {len(runs)}; cases excluded: {len(excluded)}; crashed: {len(crashed)}\n\n",
+          "Ours: simulation, 95% confidence intervals in brackets; success is the simulator's "
+          "physical test, assessed is the method's own test (the sub-goal assessment). "
+          "Paper: real robot, 5 repeats.\n\n",
+          results_table(config.suite, runs, tasks), "\n", head_to_head(runs)]
     if runs:
         md.append(f"\n![returns](returns_{config.suite}.png)\n")
     if excluded:

@@ -85,17 +85,24 @@ class ImproveLog:
     def rollout(self, *, episode: int, index: int, pair: tuple[int, int], state: int,
                 theta: np.ndarray, commanded: np.ndarray, rewards: np.ndarray,
                 normalised: float, sampler: str, gp: tuple[float | None, float | None],
-                is_mean: bool, t_ns: np.ndarray) -> None:
-        """The Rollout message (parameters, commanded poses, returns, GP prediction)."""
+                is_mean: bool, t_ns: np.ndarray, candidates: np.ndarray | None = None,
+                scores: np.ndarray | None = None) -> None:
+        """The Rollout message (parameters, commanded poses, returns, GP prediction).
+
+        ``candidates`` (n, 3) and ``scores`` (n,) are the positions and UCB scores BO-PI2
+        chose ``theta`` from (``Proposal.candidates``, ``Proposal.scores``), if any.
+        """
         start = int(t_ns[0]) if len(t_ns) else self.clock.now_ns
         end = int(t_ns[-1]) if len(t_ns) else self.clock.now_ns
+        positions = None if candidates is None else s.Matrix.from_array(candidates)
         self._w(Topic.ROLLOUT, s.Rollout(
             episode=episode, rollout_index=index, subgoal=_pair(pair), updated_state=state,
             parameters=[float(v) for v in theta],
             commanded_poses=[s.Pose.from_array(p) for p in commanded],
             return_value=float(np.sum(rewards)), normalised_return=float(normalised),
             gp_mean=gp[0], gp_std=gp[1], sampler=sampler, is_mean_rollout=is_mean,
-            start_time_ns=start, end_time_ns=end))
+            start_time_ns=start, end_time_ns=end, candidate_positions=positions,
+            candidate_scores=[] if scores is None else [float(v) for v in scores]))
 
     def estimate(self, source: str, *, goal_belief: np.ndarray | None = None,
                  viterbi: tuple[np.ndarray, np.ndarray] | None = None,

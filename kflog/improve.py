@@ -276,10 +276,11 @@ class SimRunner:
         _, va, vg = self.skill.dbn.decode(poses, run.features[kf])
         log.estimate(f"episode {episode} rollout {ctx.rollout_index}",
                      goal_belief=run.beliefs[-1], viterbi=(va, vg), t=int(t[-1]))
+        prop = ctx.proposal
         log.rollout(episode=episode, index=ctx.rollout_index, pair=ctx.pair, state=ctx.state,
                     theta=theta, commanded=commanded, rewards=run.rewards, normalised=ret,
-                    sampler=ctx.sampler, gp=(ctx.proposal.gp_mean, ctx.proposal.gp_std),
-                    is_mean=False, t_ns=t)
+                    sampler=ctx.sampler, gp=(prop.gp_mean, prop.gp_std), is_mean=False,
+                    t_ns=t, candidates=prop.candidates, scores=prop.scores)
 
 
 def expected_samples_per_keyframe(poses: np.ndarray) -> float:

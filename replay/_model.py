@@ -169,17 +169,14 @@ def log_candidates(
         xyz = np.asarray([c.parameters[:3] for c in current])
         rets = np.asarray([shown_return(c) for c in current])
         span = float(np.ptp(rets)) or 1.0
-        w = (rets - rets.min()) / span
-        colors = np.stack([255 * w, 60 + 0 * w, 255 * (1 - w), 255 + 0 * w], axis=1)
+        colors = _paths.ramp((rets - rets.min()) / span)
         colors[int(np.argmax(rets))] = _paths.COLOR_CHOSEN
         labels = [
             f"ep {c.episode} r{c.rollout_index}{' mean' if c.is_mean_rollout else ''} "
             f"R={shown_return(c):.1f}"
             for c in current
         ]
-        points = rr.Points3D(
-            xyz, colors=colors.astype(np.uint8), radii=0.008, labels=labels, show_labels=False
-        )
+        points = rr.Points3D(xyz, colors=colors, radii=0.008, labels=labels, show_labels=False)
         clock.log_at(
             rec,
             f"{base}/policy/candidates",

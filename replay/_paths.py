@@ -6,7 +6,8 @@ Layout (``run`` is one log's label, e.g. ``bo_pi2`` or the file stem)::
     /{run}/world/object/keyframes/i  keyframe poses (Transform3D + axes)
     /{run}/world/object/ee           end-effector pose over time, ``ee_path`` its path
     /{run}/world/object/dbn/...      action emissions (ellipsoids), failed states
-    /{run}/world/object/policy/...   rollout candidates, chosen mean, search distribution
+    /{run}/world/object/policy/...   rollout candidates, chosen mean, search distribution,
+                                     BO-PI2's scored UCB candidates (``policy/ucb/...``)
     /{run}/events                    text log (assessments, updates, episodes)
     /{run}/plots/...                 per-log series (belief, goal states, reward, progress)
     /returns/{run}/...               returns, one sub-tree per log so methods share a plot
@@ -17,6 +18,8 @@ from __future__ import annotations
 
 import re
 from enum import StrEnum
+
+import numpy as np
 
 #: Axis length (m) of keyframe and end-effector frames.
 AXIS_LENGTH = 0.04
@@ -40,6 +43,23 @@ COLOR_FAILED = (230, 30, 30, 255)
 COLOR_CHOSEN = (255, 215, 0, 255)
 COLOR_EXPECTED = (70, 180, 110, 255)
 COLOR_OBSERVED = (230, 30, 30, 255)
+
+
+def ramp(w: np.ndarray) -> np.ndarray:
+    """RGBA colours from blue (``w`` = 0, lowest) to red (``w`` = 1, highest).
+
+    Parameters
+    ----------
+    w : array of shape (n,)
+        Values in [0, 1].
+
+    Returns
+    -------
+    array of shape (n, 4), uint8
+    """
+    w = np.clip(np.asarray(w, dtype=float), 0.0, 1.0)
+    return np.stack([255 * w, 60 + 0 * w, 255 * (1 - w), 255 + 0 * w], axis=1).astype(np.uint8)
+
 
 #: Colours per run label, cycled, so methods are told apart on shared plots.
 RUN_COLORS = (

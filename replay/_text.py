@@ -47,6 +47,9 @@ def describe(msg: KflogMessage) -> tuple[str, str] | None:
             else ""
         )
         gp = f", GP {msg.gp_mean:.1f}±{msg.gp_std or 0:.1f}" if msg.gp_mean is not None else ""
+        if msg.candidate_scores:
+            n, best = len(msg.candidate_scores), max(msg.candidate_scores)
+            gp += f", UCB {best:.1f} (best of {n} candidates)"
         return "DEBUG", (
             f"episode {msg.episode} {kind} ({msg.sampler}) a{msg.updated_state} "
             f"theta {_fmt(msg.parameters[:3])}: return {msg.return_value:.2f}{norm}{gp}"

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import rerun as rr
 
-from replay import _model, _paths, _scene, _series, _text
+from replay import _model, _paths, _scene, _series, _text, _ucb
 from replay._clock import Clock
 from replay._frames import FrameTree, log_transforms
 from schemas import (
@@ -161,6 +161,7 @@ def log_session(
     _model.log_failures(rec, obj, clock, g[SubgoalFailure], snaps, keyframes)
     _model.clear_failures_on_success(rec, obj, clock, g[EpisodeSummary])
     _model.log_candidates(rec, obj, clock, g[Rollout])
+    _ucb.log_ucb_candidates(rec, obj, clock, g[Rollout])
     _model.log_updates(rec, obj, clock, g[PolicyUpdate])
     _model.log_trajectories(rec, obj, clock, g[Rollout])
     _series.log_returns(rec, run, label, color, clock, g[Rollout], g[EpisodeSummary])
@@ -191,6 +192,12 @@ def _bounds(
     pts = [m.pose.position for _, m in g[Keyframe] if m.frame_id == "object"]
     pts += [m.pose.position for _, m in g[EndEffectorPose] if m.frame_id == "object"]
     pts += [m.parameters[:3] for _, m in g[Rollout] if len(m.parameters) >= 3]
+    pts += [
+        xyz
+        for _, m in g[Rollout]
+        if m.candidate_positions is not None
+        for xyz in m.candidate_positions.to_array().tolist()
+    ]
     if not pts:
         return None
     arr = np.asarray(pts, dtype=float)

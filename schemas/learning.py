@@ -65,9 +65,15 @@ class StepReward(KflogMessage):
 
 
 class Rollout(KflogMessage):
-    """One rollout of policy search: the parameters tried and what they earned."""
+    """One rollout of policy search: the parameters tried and what they earned.
+
+    Version 2 appended ``candidate_positions`` and ``candidate_scores``: the candidates
+    BO-PI2 scored before choosing ``parameters`` (empty for PI2-ES-Cov, for BO-PI2's
+    first rollout and in version-1 logs).
+    """
 
     schema_name = "kflog.Rollout"
+    schema_version = 2
 
     episode: NonNegInt
     rollout_index: NonNegInt
@@ -83,6 +89,12 @@ class Rollout(KflogMessage):
     is_mean_rollout: bool = False
     start_time_ns: NonNegInt = 0
     end_time_ns: NonNegInt = 0
+    candidate_positions: Matrix | None = Field(
+        None, description="BO-PI2's candidates, shape (n_candidates, 3), m, object frame"
+    )
+    candidate_scores: list[Finite] = Field(
+        default_factory=list, description="UCB score of each candidate (GP return units)"
+    )
 
     @field_validator("gp_std")
     @classmethod
@@ -90,6 +102,27 @@ class Rollout(KflogMessage):
         if v is not None and v < 0:
             raise ValueError(f"gp_std must be >= 0 (got {v!r})")
         return v
+
+    @model_validator(mode="after")
+    def _candidates(self) -> Rollout:
+        m, n = self.candidate_positions, len(self.candidate_scores)
+        if m is None:
+            if n:
+                raise ValueError(
+                    f"candidate_scores has {n} values but candidate_positions is None; "
+                    "give the positions of the scored candidates too"
+                )
+            return self
+        if m.cols != 3:
+            raise ValueError(
+                f"candidate_positions must have 3 columns (x, y, z) (got {m.rows}x{m.cols})"
+            )
+        if m.rows != n:
+            raise ValueError(
+                f"candidate_positions has {m.rows} rows but candidate_scores has {n} values; "
+                "give one UCB score per candidate"
+            )
+        return self
 
 
 class PolicyUpdate(KflogMessage):

@@ -197,6 +197,49 @@ def test_old_schema_version_reads_with_defaults(tmp_path):
     assert (m.index, m.frame_id, m.label, m.goal_features) == (4, "world", "", [])
 
 
+def test_version_1_rollout_reads_without_candidates(tmp_path):
+    class Rollout(s.KflogMessage):  # version 1: before candidate_positions / _scores
+        schema_name = "kflog.Rollout"
+        episode: int
+        rollout_index: int
+        subgoal: s.SubgoalPair
+        updated_state: int
+        parameters: list[float]
+        commanded_poses: list[s.Pose] = []
+        return_value: float
+        normalised_return: float | None = None
+        gp_mean: float | None = None
+        gp_std: float | None = None
+        sampler: str
+        is_mean_rollout: bool = False
+        start_time_ns: int = 0
+        end_time_ns: int = 0
+
+    fds = file_descriptor_set(Rollout)
+    assert [f.name for f in fds.file[0].message_type[0].field] == list(
+        s.Rollout.model_fields
+    )[:-2]
+    path = tmp_path / "v1.mcap"
+    with open(path, "wb") as fh:
+        w = McapWriter(fh)
+        w.start()
+        sid = w.register_schema("kflog.Rollout", "protobuf", fds.SerializeToString())
+        cid = w.register_channel(Topic.ROLLOUT, "protobuf", sid, {SCHEMA_VERSION_KEY: "1"})
+        old = message_class(Rollout)(episode=2, rollout_index=1, updated_state=3,
+                                     parameters=[0.1, 0.2, 0.3, 0, 0, 0, 1], return_value=7.5,
+                                     gp_mean=120.0, gp_std=4.0, sampler="bo-pi2")
+        old.subgoal.SetInParent()
+        old.subgoal.end_state = 3
+        w.add_message(cid, 5, old.SerializeToString(), 5)
+        w.finish()
+    r = LogReader(path)
+    assert r.topics[Topic.ROLLOUT].schema_version == 1
+    assert s.Rollout.schema_version == 2
+    (m,) = [m.message for m in r.messages()]
+    assert (m.episode, m.subgoal.end_state, m.gp_mean, m.sampler) == (2, 3, 120.0, "bo-pi2")
+    assert m.candidate_positions is None and m.candidate_scores == []
+
+
 def test_cli_info_reports_session_topics_and_state(multi_chunk_log, tmp_path, capsys):
     assert cli_main(["info", str(multi_chunk_log)]) == 0
     out = capsys.readouterr().out

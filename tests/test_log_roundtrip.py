@@ -73,6 +73,25 @@ def dbn_estimates(draw: st.DrawFn) -> s.DBNStateEstimate:
 
 
 @st.composite
+def rollouts(draw: st.DrawFn) -> s.Rollout:
+    n = draw(st.none() | st.integers(0, 5))  # None: no candidates (PI2-ES-Cov, version 1)
+    positions = (
+        None if n is None
+        else s.Matrix(rows=n, cols=3, data=draw(st.lists(FLOATS, min_size=3 * n, max_size=3 * n)))
+    )
+    return s.Rollout(
+        episode=draw(NONNEG), rollout_index=draw(NONNEG), subgoal=draw(SUBGOALS),
+        updated_state=draw(NONNEG), parameters=draw(st.lists(FLOATS, min_size=7, max_size=7)),
+        commanded_poses=draw(st.lists(POSES, max_size=3)), return_value=draw(FLOATS),
+        normalised_return=draw(st.none() | FLOATS), gp_mean=draw(st.none() | FLOATS),
+        gp_std=draw(st.none() | st.floats(0, 1e9)), sampler=draw(TEXT),
+        is_mean_rollout=draw(st.booleans()), start_time_ns=draw(NONNEG),
+        end_time_ns=draw(NONNEG), candidate_positions=positions,
+        candidate_scores=draw(st.lists(FLOATS, min_size=n or 0, max_size=n or 0)),
+    )
+
+
+@st.composite
 def policy_updates(draw: st.DrawFn) -> s.PolicyUpdate:
     d = draw(st.integers(1, 4))
     k = draw(st.integers(1, 4))
@@ -126,14 +145,7 @@ STRATEGIES: dict[type[s.KflogMessage], st.SearchStrategy] = {
         s.StepReward, episode=NONNEG, rollout=NONNEG, step=NONNEG, reward=FLOATS,
         goal_belief=st.just([]) | probabilities(),
     ),
-    s.Rollout: st.builds(
-        s.Rollout, episode=NONNEG, rollout_index=NONNEG, subgoal=SUBGOALS, updated_state=NONNEG,
-        parameters=st.lists(FLOATS, min_size=7, max_size=7),
-        commanded_poses=st.lists(POSES, max_size=3), return_value=FLOATS,
-        normalised_return=st.none() | FLOATS, gp_mean=st.none() | FLOATS,
-        gp_std=st.none() | st.floats(0, 1e9), sampler=TEXT, is_mean_rollout=st.booleans(),
-        start_time_ns=NONNEG, end_time_ns=NONNEG,
-    ),
+    s.Rollout: rollouts(),
     s.PolicyUpdate: policy_updates(),
     s.SubgoalFailure: st.builds(
         s.SubgoalFailure, episode=NONNEG, keyframe_index=NONNEG, subgoal=SUBGOALS,
@@ -179,10 +191,13 @@ def test_every_registered_model_has_a_strategy():
 def test_descriptor_is_derived_from_the_model():
     fds = file_descriptor_set(s.Rollout)
     (f,) = fds.file
-    assert [m.name for m in f.message_type] == ["Rollout", "SubgoalPair", "Pose"]
+    assert [m.name for m in f.message_type] == ["Rollout", "SubgoalPair", "Pose", "Matrix"]
     fields = {x.name: x for x in f.message_type[0].field}
     assert list(fields) == list(s.Rollout.model_fields)
     assert fields["gp_mean"].proto3_optional and not fields["sampler"].proto3_optional
+    # version 2 appended the candidates: existing field numbers are unchanged
+    assert [fields[n].number for n in ("end_time_ns", "candidate_positions",
+                                       "candidate_scores")] == [14, 15, 16]
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])

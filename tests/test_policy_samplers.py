@@ -64,3 +64,27 @@ def test_no_data_takes_first_candidate_and_gaussian_sampler_ignores_data():
     np.testing.assert_array_equal(g.theta, _dist().sample(1, np.random.default_rng(2))[0])
     assert make_sampler("pi2-es-cov").name == "pi2-es-cov"
     assert make_sampler("bo-pi2", alpha=1.0).alpha == 1.0
+
+
+def test_candidates_are_the_scored_positions_and_the_best_is_theta():
+    x, y = _data()
+    rng = np.random.default_rng(7)
+    prop = GPUCBSampler(n_candidates=32, alpha=2.0).propose(_dist(), x, y, rng)
+    assert prop.candidates.shape == (32, 3) and prop.scores.shape == (32,)
+    np.testing.assert_array_equal(prop.candidates[int(np.argmax(prop.scores))], prop.theta[:3])
+    # the same draws as without candidates: the candidates are the Gaussian's samples,
+    # the scores its UCB, and the generator is left where it was
+    replay = np.random.default_rng(7)
+    cands = _dist().sample(32, replay)
+    mu, sigma = gp_predict(x, y, cands[:, :3], int(replay.integers(2**31 - 1)))
+    np.testing.assert_array_equal(prop.candidates, cands[:, :3])
+    np.testing.assert_array_equal(prop.scores, ucb(mu, sigma, 2.0))
+    assert rng.integers(2**31 - 1) == replay.integers(2**31 - 1)
+
+
+def test_no_candidates_without_data_or_for_pi2_es_cov():
+    first = GPUCBSampler(n_candidates=8).propose(
+        _dist(), np.zeros((0, 3)), np.zeros(0), np.random.default_rng(2))
+    g = GaussianSampler().propose(_dist(), *_data(), np.random.default_rng(2))
+    assert first.candidates is None and first.scores is None
+    assert g.candidates is None and g.scores is None

@@ -67,6 +67,36 @@ def test_view_of_a_real_improve_log(improve_log, tmp_path):
     assert f"{s.object_entity}/trajectory/path" in rrd
 
 
+def test_view_shows_the_ucb_candidates_and_the_chosen_one(improve_log, tmp_path):
+    from kflog.cli import main
+
+    path, messages = improve_log
+    out = tmp_path / "ucb.rrd"
+    assert main(["view", str(path), "--save", str(out)]) == 0
+    rrd = read_rrd(out)
+    base = "/bo_pi2/world/object/policy/ucb"
+    rollouts = sorted((m for m in messages if isinstance(m, Rollout)),
+                      key=lambda r: r.start_time_ns)
+    scored = {k: r for k, r in enumerate(rollouts) if r.candidate_positions is not None}
+    # every rollout was chosen by UCB but the mean-skill ones and the first of each
+    # (sub-goal, state), whose GP had no data yet
+    searched = [r for r in rollouts if not r.is_mean_rollout]
+    groups = {(r.subgoal.start_state, r.subgoal.end_state, r.updated_state) for r in searched}
+    assert len(scored) == len(searched) - len(groups) > 0
+    for r in scored.values():
+        xyz = r.candidate_positions.to_array()
+        assert xyz.shape == (64, 3) and len(r.candidate_scores) == 64
+        np.testing.assert_array_equal(xyz[np.argmax(r.candidate_scores)], r.parameters[:3])
+    cands = dict(rrd[f"{base}/candidates"].series("Points3D:positions", "rollout"))
+    chosen = dict(rrd[f"{base}/chosen"].series("Points3D:positions", "rollout"))
+    assert sorted(k for k, v in cands.items() if v) == sorted(scored)
+    for k, r in scored.items():
+        np.testing.assert_allclose(cands[k], r.candidate_positions.to_array(), atol=1e-6)
+        np.testing.assert_allclose(chosen[k], [r.parameters[:3]], atol=1e-6)
+    # rollouts without candidates clear the view
+    assert all(cands[k] == [] and chosen[k] == [] for k in range(len(rollouts)) if k not in scored)
+
+
 def test_rollouts_replay_from_the_rebuilt_state(improve_log):
     path, messages = improve_log
     reader = LogReader(path)

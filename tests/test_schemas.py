@@ -54,3 +54,31 @@ def test_point_cloud_shapes():
     assert pc.points.dtype == np.float32 and pc.colors.dtype == np.uint8
     with pytest.raises(ValidationError, match="colors"):
         s.PointCloud(points=np.zeros((5, 3)), colors=np.zeros((4, 4)))
+
+
+def _rollout(**kw):
+    return s.Rollout(
+        episode=1, rollout_index=2, subgoal=s.SubgoalPair(start_state=1, end_state=2),
+        updated_state=2, parameters=[0.1, 0.2, 0.3, 0, 0, 0, 1], return_value=3.0,
+        sampler="bo-pi2", **kw,
+    )
+
+
+def test_rollout_candidates_must_match_scores():
+    assert _rollout().candidate_positions is None and _rollout().candidate_scores == []
+    ok = _rollout(candidate_positions=s.Matrix.from_array(np.zeros((4, 3))),
+                  candidate_scores=[1.0, 2.0, 3.0, 4.0])
+    assert ok.candidate_positions.to_array().shape == (4, 3)
+    with pytest.raises(ValidationError, match=r"candidate_positions has 4 rows but "
+                                              r"candidate_scores has 3"):
+        _rollout(candidate_positions=s.Matrix.from_array(np.zeros((4, 3))),
+                 candidate_scores=[1.0, 2.0, 3.0])
+    with pytest.raises(ValidationError, match=r"candidate_positions must have 3 columns.*4x2"):
+        _rollout(candidate_positions=s.Matrix.from_array(np.zeros((4, 2))),
+                 candidate_scores=[1.0] * 4)
+    with pytest.raises(ValidationError, match="candidate_scores has 1 values but "
+                                              "candidate_positions is None"):
+        _rollout(candidate_scores=[1.0])
+    with pytest.raises(ValidationError, match=r"candidate_scores\.0[\s\S]*inf"):
+        _rollout(candidate_positions=s.Matrix.from_array(np.zeros((1, 3))),
+                 candidate_scores=[float("inf")])

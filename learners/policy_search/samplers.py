@@ -47,11 +47,27 @@ def ucb(mu: np.ndarray, sigma: np.ndarray, alpha: float = ALPHA) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Proposal:
-    """A chosen rollout parameter and, for BO-PI2, the GP's prediction at it."""
+    """A chosen rollout parameter and, for BO-PI2, what the GP thought of it.
+
+    Attributes
+    ----------
+    theta : array of shape (7,)
+        The pose to execute.
+    gp_mean, gp_std : float or None
+        The GP's predicted return at ``theta`` (BO-PI2 with data), else None.
+    candidates : array of shape (n_candidates, 3) or None
+        Positions (m) of every candidate BO-PI2 scored, ``theta``'s among them; None
+        for PI2-ES-Cov and for BO-PI2's first rollout (nothing to score with).
+    scores : array of shape (n_candidates,) or None
+        UCB score of each candidate, in the GP's return units;
+        ``candidates[argmax(scores)] == theta[:3]``.
+    """
 
     theta: np.ndarray
     gp_mean: float | None = None
     gp_std: float | None = None
+    candidates: np.ndarray | None = None
+    scores: np.ndarray | None = None
 
 
 class Sampler(Protocol):
@@ -140,8 +156,12 @@ class GPUCBSampler:
             return Proposal(candidates[0])
         seed = int(rng.integers(2**31 - 1))
         mu, sigma = gp_predict(positions, y, candidates[:, :3], seed, self.gp_restarts)
-        best = int(np.argmax(ucb(mu, sigma, self.alpha)))
-        return Proposal(candidates[best], float(mu[best]), float(max(sigma[best], 0.0)))
+        scores = ucb(mu, sigma, self.alpha)
+        best = int(np.argmax(scores))
+        return Proposal(
+            candidates[best], float(mu[best]), float(max(sigma[best], 0.0)),
+            candidates=candidates[:, :3].copy(), scores=scores,
+        )
 
 
 def make_sampler(method: str, *, n_candidates: int = N_CANDIDATES, alpha: float = ALPHA) -> Sampler:

@@ -19,6 +19,7 @@ from replay import _model, _paths, _scene, _series, _text, _ucb
 from replay._clock import Clock
 from replay._frames import FrameTree, log_transforms
 from schemas import (
+    REGISTRY,
     DBNStateEstimate,
     EndEffectorPose,
     EpisodeSummary,
@@ -36,23 +37,9 @@ from schemas import (
     SubgoalFailure,
 )
 
-#: Message types shown; anything else is counted in ``RunSummary.skipped``.
-SHOWN = (
-    SessionInfo,
-    Keyframe,
-    EndEffectorPose,
-    FrameTransform,
-    PointCloud,
-    GoalFeatures,
-    ObjectGroundTruth,
-    DBNStateEstimate,
-    StepReward,
-    Rollout,
-    PolicyUpdate,
-    SubgoalFailure,
-    EpisodeSummary,
-    ModelSnapshot,
-)
+#: Message types shown (every registered one); anything else is counted in
+#: ``RunSummary.skipped``.
+SHOWN = tuple(REGISTRY.values())
 
 
 @dataclass(frozen=True)

@@ -437,30 +437,25 @@ def learn_sim_skill(task: str, *, seed: int, n_demos: int = 6, camera=None,
     For tests and benchmarks; ``kflog record`` + ``kflog learn`` are the logged route.
     Demonstration d is executed after ``reset(seed=seed * 1000 + d)``.
     """
+    from kflog.learn import fit_skill
     from kflog.sim.camera import CameraConfig
     from kflog.sim.env import PandaTaskEnv
     from kflog.sim.teachers import TEACHERS
-    from kflog.skill import Skill
-    from learners.dbn import KeyframeDBN
-    from learners.features import GoalFeatureModel, make_encoder
     from schemas.skill import DemoRef
 
     rng = np.random.default_rng(seed)
-    enc = make_encoder("grid-occupancy-v1")
-    xs, descs = [], []
+    xs, clouds = [], []
     with PandaTaskEnv(task, camera=camera or CameraConfig(width=80, height=60)) as env:
         for d in range(n_demos):
             env.reset(seed=seed * 1000 + d)
             poses, _ = TEACHERS[teacher](task, rng)
             ex = env.execute(poses, capture_clouds=False)
             xs.append(poses)
-            descs.append(np.stack([enc.encode(c) for c in ex.keyframe_clouds]))
-    goal_model = GoalFeatureModel(n_components=8).fit(np.concatenate(descs))
-    pairs = [(x, goal_model.transform(dsc)) for x, dsc in zip(xs, descs, strict=True)]
-    dbn = KeyframeDBN(random_state=seed).fit(pairs)
+            clouds.append(ex.keyframe_clouds)
     # no log files: each demo is referenced by the sha256 of its keyframe poses
     refs = [DemoRef(file=f"sim:{task}/seed{seed}/demo{d}", n_keyframes=len(x),
                     sha256=hashlib.sha256(np.ascontiguousarray(x).tobytes()).hexdigest())
             for d, x in enumerate(xs)]
-    return Skill(task=task, dbn=dbn, goal_model=goal_model, encoder=enc, demos=refs,
-                 generation_seed=seed, notes=f"learned in simulation by learn_sim_skill, {teacher}")
+    skill, _ = fit_skill(task, xs, clouds, refs, random_state=seed,
+                         notes=f"learned in simulation by learn_sim_skill, {teacher}")
+    return skill

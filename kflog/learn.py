@@ -23,6 +23,7 @@ from learners.dbn import KeyframeDBN
 from learners.dbn._validate import DemoError
 from learners.features import GoalFeatureModel, make_encoder
 from schemas import DBNStateEstimate, Keyframe, ModelSnapshot, Pose, SessionInfo
+from schemas.skill import DemoRef
 
 
 @dataclass(frozen=True)
@@ -59,7 +60,7 @@ def learn_skill(
     encoder: str = "grid-occupancy-v1",
     n_features: int = 8,
 ) -> tuple[Skill, LearnSummary]:
-    """Fit goal features and the DBN on demonstrations.
+    """Fit goal features and the DBN on demonstrations read from logs.
 
     Raises
     ------
@@ -68,19 +69,54 @@ def learn_skill(
     """
     if not demos:
         raise InputError("no demonstrations to learn from")
-    enc = make_encoder(encoder)
-    descriptors = [np.stack([enc.encode(c) for c in d.clouds]) for d in demos]
-    goal_model = GoalFeatureModel(n_components=n_features).fit(np.concatenate(descriptors))
-    ys = [goal_model.transform(dsc) for dsc in descriptors]
-    pairs = [(d.poses, y) for d, y in zip(demos, ys, strict=True)]
-    dbn = KeyframeDBN(n_goal_states=n_goal_states, random_state=random_state)  # type: ignore[arg-type]
+    for d in demos:  # before demo_ref, whose model also requires two keyframes
+        if len(d.poses) < 2:
+            raise InputError(f"{d.path}: has {len(d.poses)} keyframe(s); a demonstration "
+                             "needs at least 2")
     try:
-        dbn.fit(pairs)
+        return fit_skill(demos[0].task, [d.poses for d in demos], [d.clouds for d in demos],
+                         [demo_ref(d.path, len(d.poses)) for d in demos],
+                         n_goal_states=n_goal_states, random_state=random_state,
+                         encoder=encoder, n_features=n_features)
     except DemoError as exc:
         raise InputError(f"{demos[exc.index].path}: {exc.reason}") from exc
-    skill = Skill(task=demos[0].task, dbn=dbn, goal_model=goal_model, encoder=enc,
-                  demos=[demo_ref(d.path, len(d.poses)) for d in demos],
-                  generation_seed=random_state)
+
+
+def fit_skill(
+    task: str,
+    poses: Sequence[np.ndarray],
+    clouds: Sequence[Sequence[np.ndarray]],
+    refs: Sequence[DemoRef],
+    *,
+    n_goal_states: int | str = "auto",
+    random_state: int = 0,
+    encoder: str = "grid-occupancy-v1",
+    n_features: int = 8,
+    notes: str = "",
+) -> tuple[Skill, LearnSummary]:
+    """Fit a skill on arrays: the core of :func:`learn_skill`, also for in-memory demos.
+
+    Parameters
+    ----------
+    task : str
+    poses : list of arrays of shape (m_i, 7), keyframe poses per demonstration
+    clouds : list of lists of m_i arrays of shape (n, 3), keyframe object clouds
+    refs : list of DemoRef, where each demonstration came from
+
+    Raises
+    ------
+    learners.dbn.DemoError
+        For an unusable demonstration (``index`` is its position).
+    """
+    enc = make_encoder(encoder)
+    descriptors = [np.stack([enc.encode(c) for c in demo]) for demo in clouds]
+    goal_model = GoalFeatureModel(n_components=n_features).fit(np.concatenate(descriptors))
+    ys = [goal_model.transform(dsc) for dsc in descriptors]
+    pairs = [(x, y) for x, y in zip(poses, ys, strict=True)]
+    dbn = KeyframeDBN(n_goal_states=n_goal_states, random_state=random_state)  # type: ignore[arg-type]
+    dbn.fit(pairs)
+    skill = Skill(task=task, dbn=dbn, goal_model=goal_model, encoder=enc, demos=list(refs),
+                  generation_seed=random_state, notes=notes)
     traj = skill.trajectory()
     viterbi = [dbn.decode(x, y)[1:] for x, y in pairs]
     summary = LearnSummary(

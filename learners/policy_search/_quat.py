@@ -1,8 +1,15 @@
-"""Small quaternion helpers (x, y, z, w) used by the search distribution."""
+"""Sign-only quaternion helpers (x, y, z, w) of the search distribution and update.
+
+Unlike :func:`learners.quaternion.align_hemisphere`, which also re-normalises, these
+only flip signs: the update is a pure function of the logged samples, and
+``kflog reupdate`` reproduces it bit for bit. Everything else comes from
+:mod:`learners.quaternion`."""
 
 from __future__ import annotations
 
 import numpy as np
+
+from learners.quaternion import normalize_poses
 
 
 def align_hemisphere(quats: np.ndarray, reference: np.ndarray) -> np.ndarray:
@@ -20,17 +27,6 @@ def align_hemisphere(quats: np.ndarray, reference: np.ndarray) -> np.ndarray:
     q = np.asarray(quats, dtype=float)
     sign = np.where(q @ np.asarray(reference, dtype=float) < 0.0, -1.0, 1.0)
     return q * sign[:, None]
-
-
-def normalise_poses(poses: np.ndarray) -> np.ndarray:
-    """Re-normalise the quaternion part of poses of shape (n, 7) (or (7,))."""
-    p = np.array(poses, dtype=float)
-    q = p[..., 3:7]
-    norm = np.linalg.norm(q, axis=-1, keepdims=True)
-    if np.any(norm < 1e-9):
-        raise ValueError("a pose's quaternion part has norm ~0 and cannot be normalised")
-    p[..., 3:7] = q / norm
-    return p
 
 
 def weighted_mean_pose(poses: np.ndarray, weights: np.ndarray, reference: np.ndarray) -> np.ndarray:
@@ -51,10 +47,4 @@ def weighted_mean_pose(poses: np.ndarray, weights: np.ndarray, reference: np.nda
     w = np.asarray(weights, dtype=float)
     q = align_hemisphere(p[:, 3:7], reference)
     mean = np.concatenate([w @ p[:, :3], w @ q])
-    return normalise_poses(mean)
-
-
-def angle_between(q1: np.ndarray, q2: np.ndarray) -> float:
-    """Rotation angle (rad, in [0, pi]) between two unit quaternions."""
-    d = abs(float(np.dot(q1, q2)) / (np.linalg.norm(q1) * np.linalg.norm(q2)))
-    return float(2.0 * np.arccos(min(1.0, d)))
+    return normalize_poses(mean)

@@ -6,7 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from learners.policy_search._quat import align_hemisphere, normalise_poses
+from learners.policy_search._quat import align_hemisphere
+from learners.quaternion import normalize_poses
 
 #: Dimension of a policy parameter: position (3, m) and quaternion (4, x y z w).
 POSE_DIM = 7
@@ -41,7 +42,7 @@ class SearchDistribution:
     covariance: np.ndarray
 
     def __post_init__(self) -> None:
-        mean = normalise_poses(np.asarray(self.mean, dtype=float).reshape(POSE_DIM))
+        mean = normalize_poses(np.asarray(self.mean, dtype=float).reshape(POSE_DIM))
         cov = np.asarray(self.covariance, dtype=float)
         if cov.shape != (POSE_DIM, POSE_DIM):
             raise ValueError(f"covariance must have shape (7, 7) (got {cov.shape})")
@@ -57,7 +58,7 @@ class SearchDistribution:
         """Draw n poses, array of shape (n, 7), quaternions re-normalised and put in
         the mean's hemisphere."""
         raw = rng.multivariate_normal(self.mean, self.covariance, size=n, method="cholesky")
-        poses = normalise_poses(raw)
+        poses = normalize_poses(raw)
         poses[:, 3:7] = align_hemisphere(poses[:, 3:7], self.mean[3:7])
         return poses
 

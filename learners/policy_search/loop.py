@@ -13,7 +13,6 @@ from typing import Protocol
 
 import numpy as np
 
-from learners.policy_search._quat import angle_between
 from learners.policy_search.distribution import (
     POSITION_STD,
     QUATERNION_STD,
@@ -22,6 +21,7 @@ from learners.policy_search.distribution import (
 )
 from learners.policy_search.samplers import Proposal, Sampler
 from learners.policy_search.update import COVARIANCE_FLOOR, H, update
+from learners.quaternion import angle
 from learners.subgoals import Assessment
 
 Pair = tuple[int, int]
@@ -181,7 +181,7 @@ class SearchResult:
 def displacement(initial: np.ndarray, current: np.ndarray) -> tuple[float, float]:
     """Summed Euclidean (m) and angular (rad) displacement of the means (l_A, 7)."""
     euc = float(np.linalg.norm(current[:, :3] - initial[:, :3], axis=1).sum())
-    ang = float(sum(angle_between(a[3:], b[3:]) for a, b in zip(initial, current, strict=True)))
+    ang = float(sum(angle(a[3:], b[3:]) for a, b in zip(initial, current, strict=True)))
     return euc, ang
 
 

@@ -135,7 +135,7 @@ def reward_case(task: str, n: int, width: int, height: int) -> tuple[list[float]
             ex = env.execute(poses)
             feats = skill.goal_model.transform(np.stack([skill.encoder.encode(c)
                                                          for c in ex.clouds]))
-            returns.append(normalised_return(reward.rewards(reward.beliefs(feats))))
+            returns.append(normalised_return(reward.rewards(reward.beliefs(feats), feats)))
             progress.append(ex.final_ground_truth.progress)  # evaluation only
     return returns, progress
 

@@ -107,7 +107,9 @@ def execute_skill(
     return ExecuteResult(
         success=bool(final and final.success), progress=float(final.progress if final else 0.0),
         poses=poses, expected_goal=np.asarray(traj.goal_states), observed_goal=obs_g,
-        observed_action=obs_a, assessment=assess_subgoals(traj.goal_states, obs_g, obs_a),
+        observed_action=obs_a,
+        assessment=assess_subgoals(traj.goal_states, obs_g, obs_a,
+                                   skill.reached(y, traj.goal_states)),
         log=Path(log_path) if log_path is not None else None,
     )
 

@@ -151,7 +151,7 @@ class SimRunner:
         enc, gm = self.skill.encoder, self.skill.goal_model
         feats = gm.transform(np.stack([enc.encode(c) for c in clouds]))
         beliefs = self.reward.beliefs(feats, prior)
-        return feats, beliefs, self.reward.rewards(beliefs)
+        return feats, beliefs, self.reward.rewards(beliefs, feats)
 
     def _execute(self, chunks: list[np.ndarray], prior: np.ndarray | None,
                  snapshot: bool) -> _Run:
@@ -203,7 +203,8 @@ class SimRunner:
         # the executed keyframe i *is* action state traj[i] (its mean was commanded);
         # Viterbi agrees unless two means coincide, and Alg. 1 gets the executed states
         executed = self.traj.action_states
-        assessment = assess_subgoals(self.traj.goal_states, obs_g, executed)
+        reached = self.skill.reached(run.features[run.kf_sample], self.traj.goal_states)
+        assessment = assess_subgoals(self.traj.goal_states, obs_g, executed, reached)
         for i in assessment.failed_keyframes:
             if i > 0:
                 self.windows.setdefault((int(executed[i - 1]), int(executed[i])), (i - 1, i))
@@ -303,7 +304,7 @@ def skill_reward(skill, samples_per_keyframe: float):
         transmat_goal=dbn.transmat_goal_, occupancy=dbn.goal_occupancy_, goal_paths=None,
         means_goal=dbn.means_goal_, covars_goal=dbn.covars_goal_,
         startprob_goal=dbn.startprob_goal_, terminal=dbn.terminal_,
-        samples_per_keyframe=samples_per_keyframe)
+        samples_per_keyframe=samples_per_keyframe, progress=skill.progress_axis())
 
 
 class _Observer:

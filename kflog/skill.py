@@ -22,6 +22,7 @@ from kflog import __version__
 from kflog.errors import InputError
 from learners.dbn import KeyframeDBN, Trajectory
 from learners.features import GoalFeatureModel, PointCloudEncoder, make_encoder
+from learners.progress import ProgressAxis, fit_progress_axis
 from schemas._types import Matrix
 from schemas.skill import (
     SKILL_FORMAT,
@@ -74,6 +75,20 @@ class Skill:
     def trajectory(self) -> Trajectory:
         """The skill's keyframe trajectory (deterministic for ``generation_seed``)."""
         return self.dbn.generate_trajectory(random_state=self.generation_seed)
+
+    def progress_axis(self) -> ProgressAxis | None:
+        """Progress from the trajectory's first to its last expected goal state.
+
+        See :mod:`learners.progress`; None when both are the same goal state.
+        """
+        goals = self.trajectory().goal_states
+        return fit_progress_axis(self.dbn.means_goal_, self.dbn.covars_goal_,
+                                 int(goals[0]), int(goals[-1]))
+
+    def reached(self, goal_obs: np.ndarray, expected_goal: np.ndarray) -> np.ndarray | None:
+        """Progress floor of each keyframe observation (m, d); None without an axis."""
+        axis = self.progress_axis()
+        return None if axis is None else axis.reached(goal_obs, expected_goal)
 
 
 def sha256_file(path: str | Path) -> str:

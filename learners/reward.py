@@ -21,6 +21,13 @@ Decisions (documented in docs/repair.md):
 - **Tempered stream emissions.** The goal likelihoods of 10 Hz samples are raised to
   a power kappa so that one goal state's mean is 16 nats from another's
   (:func:`emission_scale`); with kappa = 1 the belief is a staircase.
+- **Progress term.** The belief-weighted value is a staircase over 2-4 goal states:
+  a drawer opened a third of the way already decodes as *open* and earns the full
+  value. With a progress axis (:mod:`learners.progress`) the reward blends in the
+  continuous progress along the demonstrations' start-to-goal direction:
+  ``r_t = (1 - w) b_t . V + w clip(p(y_t), 0, 1)`` with w = 0.5, so a rollout that
+  moves the object further earns more even within one goal state. Without an axis
+  (start and final goal states coincide) ``r_t = b_t . V``, the paper's reward.
 - **Normalised return.** ``R = sum_t r_t`` with ``r_t = b_t . V`` in [0, 1] is logged;
   the value the learner uses and reports is the average-reward return with an
   absorbing end, ``250 * r_T`` (:func:`normalised_return`), in the paper's [0, 250].
@@ -34,12 +41,18 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import logsumexp
 
+from learners.progress import ProgressAxis
+
 #: Discount of the POMRP value (ALGORITHMS.md §3).
 GAMMA = 0.9
 #: Upper end of the reported return range (the paper's tables).
 RETURN_SCALE = 250.0
 #: Evidence (nats) between neighbouring goal states' means (see :func:`emission_scale`).
 EVIDENCE_NATS = 16.0
+#: Weight w of the continuous progress term in the dense reward (see the module
+#: docstring): half, so the goal chain's values still decide between goal states and
+#: progress decides within one.
+PROGRESS_WEIGHT = 0.5
 
 
 def final_goal_states(goal_paths: Sequence[np.ndarray]) -> np.ndarray:
@@ -269,6 +282,10 @@ class POMRPReward:
     covars : array of shape (n_goal, d, d)
     emission_scale : float
         Exponent kappa of the stream emission likelihoods (see :func:`emission_scale`).
+    progress : ProgressAxis or None
+        Continuous progress blended into the reward (None: the paper's b_t . V only).
+    progress_weight : float in [0, 1]
+        Weight w of the progress term.
     """
 
     values: np.ndarray
@@ -277,6 +294,8 @@ class POMRPReward:
     means: np.ndarray
     covars: np.ndarray
     emission_scale: float = 1.0
+    progress: ProgressAxis | None = None
+    progress_weight: float = PROGRESS_WEIGHT
 
     def beliefs(self, goal_obs: np.ndarray, prior: np.ndarray | None = None) -> np.ndarray:
         """Filtered goal beliefs, array of shape (T, n_goal), for goal_obs (T, d)."""
@@ -284,9 +303,29 @@ class POMRPReward:
         log_em = self.emission_scale * gaussian_loglik(goal_obs, self.means, self.covars)
         return forward_filter(log_em, self.transition, prior)
 
-    def rewards(self, beliefs: np.ndarray) -> np.ndarray:
-        """Dense rewards r_t = b_t . V, array of shape (T,)."""
-        return np.asarray(beliefs) @ self.values
+    def rewards(self, beliefs: np.ndarray, goal_obs: np.ndarray | None = None) -> np.ndarray:
+        """Dense rewards, array of shape (T,).
+
+        Parameters
+        ----------
+        beliefs : array of shape (T, n_goal)
+            Filtered goal beliefs (:meth:`beliefs`).
+        goal_obs : array of shape (T, d), optional
+            The observations the beliefs came from; required with a progress axis.
+
+        Returns
+        -------
+        array of shape (T,)
+            ``b_t . V``, blended with the clipped progress when there is an axis.
+        """
+        value = np.asarray(beliefs) @ self.values
+        if self.progress is None:
+            return value
+        if goal_obs is None:
+            raise ValueError("this reward has a progress term: pass the goal observations")
+        prog = np.clip(self.progress.progress(goal_obs), 0.0, 1.0)
+        w = self.progress_weight
+        return (1.0 - w) * value + w * prog
 
 
 def emission_scale(means: np.ndarray, covars: np.ndarray, nats: float = EVIDENCE_NATS) -> float:
@@ -336,6 +375,8 @@ def fit_pomrp_reward(
     samples_per_keyframe: float = 10.0,
     gamma: float = GAMMA,
     evidence_nats: float | None = EVIDENCE_NATS,
+    progress: ProgressAxis | None = None,
+    progress_weight: float = PROGRESS_WEIGHT,
 ) -> POMRPReward:
     """Build the POMRP reward from a fitted DBN's goal part (ALGORITHMS.md §3).
 
@@ -356,6 +397,9 @@ def fit_pomrp_reward(
     gamma : float
     evidence_nats : float or None
         Sets the emission exponent (:func:`emission_scale`); None keeps kappa = 1.
+    progress : ProgressAxis, optional
+        Blends continuous progress into the reward (:meth:`POMRPReward.rewards`).
+    progress_weight : float in [0, 1]
 
     Returns
     -------
@@ -379,6 +423,8 @@ def fit_pomrp_reward(
         means=means,
         covars=covars,
         emission_scale=emission_scale(means, covars, evidence_nats) if evidence_nats else 1.0,
+        progress=progress,
+        progress_weight=float(progress_weight),
     )
 
 
@@ -391,6 +437,7 @@ __all__ = [
     "EVIDENCE_NATS",
     "GAMMA",
     "RETURN_SCALE",
+    "PROGRESS_WEIGHT",
     "POMRPReward",
     "action_given_goal",
     "emission_scale",

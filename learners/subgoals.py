@@ -14,6 +14,11 @@ which equals the consecutive pairs whenever failures are adjacent and avoids pai
 two states of unrelated failures (list ``[0, 1, 3, 4]`` gives (0, 1), (3, 4), not
 (1, 3)). A failure at keyframe 0 adds its state to the list but forms no pair: the
 approach to the first keyframe is not a segment of the skill.
+
+Progress floor (decision, docs/repair.md): with ``reached`` given, a keyframe also
+fails when its observation falls short of the progress its expected goal state needs
+(:class:`learners.progress.ProgressAxis`), even if Viterbi decodes that state: with
+2-4 goal states a half-open drawer decodes as *open*.
 """
 
 from __future__ import annotations
@@ -48,7 +53,8 @@ class Assessment:
 
 
 def improvement_list(
-    expected_goal: np.ndarray, observed_goal: np.ndarray, observed_action: np.ndarray
+    expected_goal: np.ndarray, observed_goal: np.ndarray, observed_action: np.ndarray,
+    reached: np.ndarray | None = None,
 ) -> tuple[list[int], list[int]]:
     """Paper Alg. 1: failed keyframes and the list of action states to improve.
 
@@ -57,6 +63,9 @@ def improvement_list(
     expected_goal, observed_goal, observed_action : int arrays of shape (m,)
         Expected goal states (trajectory generation) and Viterbi goal/action states
         of the executed keyframes.
+    reached : bool array of shape (m,), optional
+        Whether each keyframe's observation reaches its expected state's progress
+        floor; a keyframe that does not fails too. None: states alone (the paper).
 
     Returns
     -------
@@ -72,10 +81,13 @@ def improvement_list(
             f"expected_goal {exp_g.shape}, observed_goal {obs_g.shape} and observed_action "
             f"{obs_a.shape} must be 1-D arrays of the same length (one per keyframe)"
         )
+    ok = np.ones(exp_g.size, dtype=bool) if reached is None else np.asarray(reached, dtype=bool)
+    if ok.shape != exp_g.shape:
+        raise ValueError(f"reached {ok.shape} must have one entry per keyframe {exp_g.shape}")
     failed: list[int] = []
     states: list[int] = []
     for i in range(exp_g.size):  # paper Alg. 1 line 2
-        if obs_g[i] == exp_g[i]:  # line 3-4
+        if obs_g[i] == exp_g[i] and ok[i]:  # line 3-4 (and the progress floor)
             continue
         failed.append(i)
         if i > 0 and int(obs_a[i - 1]) not in states:  # line 6 (read as the action state)
@@ -85,19 +97,22 @@ def improvement_list(
 
 
 def assess_subgoals(
-    expected_goal: np.ndarray, observed_goal: np.ndarray, observed_action: np.ndarray
+    expected_goal: np.ndarray, observed_goal: np.ndarray, observed_action: np.ndarray,
+    reached: np.ndarray | None = None,
 ) -> Assessment:
     """Run Alg. 1 and form the sub-goal pairs (see the module docstring).
 
     Parameters
     ----------
     expected_goal, observed_goal, observed_action : int arrays of shape (m,)
+    reached : bool array of shape (m,), optional
+        Progress floor per keyframe (:func:`improvement_list`).
 
     Returns
     -------
     Assessment
     """
-    failed, states = improvement_list(expected_goal, observed_goal, observed_action)
+    failed, states = improvement_list(expected_goal, observed_goal, observed_action, reached)
     obs_a = np.asarray(observed_action, dtype=int)
     pairs: list[tuple[int, int]] = []
     for i in failed:

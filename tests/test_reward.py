@@ -115,3 +115,25 @@ def test_emission_scale_puts_neighbouring_means_the_set_evidence_apart():
     kappa = rw.emission_scale(means, covars, nats=16.0)
     assert kappa == pytest.approx(16.0 / 5000.0)
     assert rw.emission_scale(means, np.full((2, 1, 1), 10.0), nats=16.0) == 1.0
+
+
+def test_progress_term_separates_rollouts_within_one_goal_state():
+    from dataclasses import replace
+
+    from learners.progress import fit_progress_axis
+
+    base = _toy_reward()
+    axis = fit_progress_axis(base.means, base.covars, 0, 2)
+    model = replace(base, progress=axis)
+    with pytest.raises(ValueError, match="goal observations"):
+        model.rewards(np.ones((1, 3)) / 3)
+    # both end nearest the final state's mean (2.0); the staircase reward cannot tell them
+    # apart, the progress term ranks the further one higher
+    ends = []
+    for end in (1.7, 2.0):
+        y = np.linspace(0.0, end, 30)[:, None]
+        b = model.beliefs(y)
+        assert b[-1].argmax() == 2
+        ends.append(rw.normalised_return(model.rewards(b, y)))
+        assert rw.normalised_return(base.rewards(base.beliefs(y))) == pytest.approx(250, abs=1)
+    assert ends[0] < ends[1] - 10 and ends[1] == pytest.approx(250, abs=1)

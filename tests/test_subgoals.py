@@ -48,3 +48,15 @@ def test_separate_failures_give_separate_pairs():
 def test_lengths_must_match():
     with pytest.raises(ValueError, match="same length"):
         assess_subgoals(np.zeros(3), np.zeros(3), np.zeros(2))
+
+
+def test_keyframe_short_of_its_progress_floor_fails_even_when_viterbi_agrees():
+    # states all as expected, but keyframe 2's observation falls short of the floor
+    a = assess_subgoals([0, 1, 2], [0, 1, 2], [0, 1, 2], reached=[True, True, False])
+    assert a.failed_keyframes == (2,) and a.pairs == ((1, 2),) and not a.success
+    assert assess_subgoals([0, 1, 2], [0, 1, 2], [0, 1, 2], reached=[True] * 3).success
+
+
+def test_reached_must_have_one_entry_per_keyframe():
+    with pytest.raises(ValueError, match="reached"):
+        assess_subgoals([0, 1], [0, 1], [0, 1], reached=[True])

@@ -1,0 +1,112 @@
+"""A learned progress coordinate along the goal chain (decision, docs/repair.md).
+
+The goal chain has only a few states (BIC picks 2-4), so "which goal state is most
+likely" is a coarse test: a drawer opened 4 cm of 14 is nearer the *open* state's
+mean than the *closed* one's and is decoded as open, so the sub-goal assessment calls
+the skill done and the belief-weighted reward is already at its maximum.
+
+The goal states' emission Gaussians carry more than their labels. The line from the
+mean of the skill's first expected goal state (where demonstrations start) to the
+mean of its last (where they end) is the direction the demonstrations moved the
+object in goal-feature space. Projecting an observation onto it gives a continuous
+progress ``p(y) = (y - mu_start) . u / |u|^2`` with u = mu_final - mu_start: 0 at
+the start state's mean, 1 at the final state's. Each goal state's emission gives the
+spread of its demonstrations along the line, ``sd_g = sqrt(u' S_g u) / |u|^2``, and so
+a floor the observation must reach to count as that state:
+``floor_g = p(mu_g) - max(n_std * sd_g, min_slack)``.
+
+Everything comes from the fitted goal part of the DBN; no extra data are stored.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Standard deviations of a state's demonstrations below its mean progress that still
+#: count as reaching it (3: a demonstration-like observation fails ~0.1% of the time).
+N_STD = 3.0
+#: Least slack below a state's mean progress (5% of start-to-goal): emission
+#: covariances fitted on ~6 keyframes can be tighter than a new execution's noise.
+MIN_SLACK = 0.05
+
+
+@dataclass(frozen=True)
+class ProgressAxis:
+    """Progress from the skill's start goal state to its final goal state.
+
+    Attributes
+    ----------
+    origin : array of shape (d,)
+        Mean goal features of the start state (progress 0).
+    direction : array of shape (d,)
+        Final state's mean minus the start state's (progress 1 at its end).
+    floors : array of shape (n_goal,)
+        Least progress an observation needs to count as reaching each goal state.
+    """
+
+    origin: np.ndarray
+    direction: np.ndarray
+    floors: np.ndarray
+
+    def progress(self, goal_obs: np.ndarray) -> np.ndarray:
+        """Progress p(y) of observations (T, d), array of shape (T,); unclipped."""
+        y = np.atleast_2d(np.asarray(goal_obs, dtype=float))
+        u = self.direction
+        return (y - self.origin) @ u / float(u @ u)
+
+    def reached(self, goal_obs: np.ndarray, expected_goal: np.ndarray) -> np.ndarray:
+        """Whether each keyframe's observation (m, d) reaches its expected state (m,).
+
+        Returns
+        -------
+        bool array of shape (m,)
+        """
+        expected = np.asarray(expected_goal, dtype=int)
+        return self.progress(goal_obs) >= self.floors[expected]
+
+
+def fit_progress_axis(
+    means_goal: np.ndarray,
+    covars_goal: np.ndarray,
+    start_state: int,
+    final_state: int,
+    *,
+    n_std: float = N_STD,
+    min_slack: float = MIN_SLACK,
+) -> ProgressAxis | None:
+    """Progress axis of a goal chain (see the module docstring).
+
+    Parameters
+    ----------
+    means_goal : array of shape (n_goal, d)
+    covars_goal : array of shape (n_goal, d, d), or (n_goal, d) diagonal variances
+    start_state, final_state : int
+        The skill's first and last expected goal states.
+    n_std, min_slack : float
+        Floor of state g: ``p(mu_g) - max(n_std * sd_g, min_slack)``.
+
+    Returns
+    -------
+    ProgressAxis, or None when the start and final states coincide (or their means
+    do): the demonstrations did not move the object and there is no axis.
+    """
+    means = np.asarray(means_goal, dtype=float)
+    covars = np.asarray(covars_goal, dtype=float)
+    if covars.ndim == 2:
+        covars = np.stack([np.diag(c) for c in covars])
+    if start_state == final_state:
+        return None
+    origin = means[start_state]
+    u = means[final_state] - origin
+    uu = float(u @ u)
+    if not np.isfinite(uu) or uu <= 1e-12:
+        return None
+    centre = (means - origin) @ u / uu
+    sd = np.sqrt(np.einsum("i,gij,j->g", u, covars, u)) / uu
+    floors = centre - np.maximum(n_std * sd, min_slack)
+    return ProgressAxis(origin=origin.copy(), direction=u, floors=floors)
+
+
+__all__ = ["MIN_SLACK", "N_STD", "ProgressAxis", "fit_progress_axis"]

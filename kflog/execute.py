@@ -17,7 +17,7 @@ import numpy as np
 from kflog import __version__
 from kflog.errors import InputError
 from kflog.skill import Skill
-from learners.subgoals import Assessment, assess_subgoals
+from learners.subgoals import Assessment
 from schemas import SessionInfo
 
 
@@ -108,8 +108,7 @@ def execute_skill(
         success=bool(final and final.success), progress=float(final.progress if final else 0.0),
         poses=poses, expected_goal=np.asarray(traj.goal_states), observed_goal=obs_g,
         observed_action=obs_a,
-        assessment=assess_subgoals(traj.goal_states, obs_g, obs_a,
-                                   skill.reached(y, traj.goal_states)),
+        assessment=skill.assess(traj.goal_states, obs_g, obs_a, y),
         log=Path(log_path) if log_path is not None else None,
     )
 

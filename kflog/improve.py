@@ -28,7 +28,6 @@ from kflog.log import LogWriter
 from learners import quaternion as quat
 from learners.policy_search import EpisodeRecord, MeanExecution, RolloutContext, UpdateRecord
 from learners.reward import fit_pomrp_reward, normalised_return
-from learners.subgoals import assess_subgoals
 
 
 def parse_perturbations(text: str, paper: dict[int, np.ndarray] | None = None) -> dict[
@@ -203,8 +202,8 @@ class SimRunner:
         # the executed keyframe i *is* action state traj[i] (its mean was commanded);
         # Viterbi agrees unless two means coincide, and Alg. 1 gets the executed states
         executed = self.traj.action_states
-        reached = self.skill.reached(run.features[run.kf_sample], self.traj.goal_states)
-        assessment = assess_subgoals(self.traj.goal_states, obs_g, executed, reached)
+        assessment = self.skill.assess(self.traj.goal_states, obs_g, executed,
+                                       run.features[run.kf_sample])
         for i in assessment.failed_keyframes:
             if i > 0:
                 self.windows.setdefault((int(executed[i - 1]), int(executed[i])), (i - 1, i))

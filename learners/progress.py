@@ -44,11 +44,14 @@ class ProgressAxis:
         Final state's mean minus the start state's (progress 1 at its end).
     floors : array of shape (n_goal,)
         Least progress an observation needs to count as reaching each goal state.
+    centres : array of shape (n_goal,)
+        Progress of each goal state's mean (0 for the start state, 1 for the final).
     """
 
     origin: np.ndarray
     direction: np.ndarray
     floors: np.ndarray
+    centres: np.ndarray
 
     def progress(self, goal_obs: np.ndarray) -> np.ndarray:
         """Progress p(y) of observations (T, d), array of shape (T,); unclipped."""
@@ -65,6 +68,18 @@ class ProgressAxis:
         """
         expected = np.asarray(expected_goal, dtype=int)
         return self.progress(goal_obs) >= self.floors[expected]
+
+    def ahead(self, observed_goal: np.ndarray, expected_goal: np.ndarray) -> np.ndarray:
+        """Whether each observed goal state (m,) lies past the expected one (m,).
+
+        Returns
+        -------
+        bool array of shape (m,)
+            ``centres[observed] > centres[expected]``.
+        """
+        obs = np.asarray(observed_goal, dtype=int)
+        exp = np.asarray(expected_goal, dtype=int)
+        return self.centres[obs] > self.centres[exp]
 
 
 def fit_progress_axis(
@@ -106,7 +121,7 @@ def fit_progress_axis(
     centre = (means - origin) @ u / uu
     sd = np.sqrt(np.einsum("i,gij,j->g", u, covars, u)) / uu
     floors = centre - np.maximum(n_std * sd, min_slack)
-    return ProgressAxis(origin=origin.copy(), direction=u, floors=floors)
+    return ProgressAxis(origin=origin.copy(), direction=u, floors=floors, centres=centre)
 
 
 __all__ = ["MIN_SLACK", "N_STD", "ProgressAxis", "fit_progress_axis"]

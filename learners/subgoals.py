@@ -19,6 +19,10 @@ Progress floor (decision, docs/repair.md): with ``reached`` given, a keyframe al
 fails when its observation falls short of the progress its expected goal state needs
 (:class:`learners.progress.ProgressAxis`), even if Viterbi decodes that state: with
 2-4 goal states a half-open drawer decodes as *open*.
+
+Goals reached early (decision, docs/repair.md): with ``ahead`` given, a keyframe whose
+observed goal state lies *past* the expected one along the progress axis (the lid
+already shut at the pull-over keyframe) and which reaches its floor is not a failure.
 """
 
 from __future__ import annotations
@@ -52,9 +56,17 @@ class Assessment:
         return not self.failed_keyframes
 
 
+def _flags(values: np.ndarray | None, default: bool, name: str,
+           shape: tuple[int, ...]) -> np.ndarray:
+    out = np.full(shape, default) if values is None else np.asarray(values, dtype=bool)
+    if out.shape != shape:
+        raise ValueError(f"{name} {out.shape} must have one entry per keyframe {shape}")
+    return out
+
+
 def improvement_list(
     expected_goal: np.ndarray, observed_goal: np.ndarray, observed_action: np.ndarray,
-    reached: np.ndarray | None = None,
+    reached: np.ndarray | None = None, ahead: np.ndarray | None = None,
 ) -> tuple[list[int], list[int]]:
     """Paper Alg. 1: failed keyframes and the list of action states to improve.
 
@@ -66,6 +78,9 @@ def improvement_list(
     reached : bool array of shape (m,), optional
         Whether each keyframe's observation reaches its expected state's progress
         floor; a keyframe that does not fails too. None: states alone (the paper).
+    ahead : bool array of shape (m,), optional
+        Whether each keyframe's observed goal state lies past its expected one; such a
+        keyframe counts as met. None: only equal states are met (the paper).
 
     Returns
     -------
@@ -81,13 +96,12 @@ def improvement_list(
             f"expected_goal {exp_g.shape}, observed_goal {obs_g.shape} and observed_action "
             f"{obs_a.shape} must be 1-D arrays of the same length (one per keyframe)"
         )
-    ok = np.ones(exp_g.size, dtype=bool) if reached is None else np.asarray(reached, dtype=bool)
-    if ok.shape != exp_g.shape:
-        raise ValueError(f"reached {ok.shape} must have one entry per keyframe {exp_g.shape}")
+    ok = _flags(reached, True, "reached", exp_g.shape)
+    past = _flags(ahead, False, "ahead", exp_g.shape)
     failed: list[int] = []
     states: list[int] = []
     for i in range(exp_g.size):  # paper Alg. 1 line 2
-        if obs_g[i] == exp_g[i] and ok[i]:  # line 3-4 (and the progress floor)
+        if (obs_g[i] == exp_g[i] or past[i]) and ok[i]:  # line 3-4 (and the decisions)
             continue
         failed.append(i)
         if i > 0 and int(obs_a[i - 1]) not in states:  # line 6 (read as the action state)
@@ -98,7 +112,7 @@ def improvement_list(
 
 def assess_subgoals(
     expected_goal: np.ndarray, observed_goal: np.ndarray, observed_action: np.ndarray,
-    reached: np.ndarray | None = None,
+    reached: np.ndarray | None = None, ahead: np.ndarray | None = None,
 ) -> Assessment:
     """Run Alg. 1 and form the sub-goal pairs (see the module docstring).
 
@@ -107,12 +121,15 @@ def assess_subgoals(
     expected_goal, observed_goal, observed_action : int arrays of shape (m,)
     reached : bool array of shape (m,), optional
         Progress floor per keyframe (:func:`improvement_list`).
+    ahead : bool array of shape (m,), optional
+        Observed goal state past the expected one (:func:`improvement_list`).
 
     Returns
     -------
     Assessment
     """
-    failed, states = improvement_list(expected_goal, observed_goal, observed_action, reached)
+    failed, states = improvement_list(expected_goal, observed_goal, observed_action, reached,
+                                      ahead)
     obs_a = np.asarray(observed_action, dtype=int)
     pairs: list[tuple[int, int]] = []
     for i in failed:

@@ -40,3 +40,9 @@ def test_no_axis_when_start_and_final_coincide():
     covars = np.full((2, 1, 1), 0.1)
     assert fit_progress_axis(means, covars, 1, 1) is None
     assert fit_progress_axis(np.zeros((2, 1)), covars, 0, 1) is None
+
+
+def test_ahead_compares_state_centres_along_the_axis():
+    axis = _axis()
+    np.testing.assert_allclose(axis.centres, [0.0, 0.5, 1.0])
+    np.testing.assert_array_equal(axis.ahead([2, 1, 0], [1, 1, 1]), [True, False, False])

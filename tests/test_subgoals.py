@@ -60,3 +60,15 @@ def test_keyframe_short_of_its_progress_floor_fails_even_when_viterbi_agrees():
 def test_reached_must_have_one_entry_per_keyframe():
     with pytest.raises(ValueError, match="reached"):
         assess_subgoals([0, 1], [0, 1], [0, 1], reached=[True])
+
+
+def test_goal_reached_early_is_met_when_flagged_ahead():
+    # the lid is already shut (state 2) at keyframe 1, where state 1 was expected
+    expected, observed, actions = [0, 1, 2], [0, 2, 2], [0, 1, 2]
+    assert assess_subgoals(expected, observed, actions).failed_keyframes == (1,)
+    a = assess_subgoals(expected, observed, actions, ahead=[False, True, False])
+    assert a.success
+    # ahead but short of the expected state's progress floor still fails
+    a = assess_subgoals(expected, observed, actions, reached=[True, False, True],
+                        ahead=[False, True, False])
+    assert a.failed_keyframes == (1,)

@@ -13,7 +13,10 @@ progress ``p(y) = (y - mu_start) . u / |u|^2`` with u = mu_final - mu_start: 0 a
 the start state's mean, 1 at the final state's. Each goal state's emission gives the
 spread of its demonstrations along the line, ``sd_g = sqrt(u' S_g u) / |u|^2``, and so
 a floor the observation must reach to count as that state:
-``floor_g = p(mu_g) - max(n_std * sd_g, min_slack)``.
+``floor_g = p(mu_g) - max(n_std * sd_g, min_slack)``; for the final state, the goal
+of the skill, the slack is at most ``max_final_slack`` (BIC may merge late
+intermediate keyframes into it, which widens its spread; with 2 goal states a lid
+40% shut passed a floor of 0.59).
 
 Everything comes from the fitted goal part of the DBN; no extra data are stored.
 """
@@ -30,6 +33,9 @@ N_STD = 3.0
 #: Least slack below a state's mean progress (5% of start-to-goal): emission
 #: covariances fitted on ~6 keyframes can be tighter than a new execution's noise.
 MIN_SLACK = 0.05
+#: Most slack below the final state's mean (a quarter of start-to-goal): the skill's
+#: goal is what success is judged on.
+MAX_FINAL_SLACK = 0.25
 
 
 @dataclass(frozen=True)
@@ -90,6 +96,7 @@ def fit_progress_axis(
     *,
     n_std: float = N_STD,
     min_slack: float = MIN_SLACK,
+    max_final_slack: float = MAX_FINAL_SLACK,
 ) -> ProgressAxis | None:
     """Progress axis of a goal chain (see the module docstring).
 
@@ -99,8 +106,9 @@ def fit_progress_axis(
     covars_goal : array of shape (n_goal, d, d), or (n_goal, d) diagonal variances
     start_state, final_state : int
         The skill's first and last expected goal states.
-    n_std, min_slack : float
-        Floor of state g: ``p(mu_g) - max(n_std * sd_g, min_slack)``.
+    n_std, min_slack, max_final_slack : float
+        Floor of state g: ``p(mu_g) - max(n_std * sd_g, min_slack)``, the final
+        state's slack at most ``max_final_slack``.
 
     Returns
     -------
@@ -120,8 +128,10 @@ def fit_progress_axis(
         return None
     centre = (means - origin) @ u / uu
     sd = np.sqrt(np.einsum("i,gij,j->g", u, covars, u)) / uu
-    floors = centre - np.maximum(n_std * sd, min_slack)
+    slack = np.maximum(n_std * sd, min_slack)
+    slack[final_state] = min(slack[final_state], max(max_final_slack, min_slack))
+    floors = centre - slack
     return ProgressAxis(origin=origin.copy(), direction=u, floors=floors, centres=centre)
 
 
-__all__ = ["MIN_SLACK", "N_STD", "ProgressAxis", "fit_progress_axis"]
+__all__ = ["MAX_FINAL_SLACK", "MIN_SLACK", "N_STD", "ProgressAxis", "fit_progress_axis"]

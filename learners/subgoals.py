@@ -22,7 +22,11 @@ fails when its observation falls short of the progress its expected goal state n
 
 Goals reached early (decision, docs/repair.md): with ``ahead`` given, a keyframe whose
 observed goal state lies *past* the expected one along the progress axis (the lid
-already shut at the pull-over keyframe) and which reaches its floor is not a failure.
+already shut at the pull-over keyframe) and which reaches its floor is not a failure,
+provided the last keyframe meets its goal. When the skill's goal is missed, an early
+departure from the demonstrated goal states is the diagnosis (a pull-over 10 cm too
+high drags the lid further than demonstrated, and the press then misses), so the
+paper's strict comparison applies.
 """
 
 from __future__ import annotations
@@ -80,7 +84,8 @@ def improvement_list(
         floor; a keyframe that does not fails too. None: states alone (the paper).
     ahead : bool array of shape (m,), optional
         Whether each keyframe's observed goal state lies past its expected one; such a
-        keyframe counts as met. None: only equal states are met (the paper).
+        keyframe counts as met if the last keyframe is met. None: only equal states are
+        met (the paper).
 
     Returns
     -------
@@ -98,6 +103,8 @@ def improvement_list(
         )
     ok = _flags(reached, True, "reached", exp_g.shape)
     past = _flags(ahead, False, "ahead", exp_g.shape)
+    if exp_g.size and not (obs_g[-1] == exp_g[-1] and ok[-1]):
+        past[:] = False  # the goal was missed: compare strictly
     failed: list[int] = []
     states: list[int] = []
     for i in range(exp_g.size):  # paper Alg. 1 line 2

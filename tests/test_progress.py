@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from learners.progress import MIN_SLACK, fit_progress_axis
+from learners.progress import MAX_FINAL_SLACK, MIN_SLACK, fit_progress_axis
 
 
 def _axis(sd_final: float = 0.02):
@@ -27,6 +27,11 @@ def test_floor_is_three_projected_sd_below_the_state_mean_with_a_least_slack():
     assert axis.floors[2] == pytest.approx(1.0 - 3.0 * sd_final)
     # a tight state still gets MIN_SLACK below its mean
     assert _axis(sd_final=1e-4).floors[2] == pytest.approx(1.0 - MIN_SLACK)
+    # a wide final state gets at most MAX_FINAL_SLACK; a wide middle state is not capped
+    wide = _axis(sd_final=1.0)
+    assert wide.floors[2] == pytest.approx(1.0 - MAX_FINAL_SLACK)
+    sd_mid = np.sqrt(u @ (np.eye(2) * 0.25) @ u) / (u @ u)
+    assert wide.floors[1] == pytest.approx(0.5 - 3.0 * sd_mid)
 
 
 def test_reached_compares_each_keyframe_with_its_expected_state():

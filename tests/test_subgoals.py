@@ -72,3 +72,6 @@ def test_goal_reached_early_is_met_when_flagged_ahead():
     a = assess_subgoals(expected, observed, actions, reached=[True, False, True],
                         ahead=[False, True, False])
     assert a.failed_keyframes == (1,)
+    # when the last keyframe misses its goal, early arrivals are compared strictly
+    a = assess_subgoals([0, 1, 2], [0, 2, 1], actions, ahead=[False, True, False])
+    assert a.failed_keyframes == (1, 2)

@@ -21,6 +21,7 @@ import json
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -113,8 +114,16 @@ def head_to_head(rows: list[dict]) -> str:
     return f"BO-PI2 vs PI2-ES-Cov seed for seed: better {better}, same {same}, worse {worse}"
 
 
-def reward_case(task: str, n: int, width: int, height: int) -> tuple[list[float], list[float]]:
-    """Normalised returns and true final progress of n full executions with random offsets."""
+def reward_case(task: str, n: int, width: int,
+                height: int) -> tuple[list[float], list[float], list[float]]:
+    """Returns and true final progress of n full executions with random offsets.
+
+    Returns
+    -------
+    returns : normalised returns of the reward as used (with its progress term)
+    staircase : the same with the belief-weighted value alone (the paper's b . V)
+    progress : the simulator's final progress (evaluation only)
+    """
     from kflog.improve import expected_samples_per_keyframe, learn_sim_skill, skill_reward
     from kflog.sim.camera import CameraConfig
     from kflog.sim.env import PandaTaskEnv
@@ -124,8 +133,9 @@ def reward_case(task: str, n: int, width: int, height: int) -> tuple[list[float]
     skill = learn_sim_skill(task, seed=0, camera=cam)
     traj = skill.trajectory()
     reward = skill_reward(skill, expected_samples_per_keyframe(traj.poses))
+    staircase_reward = replace(reward, progress=None)
     rng = np.random.default_rng(1)
-    returns, progress = [], []
+    returns, staircase, progress = [], [], []
     with PandaTaskEnv(task, camera=cam) as env:
         for i in range(n):
             poses = traj.poses.copy()
@@ -135,9 +145,11 @@ def reward_case(task: str, n: int, width: int, height: int) -> tuple[list[float]
             ex = env.execute(poses)
             feats = skill.goal_model.transform(np.stack([skill.encoder.encode(c)
                                                          for c in ex.clouds]))
-            returns.append(normalised_return(reward.rewards(reward.beliefs(feats), feats)))
+            beliefs = reward.beliefs(feats)
+            returns.append(normalised_return(reward.rewards(beliefs, feats)))
+            staircase.append(normalised_return(staircase_reward.rewards(beliefs)))
             progress.append(ex.final_ground_truth.progress)  # evaluation only
-    return returns, progress
+    return returns, staircase, progress
 
 
 def reward_figure(results: dict, path: Path) -> None:
@@ -185,11 +197,13 @@ def main(argv: list[str] | None = None) -> int:
 
             futs = {t: pool.submit(reward_case, t, args.rollouts, args.width, args.height)
                     for t in tasks}
-            results = {t: f.result() for t, f in futs.items()}
-            print("| task | executions | Spearman rho (return vs true progress) |\n|---|---|---|")
-            for t, (ret, prog) in results.items():
-                print(f"| {t} | {len(ret)} | {spearmanr(ret, prog).statistic:.3f} |")
-            reward_figure(results, Path(args.figure))
+            out = {t: f.result() for t, f in futs.items()}
+            print("| task | executions | Spearman rho, reward as used | rho, b . V alone |\n"
+                  "|---|---|---|---|")
+            for t, (ret, stair, prog) in out.items():
+                print(f"| {t} | {len(ret)} | {spearmanr(ret, prog).statistic:.3f} | "
+                      f"{spearmanr(stair, prog).statistic:.3f} |")
+            reward_figure({t: (r[0], r[2]) for t, r in out.items()}, Path(args.figure))
             print(f"figure: {args.figure}; {time.perf_counter() - t0:.0f} s")
             return 0
         seeds = range(args.first_seed, args.first_seed + args.seeds)

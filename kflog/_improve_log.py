@@ -128,8 +128,13 @@ class ImproveLog:
             rollout_indices=list(range(rollouts)), h=rec.h, covariance_floor=rec.cov_floor))
 
     def failures(self, episode: int, assessment: Assessment, expected: np.ndarray,
-                 observed_goal: np.ndarray, observed_action: np.ndarray) -> None:
-        """One SubgoalFailure per failed keyframe that forms a sub-goal pair."""
+                 observed_goal: np.ndarray, observed_action: np.ndarray,
+                 progress: np.ndarray | None = None, floors: np.ndarray | None = None) -> None:
+        """One SubgoalFailure per failed keyframe that forms a sub-goal pair.
+
+        ``progress`` (m,) and ``floors`` (m,) are each keyframe's progress and its
+        expected goal state's floor (None without a progress axis).
+        """
         for i in assessment.failed_keyframes:
             if i == 0:
                 continue
@@ -138,7 +143,9 @@ class ImproveLog:
                 continue
             self._w(Topic.SUBGOAL_FAILURE, s.SubgoalFailure(
                 episode=episode, keyframe_index=i, subgoal=_pair(pair),
-                expected_goal_state=int(expected[i]), observed_goal_state=int(observed_goal[i])))
+                expected_goal_state=int(expected[i]), observed_goal_state=int(observed_goal[i]),
+                observed_progress=None if progress is None else float(progress[i]),
+                progress_floor=None if floors is None else float(floors[i])))
 
     def episode(self, rec: EpisodeRecord) -> None:
         """EpisodeSummary (search episode ``rec.episode`` logged as episode + 1)."""

@@ -137,6 +137,7 @@ class SimRunner:
         self.skill, self.env, self.reward, self.log = skill, env, reward, log
         self.seed, self.k = seed, rollouts_per_episode
         self.traj = skill.trajectory()
+        self.axis = skill.progress_axis()
         self.snapshots: list = []
         self.mean_run: _Run | None = None
         self.windows: dict[tuple[int, int], tuple[int, int]] = {}
@@ -231,7 +232,11 @@ class SimRunner:
         log.estimate(f"episode {episode} mean skill", goal_belief=run.beliefs[-1],
                      viterbi=(obs_a, obs_g), expected_goal=self.traj.goal_states,
                      log_likelihood=float(ll), t=int(t[-1]))
-        log.failures(episode, assessment, self.traj.goal_states, obs_g, self.traj.action_states)
+        axis = self.axis
+        prog = None if axis is None else axis.progress(run.features[run.kf_sample])
+        floors = None if axis is None else axis.floors[self.traj.goal_states]
+        log.failures(episode, assessment, self.traj.goal_states, obs_g, self.traj.action_states,
+                     prog, floors)
         if ctx is not None and episode > 0:
             log.rollout(episode=episode, index=self.k, pair=ctx.pair, state=ctx.state,
                         theta=means[ctx.state], commanded=poses, rewards=run.rewards,

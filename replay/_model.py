@@ -112,7 +112,9 @@ def log_failures(
             keyframe_of.setdefault(e, f.keyframe_index)
             keyframe_of.setdefault(s, max(f.keyframe_index - 1, 0))
             label_of.setdefault(s, f"a{s}")
-            label_of[e] = f"a{e} failed: g{f.observed_goal_state} not g{f.expected_goal_state}"
+            label_of[e] = (f"a{e} failed: progress {f.observed_progress:.2f} < "
+                           f"{f.progress_floor:.2f}" if f.short_of_floor else
+                           f"a{e} failed: g{f.observed_goal_state} not g{f.expected_goal_state}")
         states = sorted(label_of)
         em = snapshots.at(t)
         xyz = _state_positions(states, keyframe_of, em, keyframes)

@@ -38,6 +38,8 @@ def describe(msg: KflogMessage) -> tuple[str, str] | None:
             f"episode {msg.episode}: sub-goal a{msg.subgoal.start_state} -> "
             f"a{msg.subgoal.end_state} FAILED at keyframe {msg.keyframe_index}: expected "
             f"goal state g{msg.expected_goal_state}, observed g{msg.observed_goal_state}"
+            + (f", progress {msg.observed_progress:.2f} below the floor {msg.progress_floor:.2f}"
+               if msg.short_of_floor else "")
         )
     if isinstance(msg, Rollout):
         kind = "mean skill" if msg.is_mean_rollout else f"rollout {msg.rollout_index}"

@@ -163,15 +163,33 @@ class PolicyUpdate(KflogMessage):
 
 
 class SubgoalFailure(KflogMessage):
-    """A failed sub-goal found by the assessment of paper Alg. 1 (ALGORITHMS.md §4)."""
+    """A failed sub-goal found by the assessment of paper Alg. 1 (ALGORITHMS.md §4).
+
+    Version 2 appended ``observed_progress`` and ``progress_floor`` (docs/repair.md):
+    a keyframe whose goal state is the expected one also fails when its progress is
+    below the floor. Both are None without a progress axis and in version-1 logs.
+    """
 
     schema_name = "kflog.SubgoalFailure"
+    schema_version = 2
 
     episode: NonNegInt
     keyframe_index: NonNegInt
     subgoal: SubgoalPair
     expected_goal_state: NonNegInt
     observed_goal_state: NonNegInt
+    observed_progress: Finite | None = Field(
+        None, description="progress of the keyframe's goal features along the skill's axis"
+    )
+    progress_floor: Finite | None = Field(
+        None, description="least progress the expected goal state needs"
+    )
+
+    @property
+    def short_of_floor(self) -> bool:
+        """True when the keyframe failed on the progress floor."""
+        return (self.observed_progress is not None and self.progress_floor is not None
+                and self.observed_progress < self.progress_floor)
 
 
 class EpisodeSummary(KflogMessage):

@@ -143,5 +143,10 @@ def test_bo_pi2_repairs_perturbed_close_box_1_and_reupdate_matches(tmp_path):
     rollouts = [m.message for m in LogReader(out).messages(Topic.ROLLOUT)]
     assert any(r.gp_mean is not None for r in rollouts if not r.is_mean_rollout)
     assert all(r.commanded_poses and r.end_time_ns >= r.start_time_ns for r in rollouts)
+    failures = [m.message for m in LogReader(out).messages(Topic.SUBGOAL_FAILURE)]
+    assert all(f.observed_progress is not None and f.progress_floor is not None
+               for f in failures)  # the skill has a progress axis: every failure says where
+    assert all(f.short_of_floor or f.observed_goal_state != f.expected_goal_state
+               for f in failures)  # every logged failure has its reason
     report = reupdate(out)
     assert report.equal and len(report.checks) == result.episodes

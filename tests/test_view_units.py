@@ -125,3 +125,20 @@ def test_layout_choice_and_foreign_only_blueprint():
     with pytest.raises(ValueError, match="at least one run"):
         build_blueprint([])
     assert sanitize("BO-PI2 / run 1") == "bo_pi2_run_1" and sanitize("///") == "log"
+
+
+def test_failure_text_names_the_progress_floor_only_when_that_failed():
+    from replay._text import describe
+    from schemas import SubgoalFailure
+
+    pair = SubgoalPair(start_state=2, end_state=3)
+    floor = SubgoalFailure(episode=1, keyframe_index=3, subgoal=pair, expected_goal_state=1,
+                           observed_goal_state=1, observed_progress=0.42, progress_floor=0.75)
+    level, text = describe(floor)
+    assert level == "WARN" and floor.short_of_floor
+    assert "progress 0.42 below the floor 0.75" in text
+    state = floor.model_copy(update={"observed_goal_state": 0, "observed_progress": 0.9})
+    assert not state.short_of_floor and "floor" not in describe(state)[1]
+    old = SubgoalFailure(episode=1, keyframe_index=3, subgoal=pair, expected_goal_state=1,
+                         observed_goal_state=0)  # a version-1 message
+    assert not old.short_of_floor and "observed g0" in describe(old)[1]

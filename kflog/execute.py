@@ -33,6 +33,9 @@ class ExecuteResult:
     expected_goal, observed_goal, observed_action : int arrays of shape (m,)
     assessment : Assessment, the sub-goal assessment (paper Alg. 1)
     log : Path or None
+    goal_progress, progress_floor : arrays of shape (m,) or None
+        Learned progress of each keyframe's goal features and the floor its expected
+        goal state needs (:mod:`learners.progress`); None without a progress axis.
     """
 
     success: bool
@@ -43,6 +46,8 @@ class ExecuteResult:
     observed_action: np.ndarray
     assessment: Assessment
     log: Path | None
+    goal_progress: np.ndarray | None = None
+    progress_floor: np.ndarray | None = None
 
 
 def perturbed_poses(skill: Skill, perturbations: dict[int, np.ndarray] | None) -> np.ndarray:
@@ -103,6 +108,7 @@ def execute_skill(
             write_demonstration(Path(log_path), session, env.object_pose_world, ex, labels, t0)
     y = np.stack([skill.goal_features(c) for c in ex.keyframe_clouds])
     _, obs_a, obs_g = skill.dbn.decode(ex.keyframe_ee_pose, y)
+    axis = skill.progress_axis()
     final = ex.final_ground_truth
     return ExecuteResult(
         success=bool(final and final.success), progress=float(final.progress if final else 0.0),
@@ -110,17 +116,24 @@ def execute_skill(
         observed_action=obs_a,
         assessment=skill.assess(traj.goal_states, obs_g, obs_a, y),
         log=Path(log_path) if log_path is not None else None,
+        goal_progress=None if axis is None else axis.progress(y),
+        progress_floor=None if axis is None else axis.floors[traj.goal_states],
     )
 
 
 def format_result(r: ExecuteResult) -> str:
     """Human-readable report."""
     lines = [f"success: {r.success} (task progress {r.progress:.2f}, simulator ground truth)",
-             "keyframe  expected goal  observed goal  observed action"]
+             f"assessment: {'no failed sub-goal' if r.assessment.success else 'failed'}",
+             "keyframe  expected goal  observed goal  observed action  learned progress"
+             " (floor)"]
+    failed = set(r.assessment.failed_keyframes)
     for k, (e, g, a) in enumerate(zip(r.expected_goal, r.observed_goal, r.observed_action,
                                       strict=True)):
-        mark = "" if e == g else "   <- sub-goal not reached"
-        lines.append(f"{k:8d}  {e:13d}  {g:13d}  {a:15d}{mark}")
+        prog = ("" if r.goal_progress is None else
+                f"{r.goal_progress[k]:16.2f} ({r.progress_floor[k]:.2f})")
+        mark = "   <- sub-goal not reached" if k in failed else ""
+        lines.append(f"{k:8d}  {e:13d}  {g:13d}  {a:15d}  {prog}{mark}")
     if r.assessment.pairs:
         lines.append("sub-goals to repair (action state pairs): "
                      + ", ".join(f"{s}->{e}" for s, e in r.assessment.pairs))

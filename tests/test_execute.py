@@ -22,6 +22,7 @@ def test_learned_skill_succeeds_and_perturbed_one_fails(task, tmp_path):
     ok = execute_skill(skill, seed=0, log_path=tmp_path / "exec.mcap")
     assert ok.success, f"{task}: learned skill reached progress {ok.progress:.2f} only"
     assert ok.assessment.success  # every expected goal state observed
+    assert (ok.goal_progress >= ok.progress_floor).all()  # and its progress reached
     reader = LogReader(tmp_path / "exec.mcap")
     assert reader.session.kind == "execute"
     assert reader.topics[Topic.KEYFRAME].count == len(ok.poses)
@@ -37,6 +38,7 @@ def test_cli_execute_exit_codes(tmp_path, capsys):
     assert main(["execute", str(tmp_path / "skill.json")]) == 0
     assert "success: True" in capsys.readouterr().out
     assert main(["execute", str(tmp_path / "skill.json"), "--perturb", "paper"]) == 3
-    assert "sub-goal not reached" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "sub-goal not reached" in out and "learned progress" in out
     assert main(["execute", str(tmp_path / "skill.json"), "--task", "open-drawer"]) == 1
     assert "learned for 'close-box-1'" in capsys.readouterr().err

@@ -62,8 +62,9 @@ BO = GPUCBSampler(n_candidates=32, gp_restarts=0)
 @pytest.mark.parametrize("sampler", [BO, GaussianSampler()])
 def test_both_methods_repair_a_perturbed_end_state(sampler):
     rec = Recorder()
+    # 3 cm exploration on a 6 cm offset: state 2 alone is repaired, no stall or switch
     result = run_search(ToyRunner(), sampler, _means(2, 0.06), observer=rec, seed=0,
-                        config=SearchConfig(rollouts_per_episode=5))
+                        config=SearchConfig(rollouts_per_episode=5, position_std=0.03))
     assert result.initial_assessment.pairs == ((1, 2),)
     assert result.success and 1 <= result.episodes <= 8
     assert result.final_assessment.success

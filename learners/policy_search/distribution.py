@@ -13,8 +13,9 @@ from learners.quaternion import normalize_poses
 POSE_DIM = 7
 
 #: Default initial exploration std of the position (m): see docs/repair.md. The DBN's
-#: action covariance (~5 mm expert noise) cannot reach 5-14 cm perturbations.
-POSITION_STD = 0.03
+#: action covariance (~5 mm expert noise) cannot reach 5-14 cm perturbations; 4 cm
+#: beat 3 cm on close-box-2 and open-box-2 on held-out seeds (5 cm cost precision).
+POSITION_STD = 0.04
 #: Default initial exploration std of each quaternion component (~2.3 degrees).
 QUATERNION_STD = 0.02
 

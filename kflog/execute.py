@@ -17,6 +17,7 @@ import numpy as np
 from kflog import __version__
 from kflog.errors import InputError
 from kflog.skill import Skill
+from learners.progress import assess_with_progress
 from learners.subgoals import Assessment
 from schemas import SessionInfo
 
@@ -114,7 +115,7 @@ def execute_skill(
         success=bool(final and final.success), progress=float(final.progress if final else 0.0),
         poses=poses, expected_goal=np.asarray(traj.goal_states), observed_goal=obs_g,
         observed_action=obs_a,
-        assessment=skill.assess(traj.goal_states, obs_g, obs_a, y),
+        assessment=assess_with_progress(axis, traj.goal_states, obs_g, obs_a, y),
         log=Path(log_path) if log_path is not None else None,
         goal_progress=None if axis is None else axis.progress(y),
         progress_floor=None if axis is None else axis.floors[traj.goal_states],

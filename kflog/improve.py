@@ -27,6 +27,7 @@ from kflog.errors import InputError
 from kflog.log import LogWriter
 from learners import quaternion as quat
 from learners.policy_search import EpisodeRecord, MeanExecution, RolloutContext, UpdateRecord
+from learners.progress import assess_with_progress
 from learners.reward import fit_pomrp_reward, normalised_return
 
 
@@ -203,8 +204,8 @@ class SimRunner:
         # the executed keyframe i *is* action state traj[i] (its mean was commanded);
         # Viterbi agrees unless two means coincide, and Alg. 1 gets the executed states
         executed = self.traj.action_states
-        assessment = self.skill.assess(self.traj.goal_states, obs_g, executed,
-                                       run.features[run.kf_sample])
+        assessment = assess_with_progress(self.axis, self.traj.goal_states, obs_g, executed,
+                                          run.features[run.kf_sample])
         for i in assessment.failed_keyframes:
             if i > 0:
                 self.windows.setdefault((int(executed[i - 1]), int(executed[i])), (i - 1, i))

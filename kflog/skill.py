@@ -23,7 +23,6 @@ from kflog.errors import InputError
 from learners.dbn import KeyframeDBN, Trajectory
 from learners.features import GoalFeatureModel, PointCloudEncoder, make_encoder
 from learners.progress import ProgressAxis, fit_progress_axis
-from learners.subgoals import Assessment, assess_subgoals
 from schemas._types import Matrix
 from schemas.skill import (
     SKILL_FORMAT,
@@ -85,23 +84,6 @@ class Skill:
         goals = self.trajectory().goal_states
         return fit_progress_axis(self.dbn.means_goal_, self.dbn.covars_goal_,
                                  int(goals[0]), int(goals[-1]))
-
-    def assess(self, expected_goal: np.ndarray, observed_goal: np.ndarray,
-               observed_action: np.ndarray, goal_obs: np.ndarray) -> Assessment:
-        """Sub-goal assessment of an execution (paper Alg. 1 with the progress decisions).
-
-        Parameters
-        ----------
-        expected_goal, observed_goal, observed_action : int arrays of shape (m,)
-        goal_obs : array of shape (m, d)
-            Goal features at the executed keyframes.
-        """
-        axis = self.progress_axis()
-        if axis is None:
-            return assess_subgoals(expected_goal, observed_goal, observed_action)
-        return assess_subgoals(expected_goal, observed_goal, observed_action,
-                               reached=axis.reached(goal_obs, expected_goal),
-                               ahead=axis.ahead(observed_goal, expected_goal))
 
 
 def sha256_file(path: str | Path) -> str:

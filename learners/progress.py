@@ -27,6 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from learners.subgoals import Assessment, assess_subgoals
+
 #: Standard deviations of a state's demonstrations below its mean progress that still
 #: count as reaching it (3: a demonstration-like observation fails ~0.1% of the time).
 N_STD = 3.0
@@ -134,4 +136,33 @@ def fit_progress_axis(
     return ProgressAxis(origin=origin.copy(), direction=u, floors=floors, centres=centre)
 
 
-__all__ = ["MAX_FINAL_SLACK", "MIN_SLACK", "N_STD", "ProgressAxis", "fit_progress_axis"]
+def assess_with_progress(
+    axis: ProgressAxis | None,
+    expected_goal: np.ndarray,
+    observed_goal: np.ndarray,
+    observed_action: np.ndarray,
+    goal_obs: np.ndarray,
+) -> Assessment:
+    """Sub-goal assessment (paper Alg. 1) with the progress floor and early arrivals.
+
+    Parameters
+    ----------
+    axis : ProgressAxis or None
+        None: the paper's comparison of goal states alone.
+    expected_goal, observed_goal, observed_action : int arrays of shape (m,)
+    goal_obs : array of shape (m, d)
+        Goal features at the executed keyframes.
+
+    Returns
+    -------
+    Assessment
+    """
+    if axis is None:
+        return assess_subgoals(expected_goal, observed_goal, observed_action)
+    return assess_subgoals(expected_goal, observed_goal, observed_action,
+                           reached=axis.reached(goal_obs, expected_goal),
+                           ahead=axis.ahead(observed_goal, expected_goal))
+
+
+__all__ = ["MAX_FINAL_SLACK", "MIN_SLACK", "N_STD", "ProgressAxis", "assess_with_progress",
+           "fit_progress_axis"]

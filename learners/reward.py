@@ -28,7 +28,7 @@ Decisions (documented in docs/repair.md):
   ``r_t = (1 - w) b_t . V + w clip(p(y_t), 0, 1)`` with w = 0.5, so a rollout that
   moves the object further earns more even within one goal state. Without an axis
   (start and final goal states coincide) ``r_t = b_t . V``, the paper's reward.
-- **Normalised return.** ``R = sum_t r_t`` with ``r_t = b_t . V`` in [0, 1] is logged;
+- **Normalised return.** ``R = sum_t r_t`` with ``r_t`` in [0, 1] is logged;
   the value the learner uses and reports is the average-reward return with an
   absorbing end, ``250 * r_T`` (:func:`normalised_return`), in the paper's [0, 250].
 """

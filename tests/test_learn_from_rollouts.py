@@ -11,11 +11,19 @@ from kflog.pipeline import learn_skill_from_logs, record_demonstrations, repair_
 from kflog.skill import load_skill
 
 
-def test_refit_from_a_repaired_rollout_log(tmp_path):
+@pytest.fixture(scope="module")
+def learned(tmp_path_factory):
+    """Six recorded close-box-1 expert demos and the skill learned from them."""
+    root = tmp_path_factory.mktemp("learned")
     logs = record_demonstrations(task="close-box-1", teacher="expert", n_demos=6, seed=0,
-                                 out_dir=tmp_path / "demos", progress=False)
-    learn_skill_from_logs(logs, out=tmp_path / "skill.json", random_state=0)
-    r = repair_skill(skill_path=tmp_path / "skill.json", task="close-box-1", method="bo-pi2",
+                                 out_dir=root / "demos", progress=False)
+    learn_skill_from_logs(logs, out=root / "skill.json", random_state=0)
+    return logs, root / "skill.json"
+
+
+def test_refit_from_a_repaired_rollout_log(learned, tmp_path):
+    logs, skill_path = learned
+    r = repair_skill(skill_path=skill_path, task="close-box-1", method="bo-pi2",
                      seed=0, out=tmp_path / "bo.mcap", max_episodes=8)
     assert r["subgoal_success"]
     reader = LogReader(tmp_path / "bo.mcap")
@@ -30,11 +38,9 @@ def test_refit_from_a_repaired_rollout_log(tmp_path):
     assert [d.file for d in skill.demos][-1].endswith("bo.mcap") and len(skill.demos) == 7
 
 
-def test_failed_repair_is_not_a_demonstration(tmp_path):
-    logs = record_demonstrations(task="close-box-1", teacher="expert", n_demos=6, seed=0,
-                                 out_dir=tmp_path / "demos", progress=False)
-    learn_skill_from_logs(logs, out=tmp_path / "skill.json", random_state=0)
-    r = repair_skill(skill_path=tmp_path / "skill.json", task="close-box-1", method="pi2-es-cov",
+def test_failed_repair_is_not_a_demonstration(learned, tmp_path):
+    _, skill_path = learned
+    r = repair_skill(skill_path=skill_path, task="close-box-1", method="pi2-es-cov",
                      seed=0, out=tmp_path / "pi2.mcap", max_episodes=1)
     if r["subgoal_success"]:
         pytest.skip("one PI2-ES-Cov episode already repaired the skill")

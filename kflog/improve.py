@@ -141,6 +141,7 @@ class SimRunner:
         self.axis = skill.progress_axis()
         self.snapshots: list = []
         self.mean_run: _Run | None = None
+        self.last_rollout: _Run | None = None
         self.windows: dict[tuple[int, int], tuple[int, int]] = {}
         self.current: RolloutContext | None = None
         self.last_success = False
@@ -267,8 +268,13 @@ class SimRunner:
             self.env.reset(seed=self.seed)
             prior = None
         commanded = [theta] if state == pair[1] else [theta, means[pair[1]]]
-        run = self._execute([np.asarray(commanded)], prior, snapshot=False)
+        # one chunk per keyframe, as the mean skill is executed: each segment starts
+        # from the *measured* pose, which differs from the commanded one where contact
+        # stops the arm (a press on a lid); a single chunk would start the next segment
+        # from the commanded pose and evaluate a motion the skill never makes
+        run = self._execute([np.asarray([c]) for c in commanded], prior, snapshot=False)
         ret = normalised_return(run.rewards)
+        self.last_rollout = run
         self._log_rollout(context, theta, np.asarray(commanded), run, ret)
         return ret
 

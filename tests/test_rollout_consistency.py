@@ -1,0 +1,64 @@
+"""A segment rollout at the current mean must replay what the mean skill execution did.
+
+The search compares rollout returns with the mean execution's return of the same
+window (GP data, the switch rule); both must describe the same motion. Regression:
+rollouts that updated a sub-goal's start state executed ``[theta, mu_e]`` as one
+chunk, so the second segment started from the *commanded* pose while the skill starts
+it from the *measured* one; where a press on the lid stops the arm they differed by
+up to 215 of 250 (close-box-2).
+"""
+
+import pytest
+
+from kflog.improve import (
+    ImproveLog,
+    SimRunner,
+    expected_samples_per_keyframe,
+    learn_sim_skill,
+    skill_reward,
+)
+from kflog.sim.camera import CameraConfig
+from kflog.sim.env import PandaTaskEnv
+from kflog.sim.tasks import get_task
+from learners.policy_search import RolloutContext
+from learners.policy_search.samplers import Proposal
+
+
+@pytest.fixture(scope="module")
+def runner():
+    cam = CameraConfig(width=80, height=60)
+    task = "close-box-2"
+    skill = learn_sim_skill(task, seed=1, camera=cam)
+    traj = skill.trajectory()
+    for k, off in get_task(task).perturbations:
+        state = int(traj.action_states[k])
+        mean = skill.dbn.means_action_[state].copy()
+        mean[:3] += off
+        skill.dbn.set_action_mean(state, mean)
+    reward = skill_reward(skill, expected_samples_per_keyframe(traj.poses))
+    env = PandaTaskEnv(task, camera=cam)
+    r = SimRunner(skill, env, reward, ImproveLog(None), seed=1, rollouts_per_episode=6)
+    yield r, skill.dbn.means_action_.copy()
+    env.close()
+
+
+def test_rollout_at_the_mean_replays_the_mean_execution(runner):
+    runner, means = runner
+    first = runner.execute_mean(-1, means.copy())
+    assert first.assessment.pairs, "the perturbation must make a sub-goal fail"
+    checked = 0
+    for pair in first.assessment.pairs:
+        for state in pair:  # the end state, then the start state (motion into s included)
+            ctx = RolloutContext(0, 0, pair, state, Proposal(means[state].copy()), "test")
+            runner.current = ctx
+            mean = runner.execute_mean(0, means.copy())
+            kf = runner.mean_run.kf_sample
+            j_e = runner.windows[pair][1]
+            progress_mean = runner.mean_run.ground_truth[int(kf[j_e])].progress
+            ret = runner.rollout(ctx, means.copy(), means[state].copy())
+            # the rollout's last sample is the mean execution's sample at keyframe j_e
+            assert runner.last_rollout.ground_truth[-1].progress == pytest.approx(
+                progress_mean, abs=0.02), (pair, state)
+            assert ret == pytest.approx(mean.segment_returns[pair], abs=5.0), (pair, state)
+            checked += 1
+    assert checked >= 2

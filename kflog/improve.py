@@ -129,8 +129,11 @@ class SimRunner:
     Rollouts of sub-goal (s, e) restore the snapshot taken at keyframe s during the
     latest mean-skill execution and command ``[theta]`` when the end state e is
     updated, or restore at the keyframe before s and command ``[theta, mu_e]`` when s
-    is updated (so the motion into s is part of the rollout). The return window of
-    the mean execution used for the GP is the same window.
+    is updated (so the motion into s is part of the rollout), or, for the state p
+    executed before s (:meth:`upstream`), restore one keyframe earlier again and
+    command ``[theta, mu_s, mu_e]``. Each commanded pose is its own chunk, as in the
+    mean execution. The return window of the mean execution used for the GP is the
+    same window.
     """
 
     def __init__(self, skill, env, reward, log: ImproveLog, *, seed: int,
@@ -181,10 +184,24 @@ class SimRunner:
                     float(gt.progress) if gt else 0.0, bool(gt.success) if gt else False, gts)
 
     # ------------------------------------------------------------ mean skill
+    def upstream(self, pair: tuple[int, int]) -> int | None:
+        """The action state executed just before ``pair[0]`` (None: it is the first)."""
+        j_s = self.windows[pair][1] - 1
+        return int(self.traj.action_states[j_s - 1]) if j_s >= 1 else None
+
+    def _depth(self, pair: tuple[int, int], state: int) -> int:
+        """Keyframes the rollout of ``pair`` updating ``state`` commands (e 1, s 2, p 3)."""
+        if state == pair[1]:
+            return 1
+        if state == pair[0]:
+            return 2
+        if state == self.upstream(pair):
+            return 3
+        raise ValueError(f"state {state} is not e, s or the state before s of pair {pair}")
+
     def _window(self, pair: tuple[int, int], j_e: int, state: int) -> tuple[int, int]:
-        """Sample window (start, stop] of the rollout of ``pair`` updating ``state``."""
-        j_start = j_e - 1 if state == pair[1] else j_e - 2
-        return j_start, j_e
+        """Keyframe window (start, stop] of the rollout of ``pair`` updating ``state``."""
+        return j_e - self._depth(pair, state), j_e
 
     def _segment_return(self, run: _Run, j_start: int, j_e: int) -> float:
         lo = int(run.kf_sample[j_start]) if j_start >= 0 else 0
@@ -267,7 +284,8 @@ class SimRunner:
         else:
             self.env.reset(seed=self.seed)
             prior = None
-        commanded = [theta] if state == pair[1] else [theta, means[pair[1]]]
+        states = self.traj.action_states[j_start + 2: j_e + 1]  # those after theta's
+        commanded = [theta, *(means[int(a)] for a in states)]
         # one chunk per keyframe, as the mean skill is executed: each segment starts
         # from the *measured* pose, which differs from the commanded one where contact
         # stops the arm (a press on a lid); a single chunk would start the next segment

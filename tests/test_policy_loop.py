@@ -100,3 +100,70 @@ def test_same_seed_same_search():
     a = run_search(ToyRunner(), BO, _means(2, 0.06), config=cfg, seed=5)
     b = run_search(ToyRunner(), BO, _means(2, 0.06), config=cfg, seed=5)
     assert a.means.tobytes() == b.means.tobytes() and a.episodes == b.episodes
+
+
+class UpstreamToyRunner(ToyRunner):
+    """Only state 0, executed before pair (1, 2)'s start, matters (a cascaded failure)."""
+
+    def upstream(self, pair):
+        return pair[0] - 1 if pair[0] >= 1 else None
+
+
+def test_flat_sub_goal_hands_the_update_upstream():
+    cfg = SearchConfig(rollouts_per_episode=4, max_episodes=8)
+    rec = Recorder()
+    result = run_search(UpstreamToyRunner(key=0), BO, _means(0, 0.05), config=cfg,
+                        observer=rec, seed=1)
+    states = [e.state for e in rec.episodes]
+    # e and s do not change the return (flat rollouts): the update moves on to p = 0
+    assert states[:3] == [2, 1, 0]
+    assert result.success
+    # flat episodes are not updates: e and s keep their means
+    assert len(rec.updates) < len(rec.episodes)
+    np.testing.assert_array_equal(result.means[1:], _means(0, 0.05)[1:])
+    assert result.euclidean_displacement == pytest.approx(
+        np.linalg.norm(result.means[0, :3] - _means(0, 0.05)[0, :3]))
+
+
+def test_paper_switch_rule_without_upstream():
+    cfg = SearchConfig(rollouts_per_episode=4, max_episodes=4, upstream=False)
+    rec = Recorder()
+    result = run_search(UpstreamToyRunner(key=0), BO, _means(0, 0.05), config=cfg,
+                        observer=rec, seed=1)
+    assert {e.state for e in rec.episodes} == {1, 2}  # s <-> e only: never repaired
+    assert not result.success and result.episodes == 4
+
+
+def _pair_state(cycle, state=2):
+    from learners.policy_search.loop import _PairState
+
+    return _PairState((1, 2), state, last_return=100.0, cycle=cycle)
+
+
+def test_switch_cycles_e_s_p_and_skips_flat_states():
+    from learners.policy_search.loop import _switch
+
+    cfg = SearchConfig(patience=1, switch_threshold=5.0)
+    varied, flat = np.array([90.0, 120.0, 100.0]), np.array([100.0, 101.0, 100.0])
+    ps = _pair_state((2, 1, 0))
+    _switch(ps, 101.0, varied, cfg)  # stalled, responsive: e -> s
+    assert ps.state == 1 and not ps.flat
+    _switch(ps, 102.0, flat, cfg)  # stalled, flat: s -> p
+    assert ps.state == 0 and ps.flat == {1}
+    _switch(ps, 103.0, varied, cfg)  # stalled: p -> e (s is skipped while flat)
+    assert ps.state == 2
+    _switch(ps, 103.0, flat, cfg)  # e flat too: p is the only responsive state
+    assert ps.state == 0 and ps.flat == {1, 2}
+    _switch(ps, 120.0, varied, cfg)  # improved: no switch, flat flags cleared
+    assert ps.state == 0 and not ps.flat and ps.stalled == 0
+
+
+def test_switch_with_every_state_flat_follows_the_cycle():
+    from learners.policy_search.loop import _switch
+
+    cfg = SearchConfig(patience=1)
+    flat = np.full(4, 50.0)
+    ps = _pair_state((2, 1))
+    _switch(ps, 50.0, flat, cfg)
+    _switch(ps, 50.0, flat, cfg)
+    assert ps.state == 2 and ps.flat == {1, 2}  # the paper's toggle: e -> s -> e

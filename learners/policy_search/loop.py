@@ -53,6 +53,20 @@ class SearchConfig:
         is undone after one more stalled episode.
     position_std, quaternion_std : float
         Initial exploration std (m; per quaternion component).
+    upstream : bool
+        Let the switch rule also update the state executed just before s (the runner's
+        ``upstream``), so the cycle is e -> s -> p -> e. True: in the paper's tasks a
+        sub-goal often fails because of the segment before it (a lid lifted too little
+        at keyframe 3 is never reached by keyframes 5 and 6, which then fail); the
+        paper's s <-> e alone searched such sub-goals for their whole budget without
+        any rollout changing the return (docs/repair.md). False: the paper's rule.
+    hold_flat : bool
+        Skip the update of an episode whose rollout returns all lie within the switch
+        threshold (no update is made or logged; the GP keeps the rollouts). True: such
+        returns say nothing about a direction, and the (near-)uniform weights would move
+        the mean to the average of the samples, a random step of about std / sqrt(K)
+        (1.6 cm); over the flat episodes of one open-box-2 search these steps added up
+        to 0.7 m of displacement. False: the paper's rule (uniform weights).
     """
 
     rollouts_per_episode: int = 6
@@ -63,6 +77,8 @@ class SearchConfig:
     patience: int = 1
     position_std: float = POSITION_STD
     quaternion_std: float = QUATERNION_STD
+    upstream: bool = True
+    hold_flat: bool = True
 
 
 @dataclass(frozen=True)
@@ -107,6 +123,11 @@ class SegmentRunner(Protocol):
     def execute_mean(self, episode: int, means: np.ndarray) -> MeanExecution:
         """Execute the whole skill with action means (l_A, 7) (episode -1: initial)."""
         ...
+
+    # Optional: ``upstream(pair) -> int | None``, the action state executed just before
+    # pair[0] (None: pair[0] is the first keyframe). Runners without it give the
+    # paper's s <-> e switch; with it, rollouts of that state start one keyframe
+    # earlier again and command [theta, mu_s, mu_e].
 
 
 @dataclass(frozen=True)
@@ -187,12 +208,20 @@ def displacement(initial: np.ndarray, current: np.ndarray) -> tuple[float, float
 
 @dataclass
 class _PairState:
-    """Mutable per-sub-goal state of the loop."""
+    """Mutable per-sub-goal state of the loop.
+
+    ``cycle`` is the order in which stalls hand the update on: (e, s) or (e, s, p).
+    ``flat`` holds states whose latest episode's rollouts all returned the same (to
+    within the switch threshold): the segment does not respond to them, so the switch
+    rule skips them until the mean return improves.
+    """
 
     pair: Pair
     state: int
     last_return: float
+    cycle: tuple[int, ...] = ()
     stalled: int = 0
+    flat: set[int] = field(default_factory=set)
 
 
 def _next_pair(assessment: Assessment, tried: set[Pair]) -> Pair | None:
@@ -202,13 +231,36 @@ def _next_pair(assessment: Assessment, tried: set[Pair]) -> Pair | None:
     return None
 
 
-def _switch(ps: _PairState, mean_return: float, config: SearchConfig) -> None:
-    """Paper §IV-A: switch the updated state after `patience` stalled episodes."""
-    ps.stalled = ps.stalled + 1 if mean_return - ps.last_return < config.switch_threshold else 0
+def _flat(returns: np.ndarray, config: SearchConfig) -> bool:
+    """True when the episode's rollout returns all lie within the switch threshold."""
+    return float(np.ptp(returns)) < config.switch_threshold
+
+
+def _next_state(ps: _PairState) -> int:
+    """The state after ``ps.state`` in the cycle, skipping flat ones (unless all are)."""
+    i = ps.cycle.index(ps.state)
+    order = ps.cycle[i + 1:] + ps.cycle[:i + 1]
+    return next((u for u in order if u not in ps.flat), order[0])
+
+
+def _switch(ps: _PairState, mean_return: float, returns: np.ndarray,
+            config: SearchConfig) -> None:
+    """Paper §IV-A: switch the updated state after `patience` stalled episodes.
+
+    The paper toggles s <-> e; here the cycle may hold the upstream state p too, and
+    states whose rollouts were flat are skipped (:class:`_PairState`).
+    """
+    improved = mean_return - ps.last_return >= config.switch_threshold
+    if improved:
+        ps.flat.clear()  # the world changed: every state may respond again
+    if _flat(returns, config):
+        ps.flat.add(ps.state)
+    else:
+        ps.flat.discard(ps.state)
+    ps.stalled = 0 if improved else ps.stalled + 1
     ps.last_return = mean_return
     if ps.stalled >= config.patience:
-        s, e = ps.pair
-        ps.state = s if ps.state == e else e
+        ps.state = _next_state(ps)
         ps.stalled = 0
 
 
@@ -253,17 +305,18 @@ class _Search:
         cfg = self.config
         thetas, returns = self.rollouts(ps)
         old = self.distribution(ps.state)
-        new, weights = update(old, thetas, returns, cfg.h, cfg.cov_floor, self.initial_cov)
-        self.dists[ps.state] = new
-        self.means[ps.state] = new.mean  # the policy is the model
-        if self.observer is not None:
-            self.observer.on_update(
-                UpdateRecord(self.episode, ps.pair, ps.state, old, new, weights, returns,
-                             cfg.h, cfg.cov_floor, self.initial_cov), self.means.copy())
+        if not (cfg.hold_flat and _flat(returns, cfg)):
+            new, weights = update(old, thetas, returns, cfg.h, cfg.cov_floor, self.initial_cov)
+            self.dists[ps.state] = new
+            self.means[ps.state] = new.mean  # the policy is the model
+            if self.observer is not None:
+                self.observer.on_update(
+                    UpdateRecord(self.episode, ps.pair, ps.state, old, new, weights, returns,
+                                 cfg.h, cfg.cov_floor, self.initial_cov), self.means.copy())
         result = self.runner.execute_mean(self.episode, self.means.copy())
         mean_ret = float(result.segment_returns.get(ps.pair, result.skill_return))
         xs, ys = self.gp_data[(ps.pair, ps.state)]
-        xs.append(new.mean[:3].copy())
+        xs.append(self.means[ps.state, :3].copy())
         ys.append(mean_ret)  # paper Alg. 2 line 15
         euc, ang = displacement(initial, self.means)
         rec = EpisodeRecord(
@@ -273,8 +326,15 @@ class _Search:
         if self.observer is not None:
             self.observer.on_episode(rec)
         self.episode += 1
-        _switch(ps, mean_ret, cfg)
+        _switch(ps, mean_ret, returns, cfg)
         return rec
+
+
+def _cycle(runner: SegmentRunner, pair: Pair, config: SearchConfig) -> tuple[int, ...]:
+    s, e = pair
+    find = getattr(runner, "upstream", None) if config.upstream else None
+    p = find(pair) if find is not None else None
+    return (e, s) if p is None or p in (s, e) else (e, s, int(p))
 
 
 def run_search(
@@ -312,7 +372,8 @@ def run_search(
     pair = _next_pair(first.assessment, tried)
     while pair is not None:
         tried.add(pair)
-        ps = _PairState(pair, pair[1], first.segment_returns.get(pair, first.skill_return))
+        ps = _PairState(pair, pair[1], first.segment_returns.get(pair, first.skill_return),
+                        _cycle(runner, pair, cfg))
         for _ in range(cfg.max_episodes):
             rec = search.episode_step(ps, initial)
             records.append(rec)

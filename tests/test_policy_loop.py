@@ -167,3 +167,13 @@ def test_switch_with_every_state_flat_follows_the_cycle():
     _switch(ps, 50.0, flat, cfg)
     _switch(ps, 50.0, flat, cfg)
     assert ps.state == 2 and ps.flat == {1, 2}  # the paper's toggle: e -> s -> e
+
+
+def test_rollouts_all_better_than_their_mean_are_not_flat():
+    from learners.policy_search.loop import _switch
+
+    cfg = SearchConfig(patience=1)
+    ps = _pair_state((2, 1, 0))
+    ps.last_return = 227.0
+    _switch(ps, 227.0, np.array([250.0, 250.0, 247.0, 250.0]), cfg)  # the mean lags
+    assert not ps.flat and ps.state == 1

@@ -61,8 +61,9 @@ class SearchConfig:
         paper's s <-> e alone searched such sub-goals for their whole budget without
         any rollout changing the return (docs/repair.md). False: the paper's rule.
     hold_flat : bool
-        Skip the update of an episode whose rollout returns all lie within the switch
-        threshold (no update is made or logged; the GP keeps the rollouts). True: such
+        Skip the update of an episode whose rollout returns, and the return of the mean
+        they were drawn around, all lie within the switch threshold (no update is made
+        or logged; the GP keeps the rollouts). True: such
         returns say nothing about a direction, and the (near-)uniform weights would move
         the mean to the average of the samples, a random step of about std / sqrt(K)
         (1.6 cm); over the flat episodes of one open-box-2 search these steps added up
@@ -231,9 +232,15 @@ def _next_pair(assessment: Assessment, tried: set[Pair]) -> Pair | None:
     return None
 
 
-def _flat(returns: np.ndarray, config: SearchConfig) -> bool:
-    """True when the episode's rollout returns all lie within the switch threshold."""
-    return float(np.ptp(returns)) < config.switch_threshold
+def _flat(returns: np.ndarray, reference: float, config: SearchConfig) -> bool:
+    """True when the rollout returns and the return of the mean they were drawn around
+    (``reference``) all lie within the switch threshold: the state does not matter.
+
+    Rollouts that all beat the mean by the same margin are not flat: the mean sits in
+    a worse spot than its neighbourhood.
+    """
+    values = np.append(np.asarray(returns, dtype=float), reference)
+    return float(np.ptp(values)) < config.switch_threshold
 
 
 def _next_state(ps: _PairState) -> int:
@@ -250,10 +257,11 @@ def _switch(ps: _PairState, mean_return: float, returns: np.ndarray,
     The paper toggles s <-> e; here the cycle may hold the upstream state p too, and
     states whose rollouts were flat are skipped (:class:`_PairState`).
     """
+    flat = _flat(returns, ps.last_return, config)
     improved = mean_return - ps.last_return >= config.switch_threshold
     if improved:
         ps.flat.clear()  # the world changed: every state may respond again
-    if _flat(returns, config):
+    if flat:
         ps.flat.add(ps.state)
     else:
         ps.flat.discard(ps.state)
@@ -305,7 +313,7 @@ class _Search:
         cfg = self.config
         thetas, returns = self.rollouts(ps)
         old = self.distribution(ps.state)
-        if not (cfg.hold_flat and _flat(returns, cfg)):
+        if not (cfg.hold_flat and _flat(returns, ps.last_return, cfg)):
             new, weights = update(old, thetas, returns, cfg.h, cfg.cov_floor, self.initial_cov)
             self.dists[ps.state] = new
             self.means[ps.state] = new.mean  # the policy is the model

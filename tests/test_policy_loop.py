@@ -164,6 +164,7 @@ def test_switch_with_every_state_flat_follows_the_cycle():
     cfg = SearchConfig(patience=1)
     flat = np.full(4, 50.0)
     ps = _pair_state((2, 1))
+    ps.last_return = 50.0
     _switch(ps, 50.0, flat, cfg)
     _switch(ps, 50.0, flat, cfg)
     assert ps.state == 2 and ps.flat == {1, 2}  # the paper's toggle: e -> s -> e

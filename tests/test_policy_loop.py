@@ -178,3 +178,43 @@ def test_rollouts_all_better_than_their_mean_are_not_flat():
     ps.last_return = 227.0
     _switch(ps, 227.0, np.array([250.0, 250.0, 247.0, 250.0]), cfg)  # the mean lags
     assert not ps.flat and ps.state == 1
+
+
+class TwoPairRunner:
+    """Pairs (1, 2) and (2, 3) fail; (1, 2) is repaired by moving state 2, after which
+    (2, 3)'s window earns 100 whatever its states do (it cannot be repaired)."""
+
+    def __init__(self):
+        self.target = np.array([0.2, 0.0, 0.1])
+
+    def _ok(self, means):
+        return bool(np.linalg.norm(means[2, :3] - self.target) < 0.02)
+
+    def _r12(self, pos):
+        return float(250.0 * np.exp(-np.sum((pos - self.target) ** 2) / (2 * 0.06**2)))
+
+    def rollout(self, context, means, theta):
+        if context.pair == (1, 2):
+            return self._r12(theta[:3] if context.state == 2 else means[2, :3])
+        return 100.0 if self._ok(means) else 0.0
+
+    def execute_mean(self, episode, means):
+        ok = self._ok(means)
+        a = assess_subgoals([0, 1, 2, 3], [0, 1, 2, 2] if ok else [0, 1, 1, 1], [0, 1, 2, 3])
+        seg = {(1, 2): self._r12(means[2, :3]), (2, 3): 100.0 if ok else 0.0}
+        return MeanExecution(a, seg, seg[(1, 2)])
+
+
+def test_a_new_pair_is_judged_against_the_latest_mean_execution():
+    means = np.array([[*p, *IDENTITY] for p in [*TARGET, [0.3, 0.0, 0.1]]])
+    means[2, 2] += 0.05
+    rec = Recorder()
+    result = run_search(TwoPairRunner(), BO, means, observer=rec, seed=0,
+                        config=SearchConfig(rollouts_per_episode=4, max_episodes=8))
+    assert result.initial_assessment.pairs == ((1, 2), (2, 3))
+    later = [e for e in rec.episodes if e.pair == (2, 3)]
+    assert later, "pair (1, 2) must be repaired first"
+    # (2, 3)'s rollouts return what its mean earns now (100), not the 0 of the initial
+    # execution: every episode is flat, so no update moves its states
+    assert not [u for u in rec.updates if u.pair == (2, 3)]
+    assert not result.success

@@ -47,7 +47,8 @@ class SearchConfig:
         On the [0, 250] return scale: an episode whose mean-skill return improves by
         less than this (2% of the range) counts as stalled.
     patience : int
-        Stalled episodes in a row before the updated state switches (s <-> e). One:
+        Stalled episodes in a row before the updated state moves on along the cycle
+        (e -> s, or e -> s -> p with ``upstream``). One:
         with an 8-episode budget, two stalled episodes on the wrong state (e.g. the
         press of a lid that was never pulled over) cost a quarter of it; a wrong switch
         is undone after one more stalled episode.
@@ -281,6 +282,7 @@ class _Search:
         self.runner, self.sampler, self.config = runner, sampler, config
         self.observer, self.rng = observer, rng
         self.means = np.array(means, dtype=float)
+        self.latest: MeanExecution | None = None  # the latest mean execution
         self.dists: dict[int, SearchDistribution] = {}
         self.gp_data: dict[tuple[Pair, int], tuple[list[np.ndarray], list[float]]] = {}
         self.episode = 0
@@ -322,6 +324,7 @@ class _Search:
                     UpdateRecord(self.episode, ps.pair, ps.state, old, new, weights, returns,
                                  cfg.h, cfg.cov_floor, self.initial_cov), self.means.copy())
         result = self.runner.execute_mean(self.episode, self.means.copy())
+        self.latest = result
         mean_ret = float(result.segment_returns.get(ps.pair, result.skill_return))
         xs, ys = self.gp_data[(ps.pair, ps.state)]
         xs.append(self.means[ps.state, :3].copy())
@@ -376,19 +379,24 @@ def run_search(
     initial = np.array(initial_means, dtype=float)
     search = _Search(runner, sampler, cfg, observer, np.random.default_rng(seed), initial)
     first = runner.execute_mean(-1, initial.copy())  # paper Alg. 2 line 1
-    latest, records, tried = first, [], set()
+    search.latest = first
+    records: list[EpisodeRecord] = []
+    tried: set[Pair] = set()
     pair = _next_pair(first.assessment, tried)
     while pair is not None:
         tried.add(pair)
-        ps = _PairState(pair, pair[1], first.segment_returns.get(pair, first.skill_return),
+        # the reference return of a new pair is its window in the latest mean execution
+        # (earlier pairs' repairs have changed it since the initial one)
+        now = search.latest
+        ps = _PairState(pair, pair[1], now.segment_returns.get(pair, now.skill_return),
                         _cycle(runner, pair, cfg))
         for _ in range(cfg.max_episodes):
             rec = search.episode_step(ps, initial)
             records.append(rec)
-            latest = MeanExecution(rec.assessment, {}, rec.skill_return)
             if rec.subgoal_success:
                 break
-        pair = _next_pair(latest.assessment, tried)
+        pair = _next_pair(search.latest.assessment, tried)
+    latest = search.latest
     return SearchResult(
         success=latest.assessment.success, episodes=search.episode, initial_means=initial,
         means=search.means.copy(), final_return=latest.skill_return,

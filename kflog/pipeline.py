@@ -13,9 +13,12 @@ from pathlib import Path
 
 def record_demonstrations(
     *, task: str, teacher: str, n_demos: int, seed: int, out_dir: str | Path,
-    width: int = 80, height: int = 60, progress: bool = True,
+    width: int = 80, height: int = 60, progress: bool = True, redo_failed: int = 0,
 ) -> list[Path]:
-    """Record ``n_demos`` demonstrations in simulation; return their log paths."""
+    """Record ``n_demos`` demonstrations in simulation; return their log paths.
+
+    ``redo_failed``: see :func:`kflog.record.record_demonstrations`.
+    """
     from tqdm import tqdm
 
     from kflog.record import record_demonstrations as _record
@@ -24,7 +27,7 @@ def record_demonstrations(
     with tqdm(total=n_demos, desc=f"record {task}", unit="demo", disable=not progress) as bar:
         results = _record(task, teacher, n_demos, seed, out_dir,
                           camera=CameraConfig(width=width, height=height),
-                          on_demo=lambda _r: bar.update(1))
+                          on_demo=lambda _r: bar.update(1), redo_failed=redo_failed)
     return [r.path for r in results]
 
 

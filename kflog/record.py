@@ -148,7 +148,8 @@ def record_demonstration(env: PandaTaskEnv, path: str | Path, *, teacher: str, s
 def record_demonstrations(task: str, teacher: str, n_demos: int, seed: int,
                           out_dir: str | Path, *, camera: CameraConfig | None = None,
                           gui: bool = False,
-                          on_demo: Callable[[DemoResult], None] | None = None
+                          on_demo: Callable[[DemoResult], None] | None = None,
+                          redo_failed: int = 0,
                           ) -> list[DemoResult]:
     """Record ``n_demos`` demonstrations of ``task`` into ``out_dir``.
 
@@ -163,11 +164,19 @@ def record_demonstrations(task: str, teacher: str, n_demos: int, seed: int,
     camera : CameraConfig, optional
     gui : bool
     on_demo : callable, optional
-        Called with each DemoResult (e.g. to advance a progress bar).
+        Called with each kept DemoResult (e.g. to advance a progress bar).
+    redo_failed : int
+        A demonstration that fails the task's physical test is repeated, up to this
+        many times, as a teacher who sees the lid still open would (default 0: every
+        demonstration is kept). A repeat is demonstration index ``n_demos + k`` (its
+        own seed); the rejected attempt's log moves to ``out_dir/rejected/`` (nothing
+        recorded is deleted) and is not returned. The learner never sees the test.
     """
     spec = get_task(task)
     if n_demos < 1:
         raise InputError(f"--demos must be at least 1 (got {n_demos})")
+    if redo_failed < 0:
+        raise InputError(f"--redo-failed must be >= 0 (got {redo_failed})")
     if teacher not in TEACHERS:
         raise InputError(f"unknown teacher {teacher!r}; choose one of {', '.join(TEACHERS)}")
     out = Path(out_dir)
@@ -176,11 +185,26 @@ def record_demonstrations(task: str, teacher: str, n_demos: int, seed: int,
     except OSError as exc:
         raise InputError(f"cannot create output directory {out}: {exc}") from exc
     results = []
+    spare = n_demos  # demonstration index of the next repeat
     with PandaTaskEnv(spec, camera=camera, gui=gui) as env:
         for d in range(n_demos):
             r = record_demonstration(env, out / demo_filename(task, teacher, seed, d),
                                      teacher=teacher, seed=seed, demo_index=d)
+            for _ in range(redo_failed):
+                if r.success:
+                    break
+                _reject(r.path)
+                r = record_demonstration(env, out / demo_filename(task, teacher, seed, spare),
+                                         teacher=teacher, seed=seed, demo_index=spare)
+                spare += 1
             results.append(r)
             if on_demo is not None:
                 on_demo(r)
     return results
+
+
+def _reject(path: Path) -> None:
+    """Move a failed demonstration's log to ``rejected/`` next to it."""
+    target = path.parent / "rejected" / path.name
+    target.parent.mkdir(exist_ok=True)
+    path.replace(target)

@@ -70,3 +70,26 @@ def test_cli_rejects_bad_arguments(tmp_path, capsys):
     assert "at least 1" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["record", "--task", "no-such-task"])
+
+
+def test_redo_failed_repeats_failed_demonstrations_and_keeps_their_logs(tmp_path):
+    cam = CameraConfig(width=40, height=30)
+    plain = record_demonstrations("open-box-2", "naive", 3, 1, tmp_path / "a", camera=cam)
+    assert [r.success for r in plain] == [False, True, False]  # naive: 65% succeed
+    redo = record_demonstrations("open-box-2", "naive", 3, 1, tmp_path / "b", camera=cam,
+                                 redo_failed=5)
+    assert len(redo) == 3 and all(r.success for r in redo)
+    assert redo[1].path.name == plain[1].path.name  # a good demonstration is kept as is
+    # the repeats are new demonstration indices; the rejected attempts are kept aside
+    assert redo[0].path.name != plain[0].path.name
+    rejected = sorted(p.name for p in (tmp_path / "b" / "rejected").iterdir())
+    assert plain[0].path.name in rejected and plain[2].path.name in rejected
+    kept = sorted(p.name for p in (tmp_path / "b").glob("*.mcap"))
+    assert kept == sorted(r.path.name for r in redo)
+
+
+def test_redo_failed_rejects_a_negative_count(tmp_path):
+    from kflog.errors import InputError
+
+    with pytest.raises(InputError, match="--redo-failed"):
+        record_demonstrations("open-box-2", "naive", 1, 0, tmp_path, redo_failed=-1)

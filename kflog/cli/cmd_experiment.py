@@ -37,6 +37,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-episodes", type=int, default=8,
                    help="episode budget per sub-goal (default 8)")
     p.add_argument("--demos", type=int, default=6, help="demonstrations per case (default 6)")
+    p.add_argument("--redo-failed-demos", type=int, default=0, metavar="N",
+                   help="repeat a demonstration that fails the physical test up to N times, as "
+                   "a teacher who sees the result would (default 0: keep every one)")
     p.add_argument("--out", type=Path, required=True, help="results directory")
     p.add_argument("--no-rrd", action="store_true", help="skip the combined .rrd")
     p.set_defaults(func=run)
@@ -52,7 +55,10 @@ def run(args: argparse.Namespace) -> int:
         suite=args.suite, tasks=tuple(args.tasks),
         seeds=tuple(range(args.first_seed, args.first_seed + args.seeds)),
         n_demos=args.demos, max_episodes=args.max_episodes,
+        redo_failed_demos=args.redo_failed_demos,
     )
+    if args.redo_failed_demos < 0:
+        raise InputError(f"--redo-failed-demos must be >= 0 (got {args.redo_failed_demos})")
     t0 = time.perf_counter()
     outcomes = run_sweep(config, args.out, jobs=args.jobs, backend=args.backend)
     crashed = [f"{o.case.name}: {o.detail}" for o in outcomes if o.status == "crashed"]

@@ -29,6 +29,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--height", type=int, default=120, help="camera height (default 120)")
     p.add_argument("--noise", type=float, default=0.0,
                    help="depth noise std (m) at 1 m, e.g. 0.0015 for a Kinect v1 (default 0)")
+    p.add_argument("--redo-failed", type=int, default=0, metavar="N",
+                   help="repeat a demonstration that fails the physical test, up to N times, "
+                   "as a teacher who sees the result would; rejected logs go to OUT/rejected/ "
+                   "(default 0: keep every demonstration)")
     p.add_argument("--gui", action="store_true", help="show the pybullet GUI")
     p.set_defaults(func=run)
 
@@ -48,7 +52,8 @@ def run(args: argparse.Namespace) -> int:
     with tqdm(total=args.demos, desc=f"record {args.task}", unit="demo") as bar:
         results = record_demonstrations(args.task, args.teacher, args.demos, args.seed, args.out,
                                         camera=camera, gui=args.gui,
-                                        on_demo=lambda _r: bar.update(1))
+                                        on_demo=lambda _r: bar.update(1),
+                                        redo_failed=args.redo_failed)
     for r in results:
         status = "success" if r.success else "FAILED"
         print(f"{r.path}  {len(r.labels)} keyframes  {r.n_samples} samples  {status}")

@@ -35,6 +35,9 @@ class ExperimentConfig:
         Simulated depth-camera resolution (low: the goal features do not need more).
     max_episodes : int
         Episode budget per sub-goal.
+    redo_failed_demos : int
+        Repeat a demonstration that fails the physical test up to this many times
+        (:func:`kflog.record.record_demonstrations`); 0 keeps every demonstration.
     """
 
     suite: Suite = "expert"
@@ -45,6 +48,7 @@ class ExperimentConfig:
     camera_width: int = 80
     camera_height: int = 60
     max_episodes: int = 8
+    redo_failed_demos: int = 0
     extra: dict[str, str] = field(default_factory=dict)
 
     def to_json(self) -> str:

@@ -36,7 +36,7 @@ def _prepare_skill(case: Case, config: ExperimentConfig, d: Path) -> dict:
     demos = record_demonstrations(
         task=case.task, teacher=teacher, n_demos=config.n_demos, seed=case.seed,
         out_dir=d / "demos", width=config.camera_width, height=config.camera_height,
-        progress=False,
+        progress=False, redo_failed=config.redo_failed_demos,
     )
     learn_skill_from_logs(demos, out=d / "skill.json", learn_log=d / "learn.mcap",
                           random_state=case.seed)

@@ -129,10 +129,10 @@ class SimRunner:
     Rollouts of sub-goal (s, e) restore the snapshot taken at keyframe s during the
     latest mean-skill execution and command ``[theta]`` when the end state e is
     updated, or restore at the keyframe before s and command ``[theta, mu_e]`` when s
-    is updated (so the motion into s is part of the rollout), or, for the state p
-    executed before s (:meth:`upstream`), restore one keyframe earlier again and
-    command ``[theta, mu_s, mu_e]``. Each commanded pose is its own chunk, as in the
-    mean execution. The return window of the mean execution used for the GP is the
+    is updated (so the motion into s is part of the rollout), or, for a state p
+    executed before s (:meth:`upstream`), restore at the keyframe before p and
+    command ``[theta, ..., mu_s, mu_e]``. Each commanded pose is its own chunk, as in
+    the mean execution. The return window of the mean execution used for the GP is the
     same window.
     """
 
@@ -184,20 +184,22 @@ class SimRunner:
                     float(gt.progress) if gt else 0.0, bool(gt.success) if gt else False, gts)
 
     # ------------------------------------------------------------ mean skill
-    def upstream(self, pair: tuple[int, int]) -> int | None:
-        """The action state executed just before ``pair[0]`` (None: it is the first)."""
+    def upstream(self, pair: tuple[int, int]) -> tuple[int, ...]:
+        """The action states executed before ``pair[0]``, nearest first."""
         j_s = self.windows[pair][1] - 1
-        return int(self.traj.action_states[j_s - 1]) if j_s >= 1 else None
+        return tuple(int(a) for a in self.traj.action_states[:max(j_s, 0)][::-1])
 
     def _depth(self, pair: tuple[int, int], state: int) -> int:
-        """Keyframes the rollout of ``pair`` updating ``state`` commands (e 1, s 2, p 3)."""
+        """Keyframes the rollout of ``pair`` updating ``state`` commands (e 1, s 2, p_k
+        k + 2 for the k-th state before s)."""
         if state == pair[1]:
             return 1
         if state == pair[0]:
             return 2
-        if state == self.upstream(pair):
-            return 3
-        raise ValueError(f"state {state} is not e, s or the state before s of pair {pair}")
+        before = self.upstream(pair)
+        if state in before:
+            return before.index(state) + 3
+        raise ValueError(f"state {state} is not e, s or a state before s of pair {pair}")
 
     def _window(self, pair: tuple[int, int], j_e: int, state: int) -> tuple[int, int]:
         """Keyframe window (start, stop] of the rollout of ``pair`` updating ``state``."""

@@ -106,7 +106,7 @@ class UpstreamToyRunner(ToyRunner):
     """Only state 0, executed before pair (1, 2)'s start, matters (a cascaded failure)."""
 
     def upstream(self, pair):
-        return pair[0] - 1 if pair[0] >= 1 else None
+        return tuple(range(pair[0] - 1, -1, -1))
 
 
 def test_flat_sub_goal_hands_the_update_upstream():
@@ -218,3 +218,28 @@ def test_a_new_pair_is_judged_against_the_latest_mean_execution():
     # execution: every episode is flat, so no update moves its states
     assert not [u for u in rec.updates if u.pair == (2, 3)]
     assert not result.success
+
+
+def test_switch_reaches_further_upstream_once_the_whole_cycle_is_flat():
+    from learners.policy_search.loop import _PairState, _switch
+
+    cfg = SearchConfig(patience=1)
+    flat = np.full(4, 80.0)
+    ps = _PairState((2, 3), 3, last_return=80.0, cycle=(3, 2, 1), reserve=(0,))
+    _switch(ps, 80.0, flat, cfg)
+    _switch(ps, 80.0, flat, cfg)
+    assert ps.state == 1 and ps.cycle == (3, 2, 1)  # p is still untried
+    _switch(ps, 80.0, flat, cfg)  # e, s and p all flat: state 0 joins the cycle
+    assert ps.cycle == (3, 2, 1, 0) and ps.reserve == () and ps.state == 0
+
+
+def test_cycle_from_the_runner_upstream_states():
+    from learners.policy_search.loop import _cycle
+
+    class R:
+        def upstream(self, pair):
+            return (3, 1, 3, 0)  # a state executed twice counts once
+
+    assert _cycle(R(), (4, 5), SearchConfig()) == ((5, 4, 3), (1, 0))
+    assert _cycle(R(), (4, 5), SearchConfig(upstream=False)) == ((5, 4), ())
+    assert _cycle(object(), (4, 5), SearchConfig()) == ((5, 4), ())

@@ -48,8 +48,7 @@ def test_rollout_at_the_mean_replays_the_mean_execution(runner):
     assert first.assessment.pairs, "the perturbation must make a sub-goal fail"
     checked = 0
     for pair in first.assessment.pairs:
-        up = runner.upstream(pair)
-        for state in (*pair, *([] if up is None else [up])):  # s, e and the state before s
+        for state in (*pair, *runner.upstream(pair)[:2]):  # e, s and two states before s
             ctx = RolloutContext(0, 0, pair, state, Proposal(means[state].copy()), "test")
             runner.current = ctx
             mean = runner.execute_mean(0, means.copy())

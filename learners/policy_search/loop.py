@@ -56,7 +56,8 @@ class SearchConfig:
         Initial exploration std (m; per quaternion component).
     upstream : bool
         Let the switch rule also update the state executed just before s (the runner's
-        ``upstream``), so the cycle is e -> s -> p -> e. True: in the paper's tasks a
+        ``upstream``), so the cycle is e -> s -> p -> e, and, once every state of the
+        cycle is flat, the state before that, and so on. True: in the paper's tasks a
         sub-goal often fails because of the segment before it (a lid lifted too little
         at keyframe 3 is never reached by keyframes 5 and 6, which then fail); the
         paper's s <-> e alone searched such sub-goals for their whole budget without
@@ -126,10 +127,10 @@ class SegmentRunner(Protocol):
         """Execute the whole skill with action means (l_A, 7) (episode -1: initial)."""
         ...
 
-    # Optional: ``upstream(pair) -> int | None``, the action state executed just before
-    # pair[0] (None: pair[0] is the first keyframe). Runners without it give the
-    # paper's s <-> e switch; with it, rollouts of that state start one keyframe
-    # earlier again and command [theta, mu_s, mu_e].
+    # Optional: ``upstream(pair) -> tuple of int``, the action states executed before
+    # pair[0], nearest first (empty: pair[0] is the first keyframe). Runners without it
+    # give the paper's s <-> e switch; with it, a rollout of the k-th of them starts
+    # k + 1 keyframes before s and commands [theta, ..., mu_s, mu_e].
 
 
 @dataclass(frozen=True)
@@ -215,7 +216,9 @@ class _PairState:
     ``cycle`` is the order in which stalls hand the update on: (e, s) or (e, s, p).
     ``flat`` holds states whose latest episode's rollouts all returned the same (to
     within the switch threshold): the segment does not respond to them, so the switch
-    rule skips them until the mean return improves.
+    rule skips them until the mean return improves. ``reserve`` holds the states
+    further upstream (nearest first); the next one joins the cycle when every state
+    of the cycle is flat.
     """
 
     pair: Pair
@@ -224,6 +227,7 @@ class _PairState:
     cycle: tuple[int, ...] = ()
     stalled: int = 0
     flat: set[int] = field(default_factory=set)
+    reserve: tuple[int, ...] = ()
 
 
 def _next_pair(assessment: Assessment, tried: set[Pair]) -> Pair | None:
@@ -266,6 +270,9 @@ def _switch(ps: _PairState, mean_return: float, returns: np.ndarray,
         ps.flat.add(ps.state)
     else:
         ps.flat.discard(ps.state)
+    if ps.reserve and ps.flat.issuperset(ps.cycle):
+        # nothing in the cycle moves the return: look one keyframe further back
+        ps.cycle, ps.reserve = ps.cycle + ps.reserve[:1], ps.reserve[1:]
     ps.stalled = 0 if improved else ps.stalled + 1
     ps.last_return = mean_return
     if ps.stalled >= config.patience:
@@ -341,11 +348,14 @@ class _Search:
         return rec
 
 
-def _cycle(runner: SegmentRunner, pair: Pair, config: SearchConfig) -> tuple[int, ...]:
+def _cycle(runner: SegmentRunner, pair: Pair,
+           config: SearchConfig) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """The switch cycle of a pair and the upstream states in reserve."""
     s, e = pair
     find = getattr(runner, "upstream", None) if config.upstream else None
-    p = find(pair) if find is not None else None
-    return (e, s) if p is None or p in (s, e) else (e, s, int(p))
+    before = [int(p) for p in (find(pair) if find is not None else ()) if p not in (s, e)]
+    before = list(dict.fromkeys(before))  # a state executed twice counts once
+    return (e, s, *before[:1]), tuple(before[1:])
 
 
 def run_search(
@@ -388,8 +398,9 @@ def run_search(
         # the reference return of a new pair is its window in the latest mean execution
         # (earlier pairs' repairs have changed it since the initial one)
         now = search.latest
+        cycle, reserve = _cycle(runner, pair, cfg)
         ps = _PairState(pair, pair[1], now.segment_returns.get(pair, now.skill_return),
-                        _cycle(runner, pair, cfg))
+                        cycle, reserve=reserve)
         for _ in range(cfg.max_episodes):
             rec = search.episode_step(ps, initial)
             records.append(rec)

@@ -46,6 +46,14 @@ def test_head_to_head_counts():
     assert "ahead on 1, tied on 1, behind on 0" in head_to_head(runs)
 
 
+def test_head_to_head_treats_float_noise_in_the_return_as_a_tie():
+    runs = [_run("close-box-1/s000", "bo-pi2", True, 2, 249.9999999),
+            _run("close-box-1/s000", "pi2-es-cov", True, 2, 250.0),
+            _run("close-box-1/s001", "bo-pi2", True, 2, 244.6),
+            _run("close-box-1/s001", "pi2-es-cov", True, 2, 250.0)]
+    assert "ahead on 0, tied on 1, behind on 1" in head_to_head(runs)
+
+
 def test_report_files(tmp_path):
     config = ExperimentConfig(tasks=("close-box-1",), seeds=(0, 1))
     for seed, (a, b) in enumerate([(True, False), (True, True)]):

@@ -97,8 +97,16 @@ def results_table(suite: str, runs: list[dict], tasks: list[str]) -> str:
     return head + "\n".join(rows) + "\n"
 
 
+#: Returns closer than this (on the [0, 250] scale) are a tie in :func:`head_to_head`:
+#: two repairs that both reach the goal end at 250 minus float noise (249.99999 vs 250.0).
+RETURN_TIE = 0.5
+
+
 def head_to_head(runs: list[dict]) -> str:
-    """Seed-for-seed comparison: on how many cases BO-PI2 beat, tied or lost to PI2-ES-Cov."""
+    """Seed-for-seed comparison: on how many cases BO-PI2 beat, tied or lost to PI2-ES-Cov.
+
+    Success first, then fewer episodes, then the return (a tie within ``RETURN_TIE``).
+    """
     by_case: dict[str, dict[str, dict]] = defaultdict(dict)
     for r in runs:
         by_case[r["case"]][r["method"]] = r
@@ -107,11 +115,14 @@ def head_to_head(runs: list[dict]) -> str:
         if len(methods) < 2:
             continue
         a, b = methods["bo-pi2"], methods["pi2-es-cov"]
-        ka = (a["success"], -a["episodes"], a["final_return"])
-        kb = (b["success"], -b["episodes"], b["final_return"])
+        ra, rb = a["final_return"], b["final_return"]
+        if abs(ra - rb) <= RETURN_TIE:
+            ra = rb
+        ka = (a["success"], -a["episodes"], ra)
+        kb = (b["success"], -b["episodes"], rb)
         win, tie, loss = win + (ka > kb), tie + (ka == kb), loss + (ka < kb)
-    return (f"Seed for seed (success, then fewer episodes, then return): BO-PI2 ahead on {win}, "
-            f"tied on {tie}, behind on {loss} cases.\n")
+    return (f"Seed for seed (success, then fewer episodes, then return within {RETURN_TIE:g}): "
+            f"BO-PI2 ahead on {win}, tied on {tie}, behind on {loss} cases.\n")
 
 
 def plot_returns(runs: list[dict], tasks: list[str], path: Path) -> None:

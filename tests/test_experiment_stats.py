@@ -38,20 +38,19 @@ def _run(case, method, success, episodes, ret):
             "wall_seconds": 10.0, "seed": 0, "suite": "expert"}
 
 
-def test_head_to_head_counts():
+@pytest.mark.parametrize(("second", "expected"), [
+    ((True, 3, 150, True, 3, 150), "ahead on 1, tied on 1, behind on 0"),
+    # float noise in the return is a tie; a real difference is not
+    ((True, 2, 249.9999999, True, 2, 250.0), "ahead on 1, tied on 1, behind on 0"),
+    ((True, 2, 244.6, True, 2, 250.0), "ahead on 1, tied on 0, behind on 1"),
+])
+def test_head_to_head_counts(second, expected):
+    ok_a, ep_a, ret_a, ok_b, ep_b, ret_b = second
     runs = [_run("close-box-1/s000", "bo-pi2", True, 2, 200),
             _run("close-box-1/s000", "pi2-es-cov", False, 10, 90),
-            _run("close-box-1/s001", "bo-pi2", True, 3, 150),
-            _run("close-box-1/s001", "pi2-es-cov", True, 3, 150)]
-    assert "ahead on 1, tied on 1, behind on 0" in head_to_head(runs)
-
-
-def test_head_to_head_treats_float_noise_in_the_return_as_a_tie():
-    runs = [_run("close-box-1/s000", "bo-pi2", True, 2, 249.9999999),
-            _run("close-box-1/s000", "pi2-es-cov", True, 2, 250.0),
-            _run("close-box-1/s001", "bo-pi2", True, 2, 244.6),
-            _run("close-box-1/s001", "pi2-es-cov", True, 2, 250.0)]
-    assert "ahead on 0, tied on 1, behind on 1" in head_to_head(runs)
+            _run("close-box-1/s001", "bo-pi2", ok_a, ep_a, ret_a),
+            _run("close-box-1/s001", "pi2-es-cov", ok_b, ep_b, ret_b)]
+    assert expected in head_to_head(runs)
 
 
 def test_report_files(tmp_path):

@@ -12,6 +12,7 @@ import numpy as np
 import schemas as s
 from kflog.constants import STREAM_PERIOD_NS, Topic
 from kflog.log import LogWriter
+from learners import quaternion as quat
 from learners.policy_search import EpisodeRecord, UpdateRecord
 from learners.subgoals import Assessment
 
@@ -98,7 +99,7 @@ class ImproveLog:
         self._w(Topic.ROLLOUT, s.Rollout(
             episode=episode, rollout_index=index, subgoal=_pair(pair), updated_state=state,
             parameters=[float(v) for v in theta],
-            commanded_poses=[s.Pose.from_array(p) for p in commanded],
+            commanded_poses=[s.Pose.from_array(p) for p in quat.normalize_poses(commanded)],
             return_value=float(np.sum(rewards)), normalised_return=float(normalised),
             gp_mean=gp[0], gp_std=gp[1], sampler=sampler, is_mean_rollout=is_mean,
             start_time_ns=start, end_time_ns=end, candidate_positions=positions,

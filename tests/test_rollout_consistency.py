@@ -62,3 +62,19 @@ def test_rollout_at_the_mean_replays_the_mean_execution(runner):
             assert ret == pytest.approx(mean.segment_returns[pair], abs=5.0), (pair, state)
             checked += 1
     assert checked >= 2
+
+
+def test_rollout_logs_upstream_means_whose_quaternion_is_off_unit(runner):
+    # DBN action means average quaternions: their norm can be off by a few 1e-3, which
+    # the Pose schema rejects; the logged commanded poses are re-normalised
+    runner, means = runner
+    means = means.copy()
+    first = runner.execute_mean(-1, means)
+    pair = first.assessment.pairs[-1]
+    p = runner.upstream(pair)[0]
+    means[pair[0], 3:] *= 0.997  # s is commanded after theta (the update of p)
+    ctx = RolloutContext(0, 0, pair, p, Proposal(means[p].copy()), "test")
+    runner.current = ctx
+    runner.execute_mean(0, means)
+    ret = runner.rollout(ctx, means, means[p].copy())
+    assert 0.0 <= ret <= 250.0

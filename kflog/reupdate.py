@@ -110,7 +110,10 @@ def reupdate(path: str | Path) -> ReupdateReport:
     path = Path(path)
     updates, rollouts, rewards = _read(path)
     if not updates:
-        raise InputError(f"{path}: no {Topic.POLICY_UPDATE} messages; is it a kflog improve log?")
+        raise InputError(
+            f"{path}: no {Topic.POLICY_UPDATE} messages, so nothing to recompute: either it "
+            f"is not a kflog improve log, or the run made no update (the skill met its "
+            f"sub-goals at once, or every episode was flat: docs/repair.md)")
     report = ReupdateReport(str(path))
     current: dict[int, SearchDistribution] = {}
     ceilings: dict[int, np.ndarray] = {}
@@ -119,7 +122,7 @@ def reupdate(path: str | Path) -> ReupdateReport:
         if missing:
             raise InputError(f"{path}: update of episode {u.episode} names rollouts {missing} "
                              f"that are not in {Topic.ROLLOUT}")
-        logged_old = SearchDistribution(np.array(u.old_mean), u.old_covariance.to_array())
+        logged_old = SearchDistribution.exact(np.array(u.old_mean), u.old_covariance.to_array())
         old = current.get(u.updated_state, logged_old)
         # the ceiling is the state's initial exploration covariance (its first old one)
         ceiling = ceilings.setdefault(u.updated_state, logged_old.covariance)

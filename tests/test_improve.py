@@ -70,9 +70,9 @@ class LogObserver:
         self.log.episode(record)
 
 
-def _toy_log(path, k=3):
+def _toy_log(path, k=3, quaternion=(0, 0, 0, 1)):
     means = np.array([[0.0, 0, 0.3, 0, 0, 0, 1], [0.1, 0, 0.2, 0, 0, 0, 1],
-                      [0.2, 0, 0.16, 0, 0, 0, 1]])
+                      [0.2, 0, 0.16, *quaternion]], dtype=float)
     info = s.SessionInfo(kind="improve", task="toy", object_name="toy", software_version="t")
     with LogWriter(path, session=info) as w:
         log = ImproveLog(w)
@@ -83,9 +83,14 @@ def _toy_log(path, k=3):
     return result
 
 
-def test_reupdate_reproduces_every_logged_update_bitwise(tmp_path):
+# a DBN action mean is an average of quaternions, a little off unit norm
+OFF_UNIT = tuple(0.998 * np.array([0.1, 0.2, 0.3, 0.9]) / np.linalg.norm([0.1, 0.2, 0.3, 0.9]))
+
+
+@pytest.mark.parametrize("quaternion", [(0, 0, 0, 1), OFF_UNIT])
+def test_reupdate_reproduces_every_logged_update_bitwise(tmp_path, quaternion):
     path = tmp_path / "toy.mcap"
-    result = _toy_log(path)
+    result = _toy_log(path, quaternion=quaternion)
     report = reupdate(path)
     assert len(report.checks) == result.episodes >= 1
     assert report.equal, report.to_json()

@@ -55,6 +55,20 @@ class SearchDistribution:
         object.__setattr__(self, "mean", mean)
         object.__setattr__(self, "covariance", cov)
 
+    @classmethod
+    def exact(cls, mean: np.ndarray, covariance: np.ndarray) -> SearchDistribution:
+        """A distribution holding ``mean`` bit for bit (no re-normalisation).
+
+        For distributions read back from a log (``kflog reupdate``): re-normalising an
+        already unit quaternion can change its last bits, and the update would then
+        differ from the logged one by an ulp.
+        """
+        out = cls(mean, covariance)
+        exact = np.array(mean, dtype=float).reshape(POSE_DIM)
+        exact.setflags(write=False)
+        object.__setattr__(out, "mean", exact)
+        return out
+
     def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
         """Draw n poses, array of shape (n, 7), quaternions re-normalised and put in
         the mean's hemisphere."""

@@ -98,20 +98,13 @@ def table(rows: list[dict]) -> str:
 
 
 def head_to_head(rows: list[dict]) -> str:
-    """Seed-for-seed comparison: cases where BO-PI2 did better / same / worse."""
-    better = same = worse = 0
-    for task in TASKS:
-        for seed in {r["seed"] for r in rows if r["task"] == task}:
-            by = {r["method"]: r for r in rows if r["task"] == task and r["seed"] == seed}
-            if len(by) < 2:
-                continue
-            b, p = by["bo-pi2"], by["pi2-es-cov"]
-            kb = (b["success"], -b["episodes"], b["final_return"])
-            kp = (p["success"], -p["episodes"], p["final_return"])
-            better += kb > kp
-            same += kb == kp
-            worse += kb < kp
-    return f"BO-PI2 vs PI2-ES-Cov seed for seed: better {better}, same {same}, worse {worse}"
+    """Seed-for-seed comparison, by the experiment report's rule (returns within 0.5 tie).
+
+    ``success`` here is the method's own assessment (``ImproveResult.success``).
+    """
+    from kflog.experiment.report import head_to_head as report_head_to_head
+
+    return report_head_to_head([{**r, "case": f"{r['task']}/s{r['seed']:03d}"} for r in rows])
 
 
 def reward_case(task: str, n: int, width: int,

@@ -51,14 +51,14 @@ def run(args: argparse.Namespace) -> int:
 
     if args.seeds < 1 or args.jobs < 1:
         raise InputError(f"--seeds and --jobs must be >= 1 (got {args.seeds}, {args.jobs})")
+    if args.redo_failed_demos < 0:
+        raise InputError(f"--redo-failed-demos must be >= 0 (got {args.redo_failed_demos})")
     config = ExperimentConfig(
         suite=args.suite, tasks=tuple(args.tasks),
         seeds=tuple(range(args.first_seed, args.first_seed + args.seeds)),
         n_demos=args.demos, max_episodes=args.max_episodes,
         redo_failed_demos=args.redo_failed_demos,
     )
-    if args.redo_failed_demos < 0:
-        raise InputError(f"--redo-failed-demos must be >= 0 (got {args.redo_failed_demos})")
     t0 = time.perf_counter()
     outcomes = run_sweep(config, args.out, jobs=args.jobs, backend=args.backend)
     crashed = [f"{o.case.name}: {o.detail}" for o in outcomes if o.status == "crashed"]

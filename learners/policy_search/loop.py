@@ -65,11 +65,11 @@ class SearchConfig:
     hold_flat : bool
         Skip the update of an episode whose rollout returns, and the return of the mean
         they were drawn around, all lie within the switch threshold (no update is made
-        or logged; the GP keeps the rollouts). True: such
-        returns say nothing about a direction, and the (near-)uniform weights would move
-        the mean to the average of the samples, a random step of about std / sqrt(K)
-        (1.6 cm); over the flat episodes of one open-box-2 search these steps added up
-        to 0.7 m of displacement. False: the paper's rule (uniform weights).
+        or logged; the GP keeps the rollouts). True: such returns say nothing about a
+        direction, and the (near-)uniform weights would move the mean to the average of
+        the samples, a random step of about std / sqrt(K) (1.6 cm); over the flat
+        episodes of one open-box-2 search these steps added up to 0.7 m of
+        displacement. False: the paper's rule (uniform weights).
     """
 
     rollouts_per_episode: int = 6

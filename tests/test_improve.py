@@ -92,7 +92,9 @@ def test_reupdate_reproduces_every_logged_update_bitwise(tmp_path, quaternion):
     path = tmp_path / "toy.mcap"
     result = _toy_log(path, quaternion=quaternion)
     report = reupdate(path)
-    assert len(report.checks) == result.episodes >= 1
+    # flat episodes make no update (and widen the next rollouts, which reupdate needs
+    # no record of: an update depends on its samples and the state's distribution)
+    assert 1 <= len(report.checks) <= result.episodes
     assert report.equal, report.to_json()
 
 
@@ -100,10 +102,11 @@ def test_reupdate_detects_a_changed_update(tmp_path):
     src, dst = tmp_path / "toy.mcap", tmp_path / "tampered.mcap"
     _toy_log(src)
     reader = LogReader(src)
+    first = next(m.message.episode for m in reader.messages(Topic.POLICY_UPDATE))
     with LogWriter(dst, session=reader.session) as w:
         for lm in reader.messages():
             msg = lm.message
-            if isinstance(msg, s.PolicyUpdate) and msg.episode == 1:
+            if isinstance(msg, s.PolicyUpdate) and msg.episode == first:
                 mean = list(msg.new_mean)
                 mean[0] = float(np.nextafter(mean[0], 1.0))  # one ulp
                 msg = msg.model_copy(update={"new_mean": mean})
@@ -111,7 +114,7 @@ def test_reupdate_detects_a_changed_update(tmp_path):
                 w.write(lm.topic, msg, lm.log_time_ns)
     report = reupdate(dst)
     assert not report.equal
-    assert [c.episode for c in report.checks if not c.mean_equal] == [1]
+    assert [c.episode for c in report.checks if not c.mean_equal] == [first]
 
 
 def test_reupdate_rejects_a_log_without_updates(tmp_path):

@@ -243,3 +243,82 @@ def test_cycle_from_the_runner_upstream_states():
     assert _cycle(R(), (4, 5), SearchConfig()) == ((5, 4, 3), (1, 0))
     assert _cycle(R(), (4, 5), SearchConfig(upstream=False)) == ((5, 4), ())
     assert _cycle(object(), (4, 5), SearchConfig()) == ((5, 4), ())
+
+
+def test_flat_rules_gain_and_spread():
+    from learners.policy_search.loop import _flat
+
+    gain, spread = SearchConfig(flat_rule="gain"), SearchConfig(flat_rule="spread")
+    one_knock = np.array([100.0, 101.0, 30.0, 100.0])  # one rollout knocked the lid
+    assert _flat(one_knock, 100.0, gain) and not _flat(one_knock, 100.0, spread)
+    better = np.array([100.0, 106.0, 100.0])  # one rollout beats the mean by 6
+    assert not _flat(better, 100.0, gain) and not _flat(better, 100.0, spread)
+    lagging = np.array([250.0, 249.0, 250.0])  # all beat a mean of 227
+    assert not _flat(lagging, 227.0, gain) and not _flat(lagging, 227.0, spread)
+    with pytest.raises(ValueError, match="flat_rule"):
+        SearchConfig(flat_rule="median")
+
+
+class FlatRunner(ToyRunner):
+    """Nothing any state does changes the return: every episode is flat."""
+
+    def __init__(self):
+        super().__init__(key=2)
+        self.thetas: dict[int, list[np.ndarray]] = {}
+
+    def rollout(self, context, means, theta):
+        self.thetas.setdefault(context.episode, []).append(np.array(theta[:3]))
+        return 50.0
+
+    def execute_mean(self, episode, means):
+        a = assess_subgoals([0, 1, 2], [0, 1, 1], [0, 1, 2])
+        return MeanExecution(a, {(1, 2): 50.0}, 50.0)
+
+
+def test_flat_episodes_widen_the_next_rollouts_of_that_state():
+    runner = FlatRunner()
+    cfg = SearchConfig(rollouts_per_episode=400, max_episodes=6, upstream=False,
+                       position_std=0.04)
+    rec = Recorder()
+    result = run_search(runner, GaussianSampler(), _means(2, 0.05), config=cfg,
+                        observer=rec, seed=3)
+    states = [e.state for e in rec.episodes]
+    assert states == [2, 1, 2, 1, 2, 1]  # e <-> s, both flat
+    std = [float(np.std(np.asarray(runner.thetas[k]) - _means(2, 0.05)[states[k], :3]))
+           for k in range(6)]
+    # 4 cm, then x1.5 after each flat episode of that state, capped at x2.25
+    np.testing.assert_allclose(std, [0.04, 0.04, 0.06, 0.06, 0.09, 0.09], rtol=0.1)
+    assert not rec.updates and not result.success
+    np.testing.assert_array_equal(result.means, _means(2, 0.05))
+
+
+def test_no_widening_with_widen_one():
+    runner = FlatRunner()
+    cfg = SearchConfig(rollouts_per_episode=400, max_episodes=3, upstream=False, widen=1.0)
+    run_search(runner, GaussianSampler(), _means(2, 0.05), config=cfg, seed=3)
+    std = [float(np.std(np.asarray(runner.thetas[k]) - _means(2, 0.05)[[2, 1, 2][k], :3]))
+           for k in range(3)]
+    np.testing.assert_allclose(std, [0.04] * 3, rtol=0.1)
+
+
+class GoalFirstRunner(ToyRunner):
+    """The skill return reaches 250 at the target while keyframe 1 still decodes a goal
+    state other than the expected one (an intermediate sub-goal 'fails')."""
+
+    def execute_mean(self, episode, means):
+        r = self._ret(means[self.key, :3])
+        a = assess_subgoals([0, 1, 2], [0, 0, 2] if r >= 249.0 else [0, 1, 1], [0, 1, 2])
+        return MeanExecution(a, {(1, 2): r, (0, 1): 100.0}, r)
+
+
+def test_the_repair_stops_once_the_skill_return_reaches_its_goal():
+    cfg = SearchConfig(rollouts_per_episode=5, position_std=0.03)
+    result = run_search(GoalFirstRunner(), GaussianSampler(), _means(2, 0.06), seed=0,
+                        config=cfg)
+    assert result.success and result.final_return >= 245.0
+    assert not result.final_assessment.success  # Alg. 1 still flags keyframe 1
+    # without the goal return the repair goes on to the intermediate pair and fails
+    off = run_search(GoalFirstRunner(), GaussianSampler(), _means(2, 0.06), seed=0,
+                     config=SearchConfig(rollouts_per_episode=5, position_std=0.03,
+                                         goal_return=None))
+    assert not off.success and off.episodes > result.episodes

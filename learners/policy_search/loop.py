@@ -63,13 +63,34 @@ class SearchConfig:
         paper's s <-> e alone searched such sub-goals for their whole budget without
         any rollout changing the return (docs/repair.md). False: the paper's rule.
     hold_flat : bool
-        Skip the update of an episode whose rollout returns, and the return of the mean
-        they were drawn around, all lie within the switch threshold (no update is made
-        or logged; the GP keeps the rollouts). True: such returns say nothing about a
-        direction, and the (near-)uniform weights would move the mean to the average of
-        the samples, a random step of about std / sqrt(K) (1.6 cm); over the flat
-        episodes of one open-box-2 search these steps added up to 0.7 m of
-        displacement. False: the paper's rule (uniform weights).
+        Skip the update of a flat episode (below; no update is made or logged, the GP
+        keeps the rollouts). True: such returns show no better direction, and the PI2
+        weights would move the mean to an average of samples that are no better than
+        it: with uniform weights a random step of about std / sqrt(K) (1.6 cm), which
+        over one open-box-2 search added up to 0.7 m of displacement; with one good and
+        several worse rollouts a step onto the good one's neighbours. False: the
+        paper's rule.
+    flat_rule : {"gain", "spread"}
+        When an episode is *flat*. "gain": no rollout beats the return of the mean it
+        was drawn around by the switch threshold (the state gave nothing to move
+        towards; one rollout that knocks the lid does not change that). "spread": the
+        rollouts and that return all lie within the switch threshold (the rule up to
+        session 3: a single outlier made the episode count as informative).
+    widen : float
+        Exploration std factor applied to a state's next rollouts after each flat
+        episode of it, up to ``max_widen`` in total; reset by its next update. 1.5 and
+        2.25 (4 -> 6 -> 9 cm): the paper's perturbations are 5-14 cm, and a flat
+        episode says the answer is further away than the current samples reach (the
+        flat-fitness rule of CMA-ES, which also enlarges the step size on a plateau).
+        1.0: never widen. Only the sampling widens; the update's covariance comes from
+        the samples and is capped by the initial exploration covariance as before.
+    goal_return : float or None
+        Stop the whole repair once the mean skill's return reaches this (the
+        maximum, 250, less the switch threshold): the skill then ends in its final goal
+        state, progressed at least 96% of the way the demonstrations went, whatever
+        the intermediate keyframes decode to. None: only Alg. 1 reporting no failure
+        ends the repair (open-box-2 seed 25 reached 250 at episode 12, searched on for
+        an intermediate keyframe, broke the skill and never recovered).
     """
 
     rollouts_per_episode: int = 6
@@ -82,6 +103,18 @@ class SearchConfig:
     quaternion_std: float = QUATERNION_STD
     upstream: bool = True
     hold_flat: bool = True
+    flat_rule: str = "gain"
+    widen: float = 1.5
+    max_widen: float = 2.25
+    goal_return: float | None = 245.0
+
+    def __post_init__(self) -> None:
+        if self.flat_rule not in ("gain", "spread"):
+            raise ValueError(f"SearchConfig.flat_rule must be 'gain' or 'spread' "
+                             f"(got {self.flat_rule!r})")
+        if not 1.0 <= self.widen <= self.max_widen:
+            raise ValueError(f"SearchConfig needs 1 <= widen <= max_widen (got widen "
+                             f"{self.widen!r}, max_widen {self.max_widen!r})")
 
 
 @dataclass(frozen=True)
@@ -238,14 +271,27 @@ def _next_pair(assessment: Assessment, tried: set[Pair]) -> Pair | None:
 
 
 def _flat(returns: np.ndarray, reference: float, config: SearchConfig) -> bool:
-    """True when the rollout returns and the return of the mean they were drawn around
-    (``reference``) all lie within the switch threshold: the state does not matter.
+    """True when an episode gave nothing to move towards (``config.flat_rule``).
 
-    Rollouts that all beat the mean by the same margin are not flat: the mean sits in
-    a worse spot than its neighbourhood.
+    "gain": no rollout return beats ``reference`` (the return of the mean the rollouts
+    were drawn around) by the switch threshold. "spread": the rollout returns and
+    ``reference`` all lie within the switch threshold. Under both, rollouts that all
+    beat the mean by the same margin are not flat: the mean sits in a worse spot than
+    its neighbourhood.
     """
-    values = np.append(np.asarray(returns, dtype=float), reference)
+    returns = np.asarray(returns, dtype=float)
+    if config.flat_rule == "gain":
+        return float(returns.max()) - reference < config.switch_threshold
+    values = np.append(returns, reference)
     return float(np.ptp(values)) < config.switch_threshold
+
+
+def goal_reached(execution: MeanExecution, config: SearchConfig) -> bool:
+    """True when the mean skill succeeded: Alg. 1 found no failure, or its return reached
+    ``config.goal_return``."""
+    if execution.assessment.success:
+        return True
+    return config.goal_return is not None and execution.skill_return >= config.goal_return
 
 
 def _next_state(ps: _PairState) -> int:
@@ -291,6 +337,7 @@ class _Search:
         self.means = np.array(means, dtype=float)
         self.latest: MeanExecution | None = None  # the latest mean execution
         self.dists: dict[int, SearchDistribution] = {}
+        self.scale: dict[int, float] = {}  # exploration std factor per state (widen)
         self.gp_data: dict[tuple[Pair, int], tuple[list[np.ndarray], list[float]]] = {}
         self.episode = 0
 
@@ -303,8 +350,17 @@ class _Search:
             self.dists[state] = SearchDistribution(self.means[state], self.initial_cov)
         return self.dists[state]
 
+    def sampling(self, state: int) -> SearchDistribution:
+        """The distribution rollouts of ``state`` are drawn from: its search
+        distribution, widened after flat episodes (``SearchConfig.widen``)."""
+        dist = self.distribution(state)
+        scale = self.scale.get(state, 1.0)
+        if scale == 1.0:
+            return dist
+        return SearchDistribution(dist.mean, dist.covariance * scale**2)
+
     def rollouts(self, ps: _PairState) -> tuple[np.ndarray, np.ndarray]:
-        dist = self.distribution(ps.state)
+        dist = self.sampling(ps.state)
         xs, ys = self.gp_data.setdefault((ps.pair, ps.state), ([], []))
         thetas, returns = [], []
         for k in range(self.config.rollouts_per_episode):
@@ -322,7 +378,12 @@ class _Search:
         cfg = self.config
         thetas, returns = self.rollouts(ps)
         old = self.distribution(ps.state)
-        if not (cfg.hold_flat and _flat(returns, ps.last_return, cfg)):
+        flat = _flat(returns, ps.last_return, cfg)
+        if flat:
+            scale = self.scale.get(ps.state, 1.0) * cfg.widen
+            self.scale[ps.state] = min(scale, cfg.max_widen)
+        if not (cfg.hold_flat and flat):
+            self.scale.pop(ps.state, None)
             new, weights = update(old, thetas, returns, cfg.h, cfg.cov_floor, self.initial_cov)
             self.dists[ps.state] = new
             self.means[ps.state] = new.mean  # the policy is the model
@@ -339,7 +400,7 @@ class _Search:
         euc, ang = displacement(initial, self.means)
         rec = EpisodeRecord(
             self.episode, ps.pair, ps.state, mean_ret, float(returns.max()),
-            ps.pair not in result.assessment.pairs, result.assessment.success,
+            ps.pair not in result.assessment.pairs, goal_reached(result, cfg),
             result.skill_return, euc, ang, result.assessment)
         if self.observer is not None:
             self.observer.on_episode(rec)
@@ -392,7 +453,7 @@ def run_search(
     search.latest = first
     records: list[EpisodeRecord] = []
     tried: set[Pair] = set()
-    pair = _next_pair(first.assessment, tried)
+    pair = None if goal_reached(first, cfg) else _next_pair(first.assessment, tried)
     while pair is not None:
         tried.add(pair)
         # the reference return of a new pair is its window in the latest mean execution
@@ -404,12 +465,14 @@ def run_search(
         for _ in range(cfg.max_episodes):
             rec = search.episode_step(ps, initial)
             records.append(rec)
-            if rec.subgoal_success:
+            if rec.subgoal_success or rec.skill_success:
                 break
+        if goal_reached(search.latest, cfg):
+            break
         pair = _next_pair(search.latest.assessment, tried)
     latest = search.latest
     return SearchResult(
-        success=latest.assessment.success, episodes=search.episode, initial_means=initial,
+        success=goal_reached(latest, cfg), episodes=search.episode, initial_means=initial,
         means=search.means.copy(), final_return=latest.skill_return,
         initial_assessment=first.assessment, final_assessment=latest.assessment,
         episode_records=records)

@@ -25,9 +25,11 @@ from learners.policy_search.distribution import SearchDistribution
 #: Default number of UCB candidates per rollout: cheap to score, dense enough that
 #: the best of them is near the best of the Gaussian's 2-sigma ball in 3-D.
 N_CANDIDATES = 64
-#: Default UCB exploration weight: mu + 2 sigma is the ~95% upper bound, the common
-#: GP-UCB choice for a handful of evaluations (returns are normalised to [0, 250]).
-ALPHA = 2.0
+#: Default UCB exploration weight: mu + 1 sigma. The candidates already come from the
+#: search distribution, which does the exploring. With 2 sigma, close-box-2 repairs
+#: crept up a few return points per episode: 10.4 episodes on seeds 20-29, against 5.4
+#: with 1 sigma and 5.5 with 0.5 sigma (docs/repair.md).
+ALPHA = 1.0
 
 
 def ucb(mu: np.ndarray, sigma: np.ndarray, alpha: float = ALPHA) -> np.ndarray:

@@ -322,3 +322,14 @@ def test_the_repair_stops_once_the_skill_return_reaches_its_goal():
                      config=SearchConfig(rollouts_per_episode=5, position_std=0.03,
                                          goal_return=None))
     assert not off.success and off.episodes > result.episodes
+
+
+def test_give_up_flat_leaves_a_sub_goal_whose_whole_cycle_is_flat():
+    cfg = SearchConfig(rollouts_per_episode=4, max_episodes=8, upstream=False,
+                       give_up_flat=True)
+    result = run_search(FlatRunner(), GaussianSampler(), _means(2, 0.05), config=cfg, seed=3)
+    assert result.episodes == 2  # e flat, s flat: the pair is given up
+    keep = run_search(FlatRunner(), GaussianSampler(), _means(2, 0.05), seed=3,
+                      config=SearchConfig(rollouts_per_episode=4, max_episodes=8,
+                                          upstream=False))
+    assert keep.episodes == 8

@@ -84,6 +84,11 @@ class SearchConfig:
         flat-fitness rule of CMA-ES, which also enlarges the step size on a plateau).
         1.0: never widen. Only the sampling widens; the update's covariance comes from
         the samples and is capped by the initial exploration covariance as before.
+    give_up_flat : bool
+        Leave a sub-goal as soon as every state of its cycle, with none left in
+        reserve, has had a flat episode since the mean last improved, instead of
+        using its whole budget; the next failed pair is taken. False (the default):
+        measured as an option only (docs/repair.md, session 4).
     goal_return : float or None
         Stop the whole repair once the mean skill's return reaches this (the
         maximum, 250, less the switch threshold): the skill then ends in its final goal
@@ -106,6 +111,7 @@ class SearchConfig:
     flat_rule: str = "gain"
     widen: float = 1.5
     max_widen: float = 2.25
+    give_up_flat: bool = False
     goal_return: float | None = 245.0
 
     def __post_init__(self) -> None:
@@ -467,6 +473,8 @@ def run_search(
             records.append(rec)
             if rec.subgoal_success or rec.skill_success:
                 break
+            if cfg.give_up_flat and not ps.reserve and ps.flat.issuperset(ps.cycle):
+                break  # no state of the sub-goal's cycle helps: try the next pair
         if goal_reached(search.latest, cfg):
             break
         pair = _next_pair(search.latest.assessment, tried)

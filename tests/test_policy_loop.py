@@ -329,6 +329,11 @@ def test_give_up_flat_leaves_a_sub_goal_whose_whole_cycle_is_flat():
                        give_up_flat=True)
     result = run_search(FlatRunner(), GaussianSampler(), _means(2, 0.05), config=cfg, seed=3)
     assert result.episodes == 2  # e flat, s flat: the pair is given up
+    guarded = run_search(FlatRunner(), GaussianSampler(), _means(2, 0.05), seed=3,
+                         config=SearchConfig(rollouts_per_episode=4, max_episodes=8,
+                                             upstream=False, give_up_flat=True,
+                                             give_up_min_flat=2))
+    assert guarded.episodes == 4  # each state flat twice (the second time widened)
     keep = run_search(FlatRunner(), GaussianSampler(), _means(2, 0.05), seed=3,
                       config=SearchConfig(rollouts_per_episode=4, max_episodes=8,
                                           upstream=False))

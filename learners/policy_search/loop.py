@@ -89,6 +89,10 @@ class SearchConfig:
         reserve, has had a flat episode since the mean last improved, instead of
         using its whole budget; the next failed pair is taken. False (the default):
         measured as an option only (docs/repair.md, session 4).
+    give_up_min_flat : int
+        With ``give_up_flat``: the flat episodes (since the mean last improved) each
+        state of the cycle needs before the sub-goal is left. 1: give up as soon as
+        every state was flat once; 2: only after each state's widened episode too.
     goal_return : float or None
         Stop the whole repair once the mean skill's return reaches this (the
         maximum, 250, less the switch threshold): the skill then ends in its final goal
@@ -112,6 +116,7 @@ class SearchConfig:
     widen: float = 1.5
     max_widen: float = 2.25
     give_up_flat: bool = False
+    give_up_min_flat: int = 1
     goal_return: float | None = 245.0
 
     def __post_init__(self) -> None:
@@ -267,6 +272,7 @@ class _PairState:
     stalled: int = 0
     flat: set[int] = field(default_factory=set)
     reserve: tuple[int, ...] = ()
+    flat_runs: dict[int, int] = field(default_factory=dict)  # flat episodes since improving
 
 
 def _next_pair(assessment: Assessment, tried: set[Pair]) -> Pair | None:
@@ -318,10 +324,13 @@ def _switch(ps: _PairState, mean_return: float, returns: np.ndarray,
     improved = mean_return - ps.last_return >= config.switch_threshold
     if improved:
         ps.flat.clear()  # the world changed: every state may respond again
+        ps.flat_runs.clear()
     if flat:
         ps.flat.add(ps.state)
+        ps.flat_runs[ps.state] = ps.flat_runs.get(ps.state, 0) + 1
     else:
         ps.flat.discard(ps.state)
+        ps.flat_runs.pop(ps.state, None)
     if ps.reserve and ps.flat.issuperset(ps.cycle):
         # nothing in the cycle moves the return: look one keyframe further back
         ps.cycle, ps.reserve = ps.cycle + ps.reserve[:1], ps.reserve[1:]
@@ -473,7 +482,8 @@ def run_search(
             records.append(rec)
             if rec.subgoal_success or rec.skill_success:
                 break
-            if cfg.give_up_flat and not ps.reserve and ps.flat.issuperset(ps.cycle):
+            if cfg.give_up_flat and not ps.reserve and all(
+                    ps.flat_runs.get(u, 0) >= cfg.give_up_min_flat for u in ps.cycle):
                 break  # no state of the sub-goal's cycle helps: try the next pair
         if goal_reached(search.latest, cfg):
             break

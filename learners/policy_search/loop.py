@@ -258,11 +258,11 @@ class _PairState:
     """Mutable per-sub-goal state of the loop.
 
     ``cycle`` is the order in which stalls hand the update on: (e, s) or (e, s, p).
-    ``flat`` holds states whose latest episode's rollouts all returned the same (to
-    within the switch threshold): the segment does not respond to them, so the switch
-    rule skips them until the mean return improves. ``reserve`` holds the states
-    further upstream (nearest first); the next one joins the cycle when every state
-    of the cycle is flat.
+    ``flat_runs`` counts, per state, its flat episodes (nothing beat the mean, see
+    :func:`_flat`) since the mean return last improved; ``flat`` is the set of those
+    states: the segment does not respond to them, so the switch rule skips them until
+    the mean return improves. ``reserve`` holds the states further upstream (nearest
+    first); the next one joins the cycle when every state of the cycle is flat.
     """
 
     pair: Pair
@@ -270,9 +270,13 @@ class _PairState:
     last_return: float
     cycle: tuple[int, ...] = ()
     stalled: int = 0
-    flat: set[int] = field(default_factory=set)
     reserve: tuple[int, ...] = ()
-    flat_runs: dict[int, int] = field(default_factory=dict)  # flat episodes since improving
+    flat_runs: dict[int, int] = field(default_factory=dict)
+
+    @property
+    def flat(self) -> set[int]:
+        """States whose latest episode was flat (since the mean last improved)."""
+        return set(self.flat_runs)
 
 
 def _next_pair(assessment: Assessment, tried: set[Pair]) -> Pair | None:
@@ -323,13 +327,10 @@ def _switch(ps: _PairState, mean_return: float, returns: np.ndarray,
     flat = _flat(returns, ps.last_return, config)
     improved = mean_return - ps.last_return >= config.switch_threshold
     if improved:
-        ps.flat.clear()  # the world changed: every state may respond again
-        ps.flat_runs.clear()
+        ps.flat_runs.clear()  # the world changed: every state may respond again
     if flat:
-        ps.flat.add(ps.state)
         ps.flat_runs[ps.state] = ps.flat_runs.get(ps.state, 0) + 1
     else:
-        ps.flat.discard(ps.state)
         ps.flat_runs.pop(ps.state, None)
     if ps.reserve and ps.flat.issuperset(ps.cycle):
         # nothing in the cycle moves the return: look one keyframe further back
@@ -393,11 +394,11 @@ class _Search:
         cfg = self.config
         thetas, returns = self.rollouts(ps)
         old = self.distribution(ps.state)
-        flat = _flat(returns, ps.last_return, cfg)
-        if flat:
+        if cfg.hold_flat and _flat(returns, ps.last_return, cfg):
+            # no update; the state's next rollouts are drawn wider
             scale = self.scale.get(ps.state, 1.0) * cfg.widen
             self.scale[ps.state] = min(scale, cfg.max_widen)
-        if not (cfg.hold_flat and flat):
+        else:
             self.scale.pop(ps.state, None)
             new, weights = update(old, thetas, returns, cfg.h, cfg.cov_floor, self.initial_cov)
             self.dists[ps.state] = new

@@ -324,17 +324,46 @@ def test_the_repair_stops_once_the_skill_return_reaches_its_goal():
     assert not off.success and off.episodes > result.episodes
 
 
-def test_give_up_flat_leaves_a_sub_goal_whose_whole_cycle_is_flat():
-    cfg = SearchConfig(rollouts_per_episode=4, max_episodes=8, upstream=False,
-                       give_up_flat=True)
-    result = run_search(FlatRunner(), GaussianSampler(), _means(2, 0.05), config=cfg, seed=3)
-    assert result.episodes == 2  # e flat, s flat: the pair is given up
-    guarded = run_search(FlatRunner(), GaussianSampler(), _means(2, 0.05), seed=3,
-                         config=SearchConfig(rollouts_per_episode=4, max_episodes=8,
-                                             upstream=False, give_up_flat=True,
-                                             give_up_min_flat=2))
-    assert guarded.episodes == 4  # each state flat twice (the second time widened)
-    keep = run_search(FlatRunner(), GaussianSampler(), _means(2, 0.05), seed=3,
-                      config=SearchConfig(rollouts_per_episode=4, max_episodes=8,
-                                          upstream=False))
-    assert keep.episodes == 8
+class TwoFailRunner(ToyRunner):
+    """State 2 is off its target, and Alg. 1 flags keyframes 1 and 2: the first pair,
+    (0, 1), cannot change the return (its rollouts leave state 2 alone); (1, 2) can."""
+
+    def execute_mean(self, episode, means):
+        ok = np.linalg.norm(means[self.key, :3] - TARGET[self.key]) < 0.02
+        a = assess_subgoals([0, 1, 2], [0, 1, 2] if ok else [0, 0, 1], [0, 1, 2])
+        r = self._ret(means[self.key, :3])
+        return MeanExecution(a, {(0, 1): r, (1, 2): r}, r)
+
+
+def _give_up_cfg(**kw) -> SearchConfig:
+    return SearchConfig(rollouts_per_episode=5, position_std=0.03, max_episodes=8,
+                        upstream=False, **kw)
+
+
+def test_give_up_flat_leaves_a_flat_sub_goal_for_the_next_failed_one():
+    rec = Recorder()
+    result = run_search(TwoFailRunner(), GaussianSampler(), _means(2, 0.06), seed=0,
+                        config=_give_up_cfg(), observer=rec)
+    assert result.initial_assessment.pairs == ((0, 1), (1, 2))
+    pairs = [e.pair for e in rec.episodes]
+    assert pairs[:2] == [(0, 1), (0, 1)]  # e flat, s flat: (0, 1) is left
+    assert set(pairs[2:]) == {(1, 2)} and result.success
+    # the guard: each state of (0, 1) flat twice (the second time widened) first
+    guarded = Recorder()
+    run_search(TwoFailRunner(), GaussianSampler(), _means(2, 0.06), seed=0,
+               config=_give_up_cfg(give_up_min_flat=2), observer=guarded)
+    assert [e.pair for e in guarded.episodes][:5] == [(0, 1)] * 4 + [(1, 2)]
+    # the paper's rule: the flat pair uses its whole budget
+    keep = Recorder()
+    run_search(TwoFailRunner(), GaussianSampler(), _means(2, 0.06), seed=0,
+               config=_give_up_cfg(give_up_flat=False), observer=keep)
+    assert [e.pair for e in keep.episodes][:9] == [(0, 1)] * 8 + [(1, 2)]
+
+
+def test_give_up_flat_keeps_the_only_failed_sub_goal():
+    # with no other failed pair to try, leaving would end the repair with budget left
+    cfg = SearchConfig(rollouts_per_episode=4, max_episodes=8, upstream=False)
+    assert cfg.give_up_flat  # the default
+    result = run_search(FlatRunner(), GaussianSampler(), _means(2, 0.05), seed=3,
+                        config=cfg)
+    assert not result.success and result.episodes == 8

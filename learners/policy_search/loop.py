@@ -87,8 +87,12 @@ class SearchConfig:
     give_up_flat : bool
         Leave a sub-goal as soon as every state of its cycle, with none left in
         reserve, has had a flat episode since the mean last improved, instead of
-        using its whole budget; the next failed pair is taken. False (the default):
-        measured as an option only (docs/repair.md, session 4).
+        using its whole budget, provided the latest assessment has another failed
+        pair not yet tried (it is taken next). True: on open-box-2 the first failed
+        pair often cannot see a lid never caught, which shows up a keyframe later;
+        that pair burnt its 8 episodes before the next pair's state fixed it
+        (docs/repair.md, session 4). The only failed pair is never left: that would
+        end the repair with budget unused. False: the paper's rule.
     give_up_min_flat : int
         With ``give_up_flat``: the flat episodes (since the mean last improved) each
         state of the cycle needs before the sub-goal is left. 1: give up as soon as
@@ -115,7 +119,7 @@ class SearchConfig:
     flat_rule: str = "gain"
     widen: float = 1.5
     max_widen: float = 2.25
-    give_up_flat: bool = False
+    give_up_flat: bool = True
     give_up_min_flat: int = 1
     goal_return: float | None = 245.0
 
@@ -483,8 +487,10 @@ def run_search(
             records.append(rec)
             if rec.subgoal_success or rec.skill_success:
                 break
-            if cfg.give_up_flat and not ps.reserve and all(
-                    ps.flat_runs.get(u, 0) >= cfg.give_up_min_flat for u in ps.cycle):
+            if (cfg.give_up_flat and not ps.reserve
+                    and all(ps.flat_runs.get(u, 0) >= cfg.give_up_min_flat
+                            for u in ps.cycle)
+                    and _next_pair(search.latest.assessment, tried) is not None):
                 break  # no state of the sub-goal's cycle helps: try the next pair
         if goal_reached(search.latest, cfg):
             break

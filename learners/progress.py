@@ -16,7 +16,7 @@ a floor the observation must reach to count as that state:
 ``floor_g = p(mu_g) - max(n_std * sd_g, min_slack)``; for the final state, the goal
 of the skill, the slack is at most ``max_final_slack`` (BIC may merge late
 intermediate keyframes into it, which widens its spread; with 2 goal states a lid
-40% shut passed a floor of 0.59).
+40% shut passed a floor of 0.59, and with a cap of 0.25 a lid 72% shut still passed).
 
 Everything comes from the fitted goal part of the DBN; no extra data are stored.
 """
@@ -35,9 +35,11 @@ N_STD = 3.0
 #: Least slack below a state's mean progress (5% of start-to-goal): emission
 #: covariances fitted on ~6 keyframes can be tighter than a new execution's noise.
 MIN_SLACK = 0.05
-#: Most slack below the final state's mean (a quarter of start-to-goal): the skill's
-#: goal is what success is judged on.
-MAX_FINAL_SLACK = 0.25
+#: Most slack below the final state's mean: the least slack, 5% of start-to-goal. The
+#: final state is the skill's goal, what success is judged on; BIC may merge late
+#: keyframes into it and widen its spread. With 0.25 (up to session 4) close-box-2
+#: repairs passed with the lid 72-84% shut (docs/repair.md).
+MAX_FINAL_SLACK = 0.05
 
 
 @dataclass(frozen=True)

@@ -21,17 +21,21 @@ def test_progress_is_zero_at_start_one_at_final_and_linear_between():
 
 
 def test_floor_is_three_projected_sd_below_the_state_mean_with_a_least_slack():
-    axis = _axis(sd_final=0.2)
     u = np.array([2.0, 2.0])
-    sd_final = np.sqrt(u @ (np.eye(2) * 0.04) @ u) / (u @ u)  # 0.2 * |u| / |u|^2
-    assert axis.floors[2] == pytest.approx(1.0 - 3.0 * sd_final)
+    sd_mid = np.sqrt(u @ (np.eye(2) * 0.25) @ u) / (u @ u)  # 0.5 * |u| / |u|^2
+    assert _axis().floors[1] == pytest.approx(0.5 - 3.0 * sd_mid)
     # a tight state still gets MIN_SLACK below its mean
     assert _axis(sd_final=1e-4).floors[2] == pytest.approx(1.0 - MIN_SLACK)
-    # a wide final state gets at most MAX_FINAL_SLACK; a wide middle state is not capped
-    wide = _axis(sd_final=1.0)
-    assert wide.floors[2] == pytest.approx(1.0 - MAX_FINAL_SLACK)
-    sd_mid = np.sqrt(u @ (np.eye(2) * 0.25) @ u) / (u @ u)
-    assert wide.floors[1] == pytest.approx(0.5 - 3.0 * sd_mid)
+    # the final state, the skill's goal, gets at most MAX_FINAL_SLACK however wide it is
+    assert MAX_FINAL_SLACK <= 0.05
+    for sd_final in (0.02, 0.2, 1.0):
+        assert _axis(sd_final=sd_final).floors[2] == pytest.approx(1.0 - MAX_FINAL_SLACK)
+    # without the cap the wide final state's floor is 3 sd below its mean
+    sd = np.sqrt(u @ (np.eye(2) * 0.04) @ u) / (u @ u)
+    means = np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]])
+    covars = np.stack([np.eye(2) * 0.01, np.eye(2) * 0.25, np.eye(2) * 0.04])
+    loose = fit_progress_axis(means, covars, 0, 2, max_final_slack=1.0)
+    assert loose.floors[2] == pytest.approx(1.0 - 3.0 * sd)
 
 
 def test_reached_compares_each_keyframe_with_its_expected_state():

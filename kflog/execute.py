@@ -118,7 +118,7 @@ def execute_skill(
         assessment=assess_with_progress(axis, traj.goal_states, obs_g, obs_a, y),
         log=Path(log_path) if log_path is not None else None,
         goal_progress=None if axis is None else axis.progress(y),
-        progress_floor=None if axis is None else axis.floors[traj.goal_states],
+        progress_floor=None if axis is None else axis.keyframe_floors(traj.goal_states),
     )
 
 

@@ -255,7 +255,7 @@ class SimRunner:
                      log_likelihood=float(ll), t=int(t[-1]))
         axis = self.axis
         prog = None if axis is None else axis.progress(run.features[run.kf_sample])
-        floors = None if axis is None else axis.floors[self.traj.goal_states]
+        floors = None if axis is None else axis.keyframe_floors(self.traj.goal_states)
         log.failures(episode, assessment, self.traj.goal_states, obs_g, self.traj.action_states,
                      prog, floors)
         if ctx is not None and episode > 0:

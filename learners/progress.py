@@ -16,7 +16,9 @@ a floor the observation must reach to count as that state:
 ``floor_g = p(mu_g) - max(n_std * sd_g, min_slack)``; for the final state, the goal
 of the skill, the slack is at most ``max_final_slack`` (BIC may merge late
 intermediate keyframes into it, which widens its spread; with 2 goal states a lid
-40% shut passed a floor of 0.59, and with a cap of 0.25 a lid 72% shut still passed).
+40% shut passed a floor of 0.59). The skill's last keyframe, when it expects the
+final state, must come closer: within ``goal_slack`` of the final state's mean (with
+the state's floor alone, a lid 72% shut passed).
 
 Everything comes from the fitted goal part of the DBN; no extra data are stored.
 """
@@ -35,11 +37,14 @@ N_STD = 3.0
 #: Least slack below a state's mean progress (5% of start-to-goal): emission
 #: covariances fitted on ~6 keyframes can be tighter than a new execution's noise.
 MIN_SLACK = 0.05
-#: Most slack below the final state's mean: the least slack, 5% of start-to-goal. The
-#: final state is the skill's goal, what success is judged on; BIC may merge late
-#: keyframes into it and widen its spread. With 0.25 (up to session 4) close-box-2
-#: repairs passed with the lid 72-84% shut (docs/repair.md).
-MAX_FINAL_SLACK = 0.05
+#: Most slack below the final state's mean (a quarter of start-to-goal): BIC may merge
+#: late keyframes into the final state, so keyframes before the last one that expect
+#: it can lie well below its mean (the drawer's second keyframe at 0.91).
+MAX_FINAL_SLACK = 0.25
+#: Slack of the skill's last keyframe below the final state's mean (the least slack):
+#: the end of the skill is its goal, what success is judged on. With only the state's
+#: floor (0.25) close-box-2 repairs were assessed done with the lid 72-84% shut.
+GOAL_SLACK = MIN_SLACK
 
 
 @dataclass(frozen=True)
@@ -56,12 +61,18 @@ class ProgressAxis:
         Least progress an observation needs to count as reaching each goal state.
     centres : array of shape (n_goal,)
         Progress of each goal state's mean (0 for the start state, 1 for the final).
+    final_state : int
+        The skill's last expected goal state.
+    goal_floor : float
+        Least progress of the skill's last keyframe when it expects ``final_state``.
     """
 
     origin: np.ndarray
     direction: np.ndarray
     floors: np.ndarray
     centres: np.ndarray
+    final_state: int = -1
+    goal_floor: float = -np.inf
 
     def progress(self, goal_obs: np.ndarray) -> np.ndarray:
         """Progress p(y) of observations (T, d), array of shape (T,); unclipped."""
@@ -69,15 +80,30 @@ class ProgressAxis:
         u = self.direction
         return (y - self.origin) @ u / float(u @ u)
 
+    def keyframe_floors(self, expected_goal: np.ndarray) -> np.ndarray:
+        """Least progress at each keyframe (m,) given its expected goal state (m,).
+
+        Returns
+        -------
+        array of shape (m,)
+            ``floors[expected]``; the last keyframe's raised to ``goal_floor`` when it
+            expects the final state.
+        """
+        expected = np.asarray(expected_goal, dtype=int)
+        out = self.floors[expected].astype(float)
+        if out.size and expected[-1] == self.final_state:
+            out[-1] = max(out[-1], self.goal_floor)
+        return out
+
     def reached(self, goal_obs: np.ndarray, expected_goal: np.ndarray) -> np.ndarray:
         """Whether each keyframe's observation (m, d) reaches its expected state (m,).
 
         Returns
         -------
         bool array of shape (m,)
+            ``progress >= keyframe_floors(expected_goal)``.
         """
-        expected = np.asarray(expected_goal, dtype=int)
-        return self.progress(goal_obs) >= self.floors[expected]
+        return self.progress(goal_obs) >= self.keyframe_floors(expected_goal)
 
     def ahead(self, observed_goal: np.ndarray, expected_goal: np.ndarray) -> np.ndarray:
         """Whether each observed goal state (m,) lies past the expected one (m,).
@@ -101,6 +127,7 @@ def fit_progress_axis(
     n_std: float = N_STD,
     min_slack: float = MIN_SLACK,
     max_final_slack: float = MAX_FINAL_SLACK,
+    goal_slack: float = GOAL_SLACK,
 ) -> ProgressAxis | None:
     """Progress axis of a goal chain (see the module docstring).
 
@@ -113,6 +140,9 @@ def fit_progress_axis(
     n_std, min_slack, max_final_slack : float
         Floor of state g: ``p(mu_g) - max(n_std * sd_g, min_slack)``, the final
         state's slack at most ``max_final_slack``.
+    goal_slack : float
+        The skill's last keyframe needs ``1 - goal_slack`` (if it expects the final
+        state).
 
     Returns
     -------
@@ -135,7 +165,9 @@ def fit_progress_axis(
     slack = np.maximum(n_std * sd, min_slack)
     slack[final_state] = min(slack[final_state], max(max_final_slack, min_slack))
     floors = centre - slack
-    return ProgressAxis(origin=origin.copy(), direction=u, floors=floors, centres=centre)
+    goal_floor = max(float(floors[final_state]), float(centre[final_state]) - goal_slack)
+    return ProgressAxis(origin=origin.copy(), direction=u, floors=floors, centres=centre,
+                        final_state=int(final_state), goal_floor=goal_floor)
 
 
 def assess_with_progress(
@@ -166,5 +198,5 @@ def assess_with_progress(
                            ahead=axis.ahead(observed_goal, expected_goal))
 
 
-__all__ = ["MAX_FINAL_SLACK", "MIN_SLACK", "N_STD", "ProgressAxis", "assess_with_progress",
-           "fit_progress_axis"]
+__all__ = ["GOAL_SLACK", "MAX_FINAL_SLACK", "MIN_SLACK", "N_STD", "ProgressAxis",
+           "assess_with_progress", "fit_progress_axis"]

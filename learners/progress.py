@@ -43,7 +43,7 @@ MIN_SLACK = 0.05
 MAX_FINAL_SLACK = 0.25
 #: Slack of the skill's last keyframe below the final state's mean (the least slack):
 #: the end of the skill is its goal, what success is judged on. With only the state's
-#: floor (0.25) close-box-2 repairs were assessed done with the lid 72-84% shut.
+#: floor (0.25) close-box-2 repairs were assessed done with the lid 72-89% shut.
 GOAL_SLACK = MIN_SLACK
 
 
@@ -71,8 +71,8 @@ class ProgressAxis:
     direction: np.ndarray
     floors: np.ndarray
     centres: np.ndarray
-    final_state: int = -1
-    goal_floor: float = -np.inf
+    final_state: int
+    goal_floor: float
 
     def progress(self, goal_obs: np.ndarray) -> np.ndarray:
         """Progress p(y) of observations (T, d), array of shape (T,); unclipped."""

@@ -282,6 +282,11 @@ class _PairState:
         """States whose latest episode was flat (since the mean last improved)."""
         return set(self.flat_runs)
 
+    def cycle_flat(self, min_runs: int = 1) -> bool:
+        """True when every state of the cycle has had ``min_runs`` flat episodes since
+        the mean return last improved."""
+        return all(self.flat_runs.get(u, 0) >= min_runs for u in self.cycle)
+
 
 def _next_pair(assessment: Assessment, tried: set[Pair]) -> Pair | None:
     for pair in assessment.pairs:
@@ -336,7 +341,7 @@ def _switch(ps: _PairState, mean_return: float, returns: np.ndarray,
         ps.flat_runs[ps.state] = ps.flat_runs.get(ps.state, 0) + 1
     else:
         ps.flat_runs.pop(ps.state, None)
-    if ps.reserve and ps.flat.issuperset(ps.cycle):
+    if ps.reserve and ps.cycle_flat():
         # nothing in the cycle moves the return: look one keyframe further back
         ps.cycle, ps.reserve = ps.cycle + ps.reserve[:1], ps.reserve[1:]
     ps.stalled = 0 if improved else ps.stalled + 1
@@ -487,9 +492,7 @@ def run_search(
             records.append(rec)
             if rec.subgoal_success or rec.skill_success:
                 break
-            if (cfg.give_up_flat and not ps.reserve
-                    and all(ps.flat_runs.get(u, 0) >= cfg.give_up_min_flat
-                            for u in ps.cycle)
+            if (cfg.give_up_flat and not ps.reserve and ps.cycle_flat(cfg.give_up_min_flat)
                     and _next_pair(search.latest.assessment, tried) is not None):
                 break  # no state of the sub-goal's cycle helps: try the next pair
         if goal_reached(search.latest, cfg):

@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml scripts/sysdeps.sh
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/python -m kflog.demo
+	$(BIN)/python -m kflog.app.demo
 
 test: $(STAMP)
 	$(BIN)/ruff check kflog learners replay schemas tests benchmarks

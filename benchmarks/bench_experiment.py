@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 from kflog import pipeline
-from kflog.experiment import ALL_TASKS, ExperimentConfig, run_sweep
+from kflog.app.experiment import ALL_TASKS, ExperimentConfig, run_sweep
 
 TARGET_S = 60.0
 

@@ -102,7 +102,7 @@ def head_to_head(rows: list[dict]) -> str:
 
     ``success`` here is the method's own assessment (``ImproveResult.success``).
     """
-    from kflog.experiment.report import head_to_head as report_head_to_head
+    from kflog.app.experiment.report import head_to_head as report_head_to_head
 
     return report_head_to_head([{**r, "case": f"{r['task']}/s{r['seed']:03d}"} for r in rows])
 

@@ -2,6 +2,6 @@
 
 import sys
 
-from kflog.cli import main
+from kflog.app.cli import main
 
 sys.exit(main())

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from kflog.experiment.config import Case, ExperimentConfig
-from kflog.experiment.report import head_to_head, results_table, write_report
-from kflog.experiment.stats import mean_ci, wilson
+from kflog.app.experiment.config import Case, ExperimentConfig
+from kflog.app.experiment.report import head_to_head, results_table, write_report
+from kflog.app.experiment.stats import mean_ci, wilson
 
 
 def test_wilson_known_values():

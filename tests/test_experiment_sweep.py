@@ -4,8 +4,8 @@ import json
 
 import pytest
 
-from kflog.experiment import ExperimentConfig, run_sweep, write_report
-from kflog.experiment.config import Case
+from kflog.app.experiment import ExperimentConfig, run_sweep, write_report
+from kflog.app.experiment.config import Case
 
 TINY = dict(tasks=("close-box-1",), seeds=(0,), n_demos=2, max_episodes=1)
 

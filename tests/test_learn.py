@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import schemas as s
-from kflog.cli import main
+from kflog.app.cli import main
 from kflog.constants import Topic
 from kflog.demos import read_demonstrations
 from kflog.errors import InputError

@@ -11,7 +11,7 @@ from mcap.writer import Writer as McapWriter
 from mcap_protobuf.writer import Writer as ProtobufWriter
 
 import schemas as s
-from kflog.cli import main as cli_main
+from kflog.app.cli import main as cli_main
 from kflog.constants import Topic
 from kflog.errors import LogFormatError
 from kflog.log import SCHEMA_VERSION_KEY, LogReader, LogWriter, RecoveredLogWarning, recover

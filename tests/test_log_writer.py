@@ -15,7 +15,7 @@ import pytest
 from pydantic import ValidationError
 
 import schemas as s
-from kflog.cli import main as cli_main
+from kflog.app.cli import main as cli_main
 from kflog.constants import Topic
 from kflog.errors import InputError, TopicSchemaError
 from kflog.log import LogReader, LogWriter, RecoveredLogWarning

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from kflog.cli import main
+from kflog.app.cli import main
 from kflog.constants import Topic
 from kflog.log import LogReader
 from kflog.record import demo_filename, demo_seed, record_demonstrations

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kflog.cli import main
+from kflog.app.cli import main
 from kflog.constants import Topic
 from kflog.log import LogReader, LogWriter
 from kflog.sim.env import PandaTaskEnv

@@ -68,7 +68,7 @@ def test_view_of_a_real_improve_log(improve_log, tmp_path):
 
 
 def test_view_shows_the_ucb_candidates_and_the_chosen_one(improve_log, tmp_path):
-    from kflog.cli import main
+    from kflog.app.cli import main
 
     path, messages = improve_log
     out = tmp_path / "ucb.rrd"

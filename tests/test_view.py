@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kflog.cli import main
+from kflog.app.cli import main
 from kflog.log import LogWriter
 from replay import _synthetic
 from replay.blueprint import Layout, build_blueprint, choose_layout

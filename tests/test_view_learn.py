@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 
-from kflog.cli import main
+from kflog.app.cli import main
 from kflog.log import LogReader
 from kflog.record import record_demonstrations
 from kflog.sim.camera import CameraConfig

@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from kflog.experiment.config import METHODS, ExperimentConfig
-from kflog.experiment.paper import PAPER_EXPERT, PAPER_EXPERT_AVG, PAPER_NAIVE_AVG
-from kflog.experiment.stats import Interval, mean_ci, wilson
+from kflog.app.experiment.config import METHODS, ExperimentConfig
+from kflog.app.experiment.paper import PAPER_EXPERT, PAPER_EXPERT_AVG, PAPER_NAIVE_AVG
+from kflog.app.experiment.stats import Interval, mean_ci, wilson
 
 RESULT_FIELDS = {
     "success": "skill success after repair: the simulator's physical test (bool)",

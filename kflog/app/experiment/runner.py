@@ -1,6 +1,6 @@
 """Run a sweep of cases in parallel, resumably, isolating crashes.
 
-Every case runs in its own worker process (``python -m kflog.experiment.worker``), so a
+Every case runs in its own worker process (``python -m kflog.app.experiment.worker``), so a
 crash, even a segfault in the simulator, is reported and does not stop the others. A
 case's method is finished once its ``<method>.json`` exists; re-running the same command
 skips finished work. ``--backend ray`` runs the same worker function as Ray tasks.
@@ -20,8 +20,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from kflog.app.experiment.config import Backend, Case, ExperimentConfig
 from kflog.errors import InputError
-from kflog.experiment.config import Backend, Case, ExperimentConfig
 
 
 @dataclass(frozen=True)
@@ -92,7 +92,7 @@ def worker_env(jobs: int) -> dict[str, str]:
 
 def _run_subprocess(case: Case, out: Path, jobs: int) -> CaseOutcome:
     t0 = time.perf_counter()
-    cmd = [sys.executable, "-m", "kflog.experiment.worker", str(out), case.suite, case.task,
+    cmd = [sys.executable, "-m", "kflog.app.experiment.worker", str(out), case.suite, case.task,
            str(case.seed)]
     log = case.directory(out) / "worker.log"
     log.parent.mkdir(parents=True, exist_ok=True)
@@ -112,7 +112,7 @@ def _run_ray(cases: list[Case], out: Path, on_done: Callable[[CaseOutcome], None
     except ImportError as exc:  # pragma: no cover - depends on the optional extra
         msg = "--backend ray needs the optional extra: pip install 'kflog[ray]'"
         raise InputError(msg) from exc
-    from kflog.experiment.worker import run_case_safely
+    from kflog.app.experiment.worker import run_case_safely
 
     if not ray.is_initialized():
         ray.init(include_dashboard=False, log_to_driver=False)

@@ -4,7 +4,7 @@ Record 6 expert demonstrations of ``close-box-1``, learn the skill, check it, pe
 it by the paper's offsets, repair it with BO-PI2 and with PI2-ES-Cov on the same seed,
 print the comparison and save one Rerun recording of everything.
 
-Run ``python -m kflog.demo --help`` for the options (task, seed, output directory).
+Run ``python -m kflog.app.demo --help`` for the options (task, seed, output directory).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from pathlib import Path
 
 
 def _parse(argv: list[str] | None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m kflog.demo", description=__doc__,
+    p = argparse.ArgumentParser(prog="python -m kflog.app.demo", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", default="close-box-1")
     p.add_argument("--seed", type=int, default=0)

@@ -68,7 +68,7 @@ def repair_skill(
 ) -> dict:
     """Perturb and repair a skill with one method; return the result as a JSON-able dict.
 
-    The dict has the fields documented in :data:`kflog.experiment.report.RESULT_FIELDS`.
+    The dict has the fields documented in :data:`kflog.app.experiment.report.RESULT_FIELDS`.
     """
     import dataclasses
 

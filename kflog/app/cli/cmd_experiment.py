@@ -19,7 +19,7 @@ Re-running the same command resumes: finished runs are not redone.
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``experiment`` subcommand."""
-    from kflog.experiment.config import ALL_TASKS
+    from kflog.app.experiment.config import ALL_TASKS
 
     p = sub.add_parser(
         "experiment", help="run the paper's experiments (demos, learn, perturb, repair)",
@@ -47,7 +47,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the sweep and write the report."""
-    from kflog.experiment import ExperimentConfig, run_sweep, write_report
+    from kflog.app.experiment import ExperimentConfig, run_sweep, write_report
 
     if args.seeds < 1 or args.jobs < 1:
         raise InputError(f"--seeds and --jobs must be >= 1 (got {args.seeds}, {args.jobs})")
@@ -65,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     command = "kflog " + shlex.join(args.argv)
     md = write_report(args.out, config, command, time.perf_counter() - t0, crashed)
     if not args.no_rrd:
-        from kflog.pipeline import combine_rrd
+        from kflog.app.pipeline import combine_rrd
 
         rrd = combine_rrd(sorted(args.out.glob(f"runs/{config.suite}/*/s*/*.mcap")),
                           args.out / f"all_runs_{config.suite}.rrd")

@@ -1,6 +1,6 @@
 """One case of a sweep, run in its own process: demos -> skill -> check -> repair per method.
 
-``python -m kflog.experiment.worker OUT SUITE TASK SEED``. Files of the case (below
+``python -m kflog.app.experiment.worker OUT SUITE TASK SEED``. Files of the case (below
 ``OUT/runs/SUITE/TASK/sNNN``): ``demos/*.mcap``, ``skill.json``, ``learn.mcap``,
 ``case.json`` (skill check, exclusion), ``<method>.mcap`` (the improve log) and
 ``<method>.json`` (the run's result; written last, atomically, so it marks the run done).
@@ -15,7 +15,7 @@ import time
 import traceback
 from pathlib import Path
 
-from kflog.experiment.config import Case, ExperimentConfig
+from kflog.app.experiment.config import Case, ExperimentConfig
 
 
 def _write_json(path: Path, data: dict) -> None:
@@ -29,7 +29,7 @@ def _prepare_skill(case: Case, config: ExperimentConfig, d: Path) -> dict:
     meta_path = d / "case.json"
     if meta_path.exists():
         return json.loads(meta_path.read_text())
-    from kflog.pipeline import check_skill, learn_skill_from_logs, record_demonstrations
+    from kflog.app.pipeline import check_skill, learn_skill_from_logs, record_demonstrations
 
     t0 = time.perf_counter()
     teacher = "expert" if case.suite == "expert" else "naive"
@@ -66,7 +66,7 @@ def run_case(out: str | Path, suite: str, task: str, seed: int) -> None:
     meta = _prepare_skill(case, config, d)
     if meta["excluded"]:
         return
-    from kflog.pipeline import repair_skill
+    from kflog.app.pipeline import repair_skill
 
     for method in config.methods:
         result_path = d / f"{method}.json"
@@ -97,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     """Command-line entry of the worker process."""
     args = sys.argv[1:] if argv is None else argv
     if len(args) != 4:
-        print("usage: python -m kflog.experiment.worker OUT SUITE TASK SEED", file=sys.stderr)
+        print("usage: python -m kflog.app.experiment.worker OUT SUITE TASK SEED", file=sys.stderr)
         return 2
     err = run_case_safely(args[0], args[1], args[2], int(args[3]))
     if err:

@@ -1,4 +1,4 @@
-"""The ``kflog`` command. Each subcommand lives in its own module ``kflog/cli/cmd_<name>.py``.
+"""The ``kflog`` command. Each subcommand lives in its own module ``kflog/app/cli/cmd_<name>.py``.
 
 A subcommand module defines ``register(subparsers) -> None`` that adds its parser and
 sets ``func`` (a callable taking the parsed ``argparse.Namespace`` and returning an

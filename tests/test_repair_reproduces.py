@@ -1,0 +1,62 @@
+"""The kflog rules reproduce, bit for bit, a repair run recorded before the refactor.
+
+``tests/data/repair_558b771.json`` was written at commit 558b771 (before the shared
+executor and the rule presets): a skill learned in simulation for open-box-2 (seed 3),
+perturbed with the paper's offsets and repaired with each method for at most 8 episodes
+per sub-goal. It holds the skill file and, per method, the result and every logged
+rollout (sub-goal, updated state, parameters, return) and update (new mean, covariance,
+weights). The run covers held flat episodes, a widened state and an upstream state.
+"""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from kflog.constants import Topic
+from kflog.improve import improve
+from kflog.log import LogReader
+from kflog.sim.camera import CameraConfig
+from kflog.sim.tasks import get_task
+from kflog.skill import skill_from_json
+from learners.policy_search import SearchConfig
+
+GOLDEN = json.loads((Path(__file__).parent / "data" / "repair_558b771.json").read_text())
+
+
+def _logged(path: Path) -> tuple[list[dict], list[dict]]:
+    reader = LogReader(path)
+    rollouts = [dict(episode=m.message.episode, index=m.message.rollout_index,
+                     subgoal=[m.message.subgoal.start_state, m.message.subgoal.end_state],
+                     state=m.message.updated_state, parameters=list(m.message.parameters),
+                     is_mean=m.message.is_mean_rollout,
+                     normalised_return=m.message.normalised_return)
+                for m in reader.messages(Topic.ROLLOUT)]
+    updates = [dict(episode=m.message.episode, state=m.message.updated_state,
+                    new_mean=list(m.message.new_mean),
+                    new_covariance=[list(r) for r in m.message.new_covariance],
+                    weights=list(m.message.weights))
+               for m in reader.messages(Topic.POLICY_UPDATE)]
+    return rollouts, updates
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["pi2-es-cov", "bo-pi2"])
+def test_kflog_rules_reproduce_the_recorded_repair_run(tmp_path, method):
+    g = GOLDEN
+    skill = skill_from_json(g["skill"], source="repair_558b771.json")
+    out = tmp_path / f"{method}.mcap"
+    result = improve(skill, g["task"], dict(get_task(g["task"]).perturbations), method,
+                     g["seed"], out=str(out), camera=CameraConfig(*g["camera"]),
+                     config=SearchConfig(max_episodes=g["max_episodes"]), progress=False)
+    want = g["runs"][method]
+    rollouts, updates = _logged(out)
+    assert len(rollouts) == len(want["rollouts"])
+    for got, exp in zip(rollouts, want["rollouts"], strict=True):
+        assert got == exp
+    assert len(updates) == len(want["updates"])
+    for got, exp in zip(updates, want["updates"], strict=True):
+        assert got == exp
+    res = result.to_json()
+    for key, value in want["result"].items():
+        assert res[key] == value, key

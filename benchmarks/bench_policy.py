@@ -39,7 +39,8 @@ PAPER = {
 
 def run_case(task: str, seed: int, width: int, height: int) -> list[dict]:
     """Learn the skill of (task, seed), check it unperturbed, repair it with both methods."""
-    from kflog.improve import improve, learn_sim_skill
+    from kflog.improve import improve
+    from kflog.record import learn_sim_skill
     from kflog.sim.camera import CameraConfig
     from kflog.sim.tasks import get_task
 
@@ -117,7 +118,8 @@ def reward_case(task: str, n: int, width: int,
     staircase : the same with the belief-weighted value alone (the paper's b . V)
     progress : the simulator's final progress (evaluation only)
     """
-    from kflog.improve import expected_samples_per_keyframe, learn_sim_skill, skill_reward
+    from kflog.improve import expected_samples_per_keyframe, skill_reward
+    from kflog.record import learn_sim_skill
     from kflog.sim.camera import CameraConfig
     from kflog.sim.env import PandaTaskEnv
     from learners.reward import normalised_return

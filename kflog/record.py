@@ -18,6 +18,7 @@ and the environment, so the same seed gives the same keyframes.
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -208,3 +209,31 @@ def _reject(path: Path) -> None:
     target = path.parent / "rejected" / path.name
     target.parent.mkdir(exist_ok=True)
     path.replace(target)
+
+
+def learn_sim_skill(task: str, *, seed: int, n_demos: int = 6, camera=None,
+                    teacher: str = "expert"):
+    """Record demonstrations in simulation (no log files) and learn a skill from them.
+
+    For tests and benchmarks; ``kflog record`` + ``kflog learn`` are the logged route.
+    Demonstration d is executed after ``reset(seed=seed * 1000 + d)``.
+    """
+    from kflog.learn import fit_skill
+    from schemas.skill import DemoRef
+
+    rng = np.random.default_rng(seed)
+    xs, clouds = [], []
+    with PandaTaskEnv(task, camera=camera or CameraConfig(width=80, height=60)) as env:
+        for d in range(n_demos):
+            env.reset(seed=seed * 1000 + d)
+            poses, _ = TEACHERS[teacher](task, rng)
+            ex = env.execute(poses, capture_clouds=False)
+            xs.append(poses)
+            clouds.append(ex.keyframe_clouds)
+    # no log files: each demo is referenced by the sha256 of its keyframe poses
+    refs = [DemoRef(file=f"sim:{task}/seed{seed}/demo{d}", n_keyframes=len(x),
+                    sha256=hashlib.sha256(np.ascontiguousarray(x).tobytes()).hexdigest())
+            for d, x in enumerate(xs)]
+    skill, _ = fit_skill(task, xs, clouds, refs, random_state=seed,
+                         notes=f"learned in simulation by learn_sim_skill, {teacher}")
+    return skill

@@ -43,8 +43,8 @@ def synthetic(out: Path) -> None:
 
 def real(out: Path) -> None:
     """The three logs from the pipeline itself (simulation, learning, repair)."""
-    from kflog.improve import improve, learn_sim_skill
-    from kflog.record import record_demonstrations
+    from kflog.improve import improve
+    from kflog.record import learn_sim_skill, record_demonstrations
     from kflog.sim.teachers import PAPER_PERTURBATIONS
 
     (result,) = record_demonstrations(TASK, "expert", 1, 0, out / "rec")

@@ -128,7 +128,8 @@ def test_reupdate_rejects_a_log_without_updates(tmp_path):
 
 @pytest.mark.slow
 def test_bo_pi2_repairs_perturbed_close_box_1_and_reupdate_matches(tmp_path):
-    from kflog.improve import improve, learn_sim_skill
+    from kflog.improve import improve
+    from kflog.record import learn_sim_skill
     from kflog.sim.camera import CameraConfig
     from kflog.sim.tasks import get_task
 

@@ -19,7 +19,8 @@ TASK = "close-box-1"
 
 @pytest.fixture(scope="module")
 def improve_log(tmp_path_factory) -> tuple[Path, list]:
-    from kflog.improve import improve, learn_sim_skill
+    from kflog.improve import improve
+    from kflog.record import learn_sim_skill
     from kflog.sim.teachers import PAPER_PERTURBATIONS
     from learners.policy_search import SearchConfig
 

@@ -14,9 +14,9 @@ from kflog.improve import (
     ImproveLog,
     SimRunner,
     expected_samples_per_keyframe,
-    learn_sim_skill,
     skill_reward,
 )
+from kflog.record import learn_sim_skill
 from kflog.sim.camera import CameraConfig
 from kflog.sim.env import PandaTaskEnv
 from kflog.sim.tasks import get_task

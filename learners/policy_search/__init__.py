@@ -1,4 +1,4 @@
-"""Policy search on keyframe skills: PI2-ES-Cov and BO-PI2 (ALGORITHMS.md §5).
+"""Policy search on keyframe skills: PI2-ES-Cov and BO-PI2 (docs/algorithms.md §7-§9).
 
 Three objects and a loop: an immutable :class:`SearchDistribution`, the pure
 :func:`update`, a swappable sampler (:class:`GaussianSampler` or
@@ -13,15 +13,19 @@ from learners.policy_search.distribution import (
     initial_covariance,
 )
 from learners.policy_search.loop import (
+    RULES,
     EpisodeRecord,
+    Focus,
     MeanExecution,
     RolloutContext,
+    Rules,
     SearchConfig,
     SearchObserver,
     SearchResult,
     SegmentRunner,
     UpdateRecord,
     displacement,
+    rules_preset,
     run_search,
 )
 from learners.policy_search.samplers import (
@@ -50,12 +54,15 @@ __all__ = [
     "N_CANDIDATES",
     "POSITION_STD",
     "QUATERNION_STD",
+    "RULES",
     "EpisodeRecord",
+    "Focus",
     "GPUCBSampler",
     "GaussianSampler",
     "MeanExecution",
     "Proposal",
     "RolloutContext",
+    "Rules",
     "Sampler",
     "SearchConfig",
     "SearchDistribution",
@@ -69,6 +76,7 @@ __all__ = [
     "initial_covariance",
     "make_sampler",
     "rollout_weights",
+    "rules_preset",
     "run_search",
     "ucb",
     "update",

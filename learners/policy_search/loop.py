@@ -1,9 +1,10 @@
-"""The policy-search loop shared by BO-PI2 and PI2-ES-Cov (ALGORITHMS.md §5, paper Alg. 2).
+"""The policy-search loop shared by BO-PI2 and PI2-ES-Cov (docs/algorithms.md §9, paper Alg. 2).
 
-The loop owns all learning state (search distributions, GP data, the switch rule)
-and talks to the world through a :class:`SegmentRunner` (executes rollouts and the
-mean skill, computes returns and the sub-goal assessment) and an optional
-:class:`SearchObserver` (logging). The sampler is the only method-specific piece.
+The loop owns all learning state (search distributions, GP data, the switch rule),
+follows the :class:`Rules` it is given (kflog's or the paper's) and talks to the world
+through a :class:`SegmentRunner` (executes rollouts and the mean skill, computes
+returns and the sub-goal assessment) and an optional :class:`SearchObserver` (logging).
+The sampler is the only method-specific piece.
 """
 
 from __future__ import annotations
@@ -28,82 +29,97 @@ Pair = tuple[int, int]
 
 
 @dataclass(frozen=True)
+class Rules:
+    """Which of kflog's additions to the paper's loop are on (docs/algorithms.md §9.2).
+
+    Each rule's reason and the measurement behind it are written once, in the docs;
+    :data:`RULES` holds the two presets, ``"kflog"`` (every rule, the default) and
+    ``"paper"`` (none: the paper's Alg. 2).
+
+    Attributes
+    ----------
+    upstream : bool
+        The states executed before s join the switch cycle, one at a time, when every
+        state of the cycle is flat (§9.2.1). False: s <-> e only.
+    hold_flat : bool
+        A flat episode (no rollout beats the mean by the switch threshold) makes no
+        update (§9.2.2). False: every episode updates.
+    skip_flat : bool
+        The switch skips states whose latest episode was flat (§9.2.3). False: the
+        switch steps through the cycle in order.
+    widen, max_widen : float
+        Exploration std factor applied to a state's next rollouts after each held flat
+        episode, up to ``max_widen`` in total; reset by its next update (§9.2.4). 1.0:
+        never widen. Needs ``hold_flat``.
+    give_up_flat : bool
+        Leave a sub-goal once every state of its cycle, with none in reserve, was flat
+        since the mean last improved, if the latest assessment has another failed pair
+        not yet tried (§9.2.5). False: each sub-goal uses its whole budget.
+    goal_return : float or None
+        Stop the repair once the mean skill's return reaches this (§9.2.6). None: only
+        Alg. 1 reporting no failure ends it.
+    """
+
+    upstream: bool = True
+    hold_flat: bool = True
+    skip_flat: bool = True
+    widen: float = 1.5
+    max_widen: float = 2.25
+    give_up_flat: bool = True
+    goal_return: float | None = 245.0
+
+    def __post_init__(self) -> None:
+        if not 1.0 <= self.widen <= self.max_widen:
+            raise ValueError(f"Rules need 1 <= widen <= max_widen (got widen "
+                             f"{self.widen!r}, max_widen {self.max_widen!r})")
+
+    @property
+    def name(self) -> str:
+        """The preset these rules equal ("kflog", "paper"), or "custom"."""
+        return next((k for k, v in RULES.items() if v == self), "custom")
+
+
+#: The rule presets (docs/algorithms.md §9.3): kflog's loop and the paper's.
+RULES: dict[str, Rules] = {
+    "kflog": Rules(),
+    "paper": Rules(upstream=False, hold_flat=False, skip_flat=False, widen=1.0, max_widen=1.0,
+                   give_up_flat=False, goal_return=None),
+}
+
+
+def rules_preset(name: str) -> Rules:
+    """The rule preset called ``name`` (a key of :data:`RULES`)."""
+    try:
+        return RULES[name]
+    except KeyError:
+        raise ValueError(f"unknown rules {name!r}; choose one of {sorted(RULES)}") from None
+
+
+@dataclass(frozen=True)
 class SearchConfig:
-    """Hyper-parameters of the loop (reasons in docs/repair.md).
+    """Hyper-parameters of the loop (docs/algorithms.md §9; reasons in docs/repair.md).
 
     Attributes
     ----------
     rollouts_per_episode : int
-        K. Six rollouts give the weighted average a few distinct directions in 3-D
-        while keeping an episode short (the paper reaches success in ~4.5 episodes).
+        K, rollouts per episode.
     max_episodes : int
-        Episode budget per sub-goal. Eight: the paper's PI2-ES-Cov averages 5.7-6.4
-        episodes with 40-80% success, which implies a budget of about 7-8.
+        Episode budget per sub-goal.
     h : float
         Eagerness of the weights (PI2 default 10).
     cov_floor : float
         Minimum variance of the search covariance along any direction.
     switch_threshold : float
         On the [0, 250] return scale: an episode whose mean-skill return improves by
-        less than this (2% of the range) counts as stalled.
+        less than this counts as stalled; a rollout must beat the mean by this for the
+        episode not to be flat.
     patience : int
-        Stalled episodes in a row before the updated state moves on along the cycle
-        (e -> s, or e -> s -> p with ``upstream``). One:
-        with an 8-episode budget, two stalled episodes on the wrong state (e.g. the
-        press of a lid that was never pulled over) cost a quarter of it; a wrong switch
-        is undone after one more stalled episode.
+        Stalled episodes in a row before the updated state moves on along the cycle.
     position_std, quaternion_std : float
         Initial exploration std (m; per quaternion component).
-    upstream : bool
-        Let the switch rule also update the state executed just before s (the runner's
-        ``upstream``), so the cycle is e -> s -> p -> e, and, once every state of the
-        cycle is flat, the state before that, and so on. True: in the paper's tasks a
-        sub-goal often fails because of the segment before it (a lid lifted too little
-        at keyframe 3 is never reached by keyframes 5 and 6, which then fail); the
-        paper's s <-> e alone searched such sub-goals for their whole budget without
-        any rollout changing the return (docs/repair.md). False: the paper's rule.
-    hold_flat : bool
-        Skip the update of a flat episode (below; no update is made or logged, the GP
-        keeps the rollouts). True: such returns show no better direction, and the PI2
-        weights would move the mean to an average of samples that are no better than
-        it: with uniform weights a random step of about std / sqrt(K) (1.6 cm), which
-        over one open-box-2 search added up to 0.7 m of displacement; with one good and
-        several worse rollouts a step onto the good one's neighbours. False: the
-        paper's rule.
-    flat_rule : {"gain", "spread"}
-        When an episode is *flat*. "gain": no rollout beats the return of the mean it
-        was drawn around by the switch threshold (the state gave nothing to move
-        towards; one rollout that knocks the lid does not change that). "spread": the
-        rollouts and that return all lie within the switch threshold (the rule up to
-        session 3: a single outlier made the episode count as informative).
-    widen : float
-        Exploration std factor applied to a state's next rollouts after each flat
-        episode of it, up to ``max_widen`` in total; reset by its next update. 1.5 and
-        2.25 (4 -> 6 -> 9 cm): the paper's perturbations are 5-14 cm, and a flat
-        episode says the answer is further away than the current samples reach (the
-        flat-fitness rule of CMA-ES, which also enlarges the step size on a plateau).
-        1.0: never widen. Only the sampling widens; the update's covariance comes from
-        the samples and is capped by the initial exploration covariance as before.
-    give_up_flat : bool
-        Leave a sub-goal as soon as every state of its cycle, with none left in
-        reserve, has had a flat episode since the mean last improved, instead of
-        using its whole budget, provided the latest assessment has another failed
-        pair not yet tried (it is taken next). True: on open-box-2 the first failed
-        pair often cannot see a lid never caught, which shows up a keyframe later;
-        that pair burnt its 8 episodes before the next pair's state fixed it
-        (docs/repair.md, session 4). The only failed pair is never left: that would
-        end the repair with budget unused. False: the paper's rule.
-    give_up_min_flat : int
-        With ``give_up_flat``: the flat episodes (since the mean last improved) each
-        state of the cycle needs before the sub-goal is left. 1: give up as soon as
-        every state was flat once; 2: only after each state's widened episode too.
-    goal_return : float or None
-        Stop the whole repair once the mean skill's return reaches this (the
-        maximum, 250, less the switch threshold): the skill then ends in its final goal
-        state, progressed at least 96% of the way the demonstrations went, whatever
-        the intermediate keyframes decode to. None: only Alg. 1 reporting no failure
-        ends the repair (open-box-2 seed 25 reached 250 at episode 12, searched on for
-        an intermediate keyframe, broke the skill and never recovered).
+    rules : Rules
+        Which of kflog's rules are on (:data:`RULES`); the same exploration, budget and
+        rollouts apply under every preset.
     """
 
     rollouts_per_episode: int = 6
@@ -114,22 +130,15 @@ class SearchConfig:
     patience: int = 1
     position_std: float = POSITION_STD
     quaternion_std: float = QUATERNION_STD
-    upstream: bool = True
-    hold_flat: bool = True
-    flat_rule: str = "gain"
-    widen: float = 1.5
-    max_widen: float = 2.25
-    give_up_flat: bool = True
-    give_up_min_flat: int = 1
-    goal_return: float | None = 245.0
+    rules: Rules = field(default_factory=Rules)
 
     def __post_init__(self) -> None:
-        if self.flat_rule not in ("gain", "spread"):
-            raise ValueError(f"SearchConfig.flat_rule must be 'gain' or 'spread' "
-                             f"(got {self.flat_rule!r})")
-        if not 1.0 <= self.widen <= self.max_widen:
-            raise ValueError(f"SearchConfig needs 1 <= widen <= max_widen (got widen "
-                             f"{self.widen!r}, max_widen {self.max_widen!r})")
+        if self.rollouts_per_episode < 1:
+            raise ValueError(f"SearchConfig.rollouts_per_episode must be >= 1 "
+                             f"(got {self.rollouts_per_episode!r})")
+        if self.max_episodes < 0:
+            raise ValueError(f"SearchConfig.max_episodes must be >= 0 (got "
+                             f"{self.max_episodes!r})")
 
 
 @dataclass(frozen=True)
@@ -163,22 +172,45 @@ class MeanExecution:
     skill_return: float
 
 
+@dataclass(frozen=True)
+class Focus:
+    """The sub-goal an episode works on and the state it updates.
+
+    Given to :meth:`SegmentRunner.execute_mean`, so the runner reports the pair's return
+    over the window that state's rollouts cover, and logs the mean execution with them.
+    """
+
+    pair: Pair
+    state: int
+    sampler: str
+
+
 class SegmentRunner(Protocol):
-    """Executes rollouts of one segment and the whole mean skill."""
+    """Executes rollouts of one segment and the whole mean skill.
+
+    Everything a call needs is in its arguments; a runner keeps only what the world
+    holds (e.g. the simulator states saved during the latest mean execution).
+    """
 
     def rollout(self, context: RolloutContext, means: np.ndarray, theta: np.ndarray) -> float:
         """Run segment context.pair with state context.state at pose theta (7,); means is
         (l_A, 7); return the normalised return."""
         ...
 
-    def execute_mean(self, episode: int, means: np.ndarray) -> MeanExecution:
-        """Execute the whole skill with action means (l_A, 7) (episode -1: initial)."""
+    def execute_mean(self, episode: int, means: np.ndarray,
+                     focus: Focus | None = None) -> MeanExecution:
+        """Execute the whole skill with action means (l_A, 7) (episode -1: initial,
+        ``focus`` None)."""
         ...
 
-    # Optional: ``upstream(pair) -> tuple of int``, the action states executed before
-    # pair[0], nearest first (empty: pair[0] is the first keyframe). Runners without it
-    # give the paper's s <-> e switch; with it, a rollout of the k-th of them starts
-    # k + 1 keyframes before s and commands [theta, ..., mu_s, mu_e].
+    def upstream(self, pair: Pair) -> tuple[int, ...]:
+        """The action states executed before ``pair[0]``, nearest first.
+
+        Returning ``()`` gives the paper's s <-> e switch. With states, a rollout of the
+        k-th of them starts k + 1 keyframes before s and commands [theta, ..., mu_s,
+        mu_e] (docs/algorithms.md §9.2.1).
+        """
+        ...
 
 
 @dataclass(frozen=True)
@@ -235,6 +267,7 @@ class SearchResult:
     initial_means: np.ndarray
     means: np.ndarray
     final_return: float
+    initial_return: float
     initial_assessment: Assessment
     final_assessment: Assessment
     episode_records: list[EpisodeRecord] = field(default_factory=list)
@@ -282,10 +315,10 @@ class _PairState:
         """States whose latest episode was flat (since the mean last improved)."""
         return set(self.flat_runs)
 
-    def cycle_flat(self, min_runs: int = 1) -> bool:
-        """True when every state of the cycle has had ``min_runs`` flat episodes since
-        the mean return last improved."""
-        return all(self.flat_runs.get(u, 0) >= min_runs for u in self.cycle)
+    def cycle_flat(self) -> bool:
+        """True when every state of the cycle has had a flat episode since the mean
+        return last improved."""
+        return all(self.flat_runs.get(u, 0) >= 1 for u in self.cycle)
 
 
 def _next_pair(assessment: Assessment, tried: set[Pair]) -> Pair | None:
@@ -296,33 +329,28 @@ def _next_pair(assessment: Assessment, tried: set[Pair]) -> Pair | None:
 
 
 def _flat(returns: np.ndarray, reference: float, config: SearchConfig) -> bool:
-    """True when an episode gave nothing to move towards (``config.flat_rule``).
-
-    "gain": no rollout return beats ``reference`` (the return of the mean the rollouts
-    were drawn around) by the switch threshold. "spread": the rollout returns and
-    ``reference`` all lie within the switch threshold. Under both, rollouts that all
-    beat the mean by the same margin are not flat: the mean sits in a worse spot than
-    its neighbourhood.
-    """
-    returns = np.asarray(returns, dtype=float)
-    if config.flat_rule == "gain":
-        return float(returns.max()) - reference < config.switch_threshold
-    values = np.append(returns, reference)
-    return float(np.ptp(values)) < config.switch_threshold
+    """True when no rollout return beats ``reference`` (the return of the mean the
+    rollouts were drawn around) by the switch threshold: the episode gave nothing to move
+    towards (docs/algorithms.md §9.2.2)."""
+    return float(np.max(returns)) - reference < config.switch_threshold
 
 
 def goal_reached(execution: MeanExecution, config: SearchConfig) -> bool:
     """True when the mean skill succeeded: Alg. 1 found no failure, or its return reached
-    ``config.goal_return``."""
+    ``config.rules.goal_return``."""
     if execution.assessment.success:
         return True
-    return config.goal_return is not None and execution.skill_return >= config.goal_return
+    goal = config.rules.goal_return
+    return goal is not None and execution.skill_return >= goal
 
 
-def _next_state(ps: _PairState) -> int:
-    """The state after ``ps.state`` in the cycle, skipping flat ones (unless all are)."""
+def _next_state(ps: _PairState, skip_flat: bool) -> int:
+    """The state after ``ps.state`` in the cycle, skipping flat ones (unless all are)
+    when ``skip_flat``."""
     i = ps.cycle.index(ps.state)
     order = ps.cycle[i + 1:] + ps.cycle[:i + 1]
+    if not skip_flat:
+        return order[0]
     return next((u for u in order if u not in ps.flat), order[0])
 
 
@@ -330,8 +358,9 @@ def _switch(ps: _PairState, mean_return: float, returns: np.ndarray,
             config: SearchConfig) -> None:
     """Paper §IV-A: switch the updated state after `patience` stalled episodes.
 
-    The paper toggles s <-> e; here the cycle may hold the upstream state p too, and
-    states whose rollouts were flat are skipped (:class:`_PairState`).
+    The paper toggles s <-> e; with ``Rules.upstream`` the cycle may hold the upstream
+    state p too, and with ``Rules.skip_flat`` states whose rollouts were flat are skipped
+    (:class:`_PairState`).
     """
     flat = _flat(returns, ps.last_return, config)
     improved = mean_return - ps.last_return >= config.switch_threshold
@@ -347,7 +376,7 @@ def _switch(ps: _PairState, mean_return: float, returns: np.ndarray,
     ps.stalled = 0 if improved else ps.stalled + 1
     ps.last_return = mean_return
     if ps.stalled >= config.patience:
-        ps.state = _next_state(ps)
+        ps.state = _next_state(ps, config.rules.skip_flat)
         ps.stalled = 0
 
 
@@ -403,10 +432,11 @@ class _Search:
         cfg = self.config
         thetas, returns = self.rollouts(ps)
         old = self.distribution(ps.state)
-        if cfg.hold_flat and _flat(returns, ps.last_return, cfg):
+        rules = cfg.rules
+        if rules.hold_flat and _flat(returns, ps.last_return, cfg):
             # no update; the state's next rollouts are drawn wider
-            scale = self.scale.get(ps.state, 1.0) * cfg.widen
-            self.scale[ps.state] = min(scale, cfg.max_widen)
+            scale = self.scale.get(ps.state, 1.0) * rules.widen
+            self.scale[ps.state] = min(scale, rules.max_widen)
         else:
             self.scale.pop(ps.state, None)
             new, weights = update(old, thetas, returns, cfg.h, cfg.cov_floor, self.initial_cov)
@@ -416,7 +446,8 @@ class _Search:
                 self.observer.on_update(
                     UpdateRecord(self.episode, ps.pair, ps.state, old, new, weights, returns,
                                  cfg.h, cfg.cov_floor, self.initial_cov), self.means.copy())
-        result = self.runner.execute_mean(self.episode, self.means.copy())
+        focus = Focus(ps.pair, ps.state, self.sampler.name)
+        result = self.runner.execute_mean(self.episode, self.means.copy(), focus)
         self.latest = result
         mean_ret = float(result.segment_returns.get(ps.pair, result.skill_return))
         xs, ys = self.gp_data[(ps.pair, ps.state)]
@@ -438,8 +469,8 @@ def _cycle(runner: SegmentRunner, pair: Pair,
            config: SearchConfig) -> tuple[tuple[int, ...], tuple[int, ...]]:
     """The switch cycle of a pair and the upstream states in reserve."""
     s, e = pair
-    find = getattr(runner, "upstream", None) if config.upstream else None
-    before = [int(p) for p in (find(pair) if find is not None else ()) if p not in (s, e)]
+    found = runner.upstream(pair) if config.rules.upstream else ()
+    before = [int(p) for p in found if p not in (s, e)]
     before = list(dict.fromkeys(before))  # a state executed twice counts once
     return (e, s, *before[:1]), tuple(before[1:])
 
@@ -492,7 +523,7 @@ def run_search(
             records.append(rec)
             if rec.subgoal_success or rec.skill_success:
                 break
-            if (cfg.give_up_flat and not ps.reserve and ps.cycle_flat(cfg.give_up_min_flat)
+            if (cfg.rules.give_up_flat and not ps.reserve and ps.cycle_flat()
                     and _next_pair(search.latest.assessment, tried) is not None):
                 break  # no state of the sub-goal's cycle helps: try the next pair
         if goal_reached(search.latest, cfg):
@@ -502,5 +533,6 @@ def run_search(
     return SearchResult(
         success=goal_reached(latest, cfg), episodes=search.episode, initial_means=initial,
         means=search.means.copy(), final_return=latest.skill_return,
-        initial_assessment=first.assessment, final_assessment=latest.assessment,
+        initial_return=first.skill_return, initial_assessment=first.assessment,
+        final_assessment=latest.assessment,
         episode_records=records)

@@ -1,0 +1,421 @@
+"""The one way kflog runs a skill on a robot and judges what happened.
+
+``kflog execute``, the repair runner (:class:`kflog.improve.SimRunner`) and ``kflog
+replay --in-sim`` are clients of this module (docs/algorithms.md §10):
+
+- :func:`parse_perturbations` / :func:`perturb_skill`: one parser and one meaning of
+  ``--perturb``. ``K`` is the **1-based keyframe number** of the skill's trajectory, as
+  in the paper's table ("state 3") and in every table kflog prints; the offset (m, object
+  frame) is added to the mean of the action state that keyframe executes, so every
+  keyframe of that state moves (the policy's parameters are perturbed, not one pose).
+- :func:`run_chunks`: execute pose chunks one after the other on any
+  :class:`kflog.robot.Robot`, as one :class:`~kflog.robot.Execution`.
+- :class:`SkillExecutor`: a skill's commanded poses, one chunk per keyframe, then clouds
+  -> goal features -> beliefs -> rewards, Viterbi decoding of the commanded poses and the
+  sub-goal assessment (paper Alg. 1) of the executed action states.
+
+Arrays and log fields index keyframes from 0; only text meant for people (command-line
+arguments, printed tables, error messages) numbers them from 1.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from kflog.errors import InputError
+from kflog.robot import Execution, Robot
+from learners.progress import assess_with_progress
+from learners.reward import POMRPReward, fit_pomrp_reward, normalised_return
+from learners.subgoals import Assessment
+
+#: ``--perturb`` help, shared by every command that takes it.
+PERTURB_HELP = ("'none', 'paper' (the task's failure-inducing offsets), or 'K:dx,dy,dz;...' "
+                "with K the 1-based keyframe number and offsets in m (object frame), added to "
+                "the mean of the action state keyframe K executes; e.g. '3:0,0,0.09;4:0,0,0.06'")
+
+
+def parse_perturbations(text: str, paper: dict[int, np.ndarray] | None = None) -> dict[
+        int, np.ndarray]:
+    """Parse ``--perturb``: "paper", "none", or "K:dx,dy,dz;K:dx,dy,dz".
+
+    Parameters
+    ----------
+    text : str
+        K is the 1-based keyframe number; offsets are metres in the object frame.
+    paper : dict of int to array of shape (3,), optional
+        The task's paper perturbations (0-based keyframe index -> offset), for "paper".
+
+    Returns
+    -------
+    dict of int to array of shape (3,)
+        0-based keyframe index -> offset.
+    """
+    text = text.strip()
+    if text == "paper":
+        if paper is None:
+            raise InputError("--perturb paper needs a task with paper perturbations")
+        return {int(k): np.asarray(v, dtype=float) for k, v in paper.items()}
+    if text in ("", "none"):
+        return {}
+    out: dict[int, np.ndarray] = {}
+    for item in text.split(";"):
+        try:
+            key, vals = item.split(":")
+            offset = np.array([float(v) for v in vals.split(",")])
+            k = int(key)
+        except ValueError:
+            raise InputError(
+                f"--perturb item {item!r} must look like 'K:dx,dy,dz' (K the 1-based keyframe "
+                f"number, offsets in m), e.g. '3:0,0,0.09;4:0,0,0.06'") from None
+        if offset.shape != (3,) or k < 1 or not np.all(np.isfinite(offset)):
+            raise InputError(f"--perturb item {item!r}: need K >= 1 and three finite offsets")
+        out[k - 1] = offset
+    return out
+
+
+def perturb_skill(skill, perturbations: dict[int, np.ndarray] | None) -> np.ndarray:
+    """Add each perturbation to the mean of its keyframe's action state, in place.
+
+    Parameters
+    ----------
+    skill : kflog.skill.Skill
+        Its DBN's action means change (pass a copy to keep the original).
+    perturbations : dict of int to array of shape (3,), optional
+        0-based keyframe index of the skill's trajectory -> position offset (m, object
+        frame), from :func:`parse_perturbations`. Applied in keyframe order through
+        ``KeyframeDBN.set_action_mean``; offsets of keyframes sharing an action state
+        add up.
+
+    Returns
+    -------
+    array of shape (l_A, 7)
+        The perturbed action means (a copy).
+    """
+    dbn = skill.dbn
+    states = skill.trajectory().action_states
+    for k, off in sorted((perturbations or {}).items()):
+        if not 0 <= k < len(states):
+            raise InputError(f"--perturb: keyframe {k + 1} is outside the skill's "
+                             f"{len(states)} keyframes (K counts from 1)")
+        state = int(states[k])
+        mean = dbn.means_action_[state].copy()
+        mean[:3] += np.asarray(off, dtype=float)
+        dbn.set_action_mean(state, mean)
+    return dbn.means_action_.copy()
+
+
+def run_chunks(robot: Robot, chunks: Sequence[np.ndarray], *, capture_clouds: bool = True,
+               capture_keyframe_clouds: bool = True,
+               after_chunk: Callable[[], None] | None = None) -> Execution:
+    """Execute pose chunks one after the other and join them into one Execution.
+
+    Each chunk starts from the pose the previous one *reached* (contact can stop the arm
+    short of a commanded pose). A chunk's first sample repeats the previous chunk's last
+    one and is dropped.
+
+    Parameters
+    ----------
+    robot : Robot
+    chunks : sequence of arrays of shape (K_i, 7)
+        Commanded poses (object frame).
+    capture_clouds, capture_keyframe_clouds : bool
+        Passed to :meth:`Robot.execute`.
+    after_chunk : callable, optional
+        Called after each chunk (e.g. to snapshot a simulator).
+
+    Returns
+    -------
+    Execution
+        ``keyframe_sample`` indexes the joined samples; ``commanded`` is (sum K_i, 7).
+    """
+    t: list[int] = []
+    ee, clouds, truth, kf, kf_clouds, kf_pose, commanded = [], [], [], [], [], [], []
+    for chunk in chunks:
+        ex = robot.execute(np.asarray(chunk), capture_clouds=capture_clouds,
+                           capture_keyframe_clouds=capture_keyframe_clouds)
+        skip = 1 if t else 0
+        base = len(t) - skip
+        t += list(ex.t_ns[skip:])
+        ee += list(ex.ee_pose[skip:])
+        clouds += list(ex.clouds[skip:])
+        truth += list(ex.ground_truth[skip:])
+        kf += [base + int(i) for i in ex.keyframe_sample]
+        kf_clouds += list(ex.keyframe_clouds)
+        kf_pose += list(ex.keyframe_ee_pose)
+        commanded += list(ex.commanded)
+        if after_chunk is not None:
+            after_chunk()
+    return Execution(
+        t_ns=np.asarray(t, dtype=np.int64), ee_pose=np.asarray(ee).reshape(-1, 7),
+        clouds=clouds, ground_truth=truth, keyframe_sample=np.asarray(kf, dtype=np.int64),
+        keyframe_clouds=kf_clouds, keyframe_ee_pose=np.asarray(kf_pose).reshape(-1, 7),
+        commanded=np.asarray(commanded).reshape(-1, 7))
+
+
+def expected_samples_per_keyframe(poses: np.ndarray) -> float:
+    """Expected 10 Hz samples per keyframe of a trajectory (the simulator's timing law).
+
+    Each segment takes max(distance / LINEAR_SPEED, 0.2 s) plus the dwell, rounded up
+    to whole samples; the average over the segments is returned (>= 1).
+
+    Parameters
+    ----------
+    poses : array of shape (m, 7)
+    """
+    from kflog.sim.env import DWELL_S, LINEAR_SPEED, SAMPLE_HZ
+
+    d = np.linalg.norm(np.diff(np.asarray(poses)[:, :3], axis=0), axis=1)
+    n = np.ceil(np.maximum(d / LINEAR_SPEED, 0.2) * SAMPLE_HZ) + round(DWELL_S * SAMPLE_HZ)
+    return float(max(1.0, n.mean())) if n.size else 1.0
+
+
+def skill_reward(skill, samples_per_keyframe: float | None = None) -> POMRPReward:
+    """The POMRP reward (docs/algorithms.md §4) of a skill's DBN goal chain.
+
+    ``samples_per_keyframe`` defaults to :func:`expected_samples_per_keyframe` of the
+    skill's trajectory.
+    """
+    dbn = skill.dbn
+    if samples_per_keyframe is None:
+        samples_per_keyframe = expected_samples_per_keyframe(skill.trajectory().poses)
+    return fit_pomrp_reward(
+        transmat_goal=dbn.transmat_goal_, occupancy=dbn.goal_occupancy_, goal_paths=None,
+        means_goal=dbn.means_goal_, covars_goal=dbn.covars_goal_,
+        startprob_goal=dbn.startprob_goal_, terminal=dbn.terminal_,
+        samples_per_keyframe=samples_per_keyframe, progress=skill.progress_axis())
+
+
+@dataclass
+class Run:
+    """One execution as the learner sees it, plus the ground truth for evaluation.
+
+    Attributes
+    ----------
+    execution : Execution
+        What the robot reported (n samples, K keyframes).
+    features : array of shape (n, k)
+        Goal features of each sample's cloud.
+    beliefs : array of shape (n, l_G)
+        Online goal-state belief after each sample.
+    rewards : array of shape (n,)
+        Reward of each sample.
+    """
+
+    execution: Execution
+    features: np.ndarray
+    beliefs: np.ndarray
+    rewards: np.ndarray
+
+    @property
+    def t_ns(self) -> np.ndarray:
+        """Sample times (n,), int64."""
+        return self.execution.t_ns
+
+    @property
+    def ee(self) -> np.ndarray:
+        """Measured tool poses (n, 7)."""
+        return self.execution.ee_pose
+
+    @property
+    def clouds(self) -> list[np.ndarray]:
+        """Object clouds, one per sample."""
+        return self.execution.clouds
+
+    @property
+    def kf_sample(self) -> np.ndarray:
+        """Sample index at which each keyframe was reached (K,)."""
+        return self.execution.keyframe_sample
+
+    @property
+    def ground_truth(self) -> list:
+        """Simulator ground truth per sample (empty on a real robot)."""
+        return self.execution.ground_truth
+
+    @property
+    def keyframe_features(self) -> np.ndarray:
+        """Goal features at each keyframe instant (K, k)."""
+        return self.features[self.kf_sample]
+
+    @property
+    def success(self) -> bool:
+        """The task's physical success test at the last sample (False without truth)."""
+        gt = self.execution.final_ground_truth
+        return bool(gt.success) if gt else False
+
+    @property
+    def progress(self) -> float:
+        """True task progress in [0, 1] at the last sample (0 without truth)."""
+        gt = self.execution.final_ground_truth
+        return float(gt.progress) if gt else 0.0
+
+    @property
+    def normalised_return(self) -> float:
+        """The run's normalised [0, 250] return (docs/algorithms.md §4)."""
+        return normalised_return(self.rewards)
+
+
+@dataclass(frozen=True)
+class Judgement:
+    """What the skill's models make of a run's keyframes.
+
+    Attributes
+    ----------
+    log_likelihood : float
+        Viterbi log-likelihood of the commanded poses and keyframe features.
+    decoded_action, decoded_goal : int arrays of shape (K,)
+        Viterbi action and goal states.
+    expected_goal, executed_action : int arrays of shape (K,)
+        The trajectory's goal states and the action states it commanded.
+    assessment : Assessment
+        Paper Alg. 1 with the progress floor, on the executed action states.
+    goal_progress, progress_floor : arrays of shape (K,) or None
+        Learned progress of each keyframe's features and the floor its expected goal
+        state needs; None without a progress axis.
+    poses : array of shape (K, 7)
+        The commanded keyframe poses that were decoded.
+    """
+
+    log_likelihood: float
+    decoded_action: np.ndarray
+    decoded_goal: np.ndarray
+    expected_goal: np.ndarray
+    executed_action: np.ndarray
+    assessment: Assessment
+    goal_progress: np.ndarray | None
+    progress_floor: np.ndarray | None
+    poses: np.ndarray
+
+
+class SkillExecutor:
+    """Runs a skill's keyframes on a robot and scores them with the skill's own models.
+
+    Parameters
+    ----------
+    skill : kflog.skill.Skill
+        The executor sets its DBN's action means (:meth:`run_means`); pass a copy to keep
+        the original.
+    reward : POMRPReward, optional
+        Default :func:`skill_reward` of ``skill``.
+    """
+
+    def __init__(self, skill, reward: POMRPReward | None = None) -> None:
+        self.skill = skill
+        self.trajectory = skill.trajectory()
+        self.axis = skill.progress_axis()
+        self.reward = reward if reward is not None else skill_reward(skill)
+
+    @property
+    def action_states(self) -> np.ndarray:
+        """The action state of each keyframe of the trajectory (m,)."""
+        return np.asarray(self.trajectory.action_states)
+
+    def observe(self, clouds: Sequence[np.ndarray], prior: np.ndarray | None = None) -> tuple[
+            np.ndarray, np.ndarray, np.ndarray]:
+        """Goal features (n, k), beliefs (n, l_G) and rewards (n,) of a cloud sequence.
+
+        ``prior`` is the goal belief (l_G,) just before the first cloud (None: the
+        goal chain's start distribution).
+        """
+        enc, gm = self.skill.encoder, self.skill.goal_model
+        feats = gm.transform(np.stack([enc.encode(c) for c in clouds]))
+        beliefs = self.reward.beliefs(feats, prior)
+        return feats, beliefs, self.reward.rewards(beliefs, feats)
+
+    def run(self, robot: Robot, poses: np.ndarray, *, prior: np.ndarray | None = None,
+            after_chunk: Callable[[], None] | None = None) -> Run:
+        """Execute ``poses`` (K, 7), one chunk per pose, and observe every sample."""
+        ex = run_chunks(robot, [np.asarray([p]) for p in poses], after_chunk=after_chunk)
+        feats, beliefs, rewards = self.observe(ex.clouds, prior)
+        return Run(ex, feats, beliefs, rewards)
+
+    def commanded(self, means: np.ndarray) -> np.ndarray:
+        """The trajectory's commanded poses (m, 7) for action means (l_A, 7)."""
+        return np.asarray(means)[self.action_states]
+
+    def run_means(self, robot: Robot, means: np.ndarray, *,
+                  after_chunk: Callable[[], None] | None = None) -> tuple[Run, Judgement]:
+        """Execute the whole skill with action means (l_A, 7) from the robot's current state.
+
+        The DBN's action means are set to ``means`` first, so decoding sees the skill
+        that ran.
+        """
+        dbn = self.skill.dbn
+        for a in range(len(means)):
+            dbn.set_action_mean(a, means[a])
+        poses = dbn.means_action_[self.action_states]
+        run = self.run(robot, poses, after_chunk=after_chunk)
+        return run, self.judge(run, poses)
+
+    def judge(self, run: Run, poses: np.ndarray) -> Judgement:
+        """Decode and assess a run of the whole trajectory commanded as ``poses`` (m, 7).
+
+        Action observations are the commanded keyframe poses: where contact stops the arm
+        short of a pose, that is the goal failing, not another action state. The executed
+        keyframe i *is* action state traj[i] (its mean was commanded); Viterbi agrees
+        unless two means coincide, and Alg. 1 gets the executed states.
+        """
+        y = run.keyframe_features
+        ll, obs_a, obs_g = self.skill.dbn.decode(poses, y)
+        expected = np.asarray(self.trajectory.goal_states)
+        executed = self.action_states
+        axis = self.axis
+        return Judgement(
+            log_likelihood=float(ll), decoded_action=np.asarray(obs_a),
+            decoded_goal=np.asarray(obs_g), expected_goal=expected, executed_action=executed,
+            assessment=assess_with_progress(axis, expected, obs_g, executed, y),
+            goal_progress=None if axis is None else axis.progress(y),
+            progress_floor=None if axis is None else axis.keyframe_floors(expected),
+            poses=np.asarray(poses))
+
+
+@dataclass
+class Prepared:
+    """A skill made ready to execute: perturbed, with its reward and an executor.
+
+    Attributes
+    ----------
+    skill : kflog.skill.Skill
+        A perturbed copy of the skill (the caller's skill is never modified).
+    executor : SkillExecutor
+        Over a second copy, whose action means the executor sets before each run.
+    means : array of shape (l_A, 7)
+        The perturbed action means.
+    """
+
+    skill: object
+    executor: SkillExecutor
+    means: np.ndarray
+
+
+def prepare(skill, perturbations: dict[int, np.ndarray] | None = None) -> Prepared:
+    """Copy a skill, fit its reward, then perturb it (:func:`perturb_skill`).
+
+    The reward is fitted before the perturbation: it belongs to the skill as learned
+    (its timing law comes from the unperturbed trajectory). ``kflog execute`` and the
+    repair both start here, so the same skill, perturbation and seed give the same first
+    execution.
+    """
+    from kflog.skill import skill_from_json, skill_to_json
+
+    copy = skill_from_json(skill_to_json(skill))
+    reward = skill_reward(copy)
+    means = perturb_skill(copy, perturbations)
+    return Prepared(copy, SkillExecutor(skill_from_json(skill_to_json(copy)), reward), means)
+
+
+__all__ = [
+    "Prepared",
+    "PERTURB_HELP",
+    "Judgement",
+    "Run",
+    "SkillExecutor",
+    "expected_samples_per_keyframe",
+    "parse_perturbations",
+    "perturb_skill",
+    "prepare",
+    "run_chunks",
+    "skill_reward",
+]

@@ -1,10 +1,14 @@
 """Execute a learned skill in simulation (``kflog execute``), log it, and assess it.
 
-The skill's generated keyframe trajectory (ALGORITHMS.md §2) is run in
-:class:`kflog.sim.PandaTaskEnv`; the goal features at the executed keyframes are
-decoded with the DBN and compared with the expected goal states (paper Alg. 1). The
-physical success test comes from the simulator's ground truth, which is reported but
-never fed to a learner.
+A thin client of :mod:`kflog.execution`, the same path the repair takes for its first
+execution (docs/algorithms.md §10): the skill is copied, its reward fitted, the
+perturbations added to its action-state means, and the trajectory run in
+:class:`kflog.sim.PandaTaskEnv` one keyframe per chunk. The goal features of every
+sample give beliefs and rewards; the keyframes' features are decoded with the DBN and
+compared with the expected goal states (paper Alg. 1). So ``kflog execute`` and
+``kflog improve --max-episodes 0`` report the same success, progress, sub-goals and
+return for the same skill, perturbation and seed. The physical success test comes from
+the simulator's ground truth, which is reported but never fed to a learner.
 """
 
 from __future__ import annotations
@@ -16,8 +20,8 @@ import numpy as np
 
 from kflog import __version__
 from kflog.errors import InputError
+from kflog.execution import prepare
 from kflog.skill import Skill
-from learners.progress import assess_with_progress
 from learners.subgoals import Assessment
 from schemas import SessionInfo
 
@@ -32,11 +36,14 @@ class ExecuteResult:
     progress : float, task progress in [0, 1] at the end (ground truth)
     poses : array of shape (m, 7), commanded keyframe poses (object frame)
     expected_goal, observed_goal, observed_action : int arrays of shape (m,)
+        The trajectory's goal states, and the Viterbi goal and action states.
     assessment : Assessment, the sub-goal assessment (paper Alg. 1)
+    skill_return : float, the normalised [0, 250] return of the execution
     log : Path or None
     goal_progress, progress_floor : arrays of shape (m,) or None
         Learned progress of each keyframe's goal features and the floor its expected
         goal state needs (:mod:`learners.progress`); None without a progress axis.
+    task, seed : the task executed and the reset seed
     """
 
     success: bool
@@ -46,22 +53,33 @@ class ExecuteResult:
     observed_goal: np.ndarray
     observed_action: np.ndarray
     assessment: Assessment
+    skill_return: float
     log: Path | None
     goal_progress: np.ndarray | None = None
     progress_floor: np.ndarray | None = None
+    task: str = ""
+    seed: int = 0
 
-
-def perturbed_poses(skill: Skill, perturbations: dict[int, np.ndarray] | None) -> np.ndarray:
-    """The skill's keyframe poses with position offsets added, array of shape (m, 7).
-
-    ``perturbations`` maps a 0-based keyframe index to an offset (3,) in metres.
-    """
-    poses = skill.trajectory().poses.copy()
-    for k, off in (perturbations or {}).items():
-        if not 0 <= k < len(poses):
-            raise InputError(f"perturbation of keyframe {k}: the skill has {len(poses)} keyframes")
-        poses[k, :3] += np.asarray(off, dtype=float)
-    return poses
+    def to_json(self) -> dict:
+        """The result as a JSON-able dict, named as ``kflog improve --json``'s initial
+        fields (``task_success``, ``progress``, ``pairs`` = ``initial_pairs``, ``return``
+        = ``initial_return``); keyframes are numbered from 1."""
+        failed = set(self.assessment.failed_keyframes)
+        rows = []
+        for k in range(len(self.expected_goal)):
+            row = {"keyframe": k + 1, "expected_goal": int(self.expected_goal[k]),
+                   "observed_goal": int(self.observed_goal[k]),
+                   "observed_action": int(self.observed_action[k]),
+                   "reached": k not in failed}
+            if self.goal_progress is not None:
+                row["learned_progress"] = float(self.goal_progress[k])
+                row["progress_floor"] = float(self.progress_floor[k])
+            rows.append(row)
+        return {"task": self.task, "seed": self.seed, "task_success": bool(self.success),
+                "progress": float(self.progress), "success": bool(self.assessment.success),
+                "pairs": [list(p) for p in self.assessment.pairs],
+                "return": float(self.skill_return), "keyframes": rows,
+                "log": None if self.log is None else str(self.log)}
 
 
 def execute_skill(
@@ -79,6 +97,7 @@ def execute_skill(
     Parameters
     ----------
     skill : Skill
+        Copied, never modified.
     task : str, optional
         Defaults to the skill's task; another task raises (a skill is task-specific).
     seed : int
@@ -86,6 +105,8 @@ def execute_skill(
     width, height : int
         Camera resolution.
     perturbations : dict of int to array of shape (3,), optional
+        0-based keyframe index -> offset (m) added to that keyframe's action-state mean
+        (:func:`kflog.execution.parse_perturbations`).
     log_path : path, optional
         Where to write the execution log (same topics as a demonstration log).
     """
@@ -95,37 +116,34 @@ def execute_skill(
     task = task or skill.task
     if task != skill.task:
         raise InputError(f"the skill was learned for {skill.task!r}, not {task!r}")
-    traj = skill.trajectory()
-    poses = perturbed_poses(skill, perturbations)
+    ready = prepare(skill, perturbations)
+    executor = ready.executor
     with PandaTaskEnv(task, camera=CameraConfig(width=width, height=height)) as env:
         env.reset(seed=seed)
         t0 = env.clock_ns
-        ex = env.execute(poses, capture_clouds=log_path is not None)
+        run, judged = executor.run_means(env, ready.means)
         if log_path is not None:
             session = SessionInfo(kind="execute", task=task, object_name=env.task.object_name,
                                   teacher="skill", seed=seed, software_version=__version__,
                                   notes=f"execution of a learned {task} skill")
-            labels = [f"action state {a}" for a in traj.action_states]
-            write_demonstration(Path(log_path), session, env.object_pose_world, ex, labels, t0)
-    y = np.stack([skill.goal_features(c) for c in ex.keyframe_clouds])
-    _, obs_a, obs_g = skill.dbn.decode(ex.keyframe_ee_pose, y)
-    axis = skill.progress_axis()
-    final = ex.final_ground_truth
+            labels = [f"action state {a}" for a in executor.action_states]
+            write_demonstration(Path(log_path), session, env.object_pose_world, run.execution,
+                                labels, t0)
     return ExecuteResult(
-        success=bool(final and final.success), progress=float(final.progress if final else 0.0),
-        poses=poses, expected_goal=np.asarray(traj.goal_states), observed_goal=obs_g,
-        observed_action=obs_a,
-        assessment=assess_with_progress(axis, traj.goal_states, obs_g, obs_a, y),
+        success=run.success, progress=run.progress, poses=judged.poses,
+        expected_goal=judged.expected_goal, observed_goal=judged.decoded_goal,
+        observed_action=judged.decoded_action, assessment=judged.assessment,
+        skill_return=run.normalised_return,
         log=Path(log_path) if log_path is not None else None,
-        goal_progress=None if axis is None else axis.progress(y),
-        progress_floor=None if axis is None else axis.keyframe_floors(traj.goal_states),
-    )
+        goal_progress=judged.goal_progress, progress_floor=judged.progress_floor,
+        task=task, seed=seed)
 
 
 def format_result(r: ExecuteResult) -> str:
-    """Human-readable report."""
+    """Human-readable report (keyframes numbered from 1, as ``--perturb`` counts them)."""
     lines = [f"success: {r.success} (task progress {r.progress:.2f}, simulator ground truth)",
-             f"assessment: {'no failed sub-goal' if r.assessment.success else 'failed'}",
+             f"assessment: {'no failed sub-goal' if r.assessment.success else 'failed'}; "
+             f"return {r.skill_return:.1f} / 250",
              "keyframe  expected goal  observed goal  observed action  learned progress"
              " (floor)"]
     failed = set(r.assessment.failed_keyframes)
@@ -134,7 +152,7 @@ def format_result(r: ExecuteResult) -> str:
         prog = ("" if r.goal_progress is None else
                 f"{r.goal_progress[k]:16.2f} ({r.progress_floor[k]:.2f})")
         mark = "   <- sub-goal not reached" if k in failed else ""
-        lines.append(f"{k:8d}  {e:13d}  {g:13d}  {a:15d}  {prog}{mark}")
+        lines.append(f"{k + 1:8d}  {e:13d}  {g:13d}  {a:15d}  {prog}{mark}")
     if r.assessment.pairs:
         lines.append("sub-goals to repair (action state pairs): "
                      + ", ".join(f"{s}->{e}" for s, e in r.assessment.pairs))

@@ -1,5 +1,7 @@
 """Skills learned from 6 recorded expert demonstrations, executed in simulation."""
 
+import json
+
 import pytest
 
 from kflog.app.cli import main
@@ -10,7 +12,10 @@ from kflog.log import LogReader
 from kflog.sim.teachers import PAPER_PERTURBATIONS
 from kflog.skill import load_skill
 
-TASKS = ["close-box-1", "close-box-2", "open-box-2", "open-drawer"]
+# close-box-2 is not here: executed as the repair executes it (each keyframe from the
+# pose the arm reached), its learned skills of seeds 0-3 end with the lid 48-51% shut;
+# see test_a_learned_skill_that_fails_is_judged_failed
+TASKS = ["close-box-1", "open-box-2", "open-drawer"]
 
 
 @pytest.mark.parametrize("task", TASKS)
@@ -42,3 +47,33 @@ def test_cli_execute_exit_codes(tmp_path, capsys):
     assert "sub-goal not reached" in out and "learned progress" in out
     assert main(["execute", str(tmp_path / "skill.json"), "--task", "open-drawer"]) == 1
     assert "learned for 'close-box-1'" in capsys.readouterr().err
+
+
+def test_a_learned_skill_that_fails_is_judged_failed(tmp_path):
+    # the last segment starts where the press on the lid stopped the arm and no longer
+    # sweeps the lid shut; the sub-goal assessment sees it without the ground truth
+    logs = record_demonstrations(task="close-box-2", teacher="expert", n_demos=6, seed=0,
+                                 out_dir=tmp_path / "demos", progress=False)
+    learn_skill_from_logs(logs, out=tmp_path / "skill.json", random_state=0)
+    r = execute_skill(load_skill(tmp_path / "skill.json"), seed=0)
+    assert not r.success and r.progress < 0.9
+    assert not r.assessment.success and r.assessment.failed_keyframes[-1] == len(r.poses) - 1
+
+
+def test_execute_and_improve_without_episodes_agree(tmp_path, capsys):
+    logs = record_demonstrations(task="open-box-2", teacher="expert", n_demos=6, seed=301,
+                                 out_dir=tmp_path, progress=False)
+    learn_skill_from_logs(logs, out=tmp_path / "skill.json", random_state=301)
+    skill, perturb = str(tmp_path / "skill.json"), "2:0,0.05,0;4:0,0,-0.104"
+    main(["execute", skill, "--perturb", perturb, "--seed", "301", "--json"])
+    ex = json.loads(capsys.readouterr().out)
+    assert main(["improve", "--skill", skill, "--task", "open-box-2", "--perturb", perturb,
+                 "--seed", "301", "--max-episodes", "0", "--out", str(tmp_path / "i.mcap"),
+                 "--json"]) == 0
+    im = json.loads(capsys.readouterr().out)
+    assert im["episodes"] == 0 and im["rules"] == "kflog"
+    assert ex["task_success"] == im["task_success"]
+    assert ex["progress"] == im["progress"]
+    assert ex["pairs"] == im["initial_pairs"]
+    assert ex["return"] == im["initial_return"]
+    assert [k["keyframe"] for k in ex["keyframes"]][0] == 1  # numbered as --perturb counts

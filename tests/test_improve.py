@@ -6,7 +6,8 @@ import pytest
 import schemas as s
 from kflog.constants import Topic
 from kflog.errors import InputError
-from kflog.improve import ImproveLog, parse_perturbations
+from kflog.execution import parse_perturbations
+from kflog.improve import ImproveLog
 from kflog.log import LogReader, LogWriter
 from kflog.reupdate import reupdate
 from learners.policy_search import GPUCBSampler, MeanExecution, SearchConfig, run_search
@@ -52,7 +53,10 @@ class LoggedToyRunner:
                          is_mean=False, t_ns=t)
         return ret
 
-    def execute_mean(self, episode, means):
+    def upstream(self, pair):
+        return ()
+
+    def execute_mean(self, episode, means, focus=None):
         ok = np.linalg.norm(means[2, :3] - TARGET) < 0.015
         a = assess_subgoals([0, 1, 2], [0, 1, 2] if ok else [0, 1, 1], [0, 1, 2])
         ret = normalised_return(self._rewards(means[2, :3]))
@@ -130,10 +134,10 @@ def test_reupdate_rejects_a_log_without_updates(tmp_path):
 def test_bo_pi2_repairs_perturbed_close_box_1_and_reupdate_matches(tmp_path):
     from kflog.improve import improve
     from kflog.record import learn_sim_skill
-    from kflog.sim.camera import CameraConfig
+    from kflog.sim.camera import learning_camera
     from kflog.sim.tasks import get_task
 
-    cam = CameraConfig(width=80, height=60)
+    cam = learning_camera()
     skill = learn_sim_skill("close-box-1", seed=0, camera=cam)
     out = tmp_path / "run.mcap"
     perturb = dict(get_task("close-box-1").perturbations)

@@ -1,12 +1,16 @@
 """The shared loop on a toy world: sub-goal (1, 2) fails until a state is moved back."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from learners.policy_search import (
+    RULES,
     GaussianSampler,
     GPUCBSampler,
     MeanExecution,
+    Rules,
     SearchConfig,
     run_search,
 )
@@ -14,6 +18,13 @@ from learners.subgoals import assess_subgoals
 
 TARGET = np.array([[0.0, 0.0, 0.3], [0.1, 0.0, 0.2], [0.2, 0.0, 0.1]])
 IDENTITY = [0.0, 0.0, 0.0, 1.0]
+_RULE_FIELDS = {f.name for f in dataclasses.fields(Rules)}
+
+
+def _cfg(rules: Rules | None = None, **kw) -> SearchConfig:
+    """A SearchConfig; keyword arguments naming a rule change kflog's rules."""
+    changes = {k: kw.pop(k) for k in list(kw) if k in _RULE_FIELDS}
+    return SearchConfig(rules=dataclasses.replace(rules or RULES["kflog"], **changes), **kw)
 
 
 class ToyRunner:
@@ -31,7 +42,10 @@ class ToyRunner:
         pos = theta[:3] if context.state == self.key else means[self.key, :3]
         return self._ret(pos)
 
-    def execute_mean(self, episode, means):
+    def upstream(self, pair):
+        return ()  # the paper's s <-> e
+
+    def execute_mean(self, episode, means, focus=None):
         ok = np.linalg.norm(means[self.key, :3] - TARGET[self.key]) < 0.02
         observed_goal = [0, 1, 2] if ok else [0, 1, 1]
         a = assess_subgoals([0, 1, 2], observed_goal, [0, 1, 2])
@@ -64,7 +78,7 @@ def test_both_methods_repair_a_perturbed_end_state(sampler):
     rec = Recorder()
     # 3 cm exploration on a 6 cm offset: state 2 alone is repaired, no stall or switch
     result = run_search(ToyRunner(), sampler, _means(2, 0.06), observer=rec, seed=0,
-                        config=SearchConfig(rollouts_per_episode=5, position_std=0.03))
+                        config=_cfg(rollouts_per_episode=5, position_std=0.03))
     assert result.initial_assessment.pairs == ((1, 2),)
     assert result.success and 1 <= result.episodes <= 8
     assert result.final_assessment.success
@@ -81,7 +95,7 @@ def test_both_methods_repair_a_perturbed_end_state(sampler):
 def test_switches_to_the_start_state_when_the_end_state_does_not_help():
     # only state 1 (the start of pair (1, 2)) matters; keyframe 2 still flags the failure
     runner = ToyRunner(key=1)
-    cfg = SearchConfig(rollouts_per_episode=4, patience=2, max_episodes=6)
+    cfg = _cfg(rollouts_per_episode=4, patience=2, max_episodes=6)
     rec = Recorder()
     result = run_search(runner, BO, _means(1, 0.05), config=cfg,
                         observer=rec, seed=1)
@@ -96,7 +110,7 @@ def test_already_successful_skill_runs_no_episode():
 
 
 def test_same_seed_same_search():
-    cfg = SearchConfig(rollouts_per_episode=3, max_episodes=2)
+    cfg = _cfg(rollouts_per_episode=3, max_episodes=2)
     a = run_search(ToyRunner(), BO, _means(2, 0.06), config=cfg, seed=5)
     b = run_search(ToyRunner(), BO, _means(2, 0.06), config=cfg, seed=5)
     assert a.means.tobytes() == b.means.tobytes() and a.episodes == b.episodes
@@ -110,7 +124,7 @@ class UpstreamToyRunner(ToyRunner):
 
 
 def test_flat_sub_goal_hands_the_update_upstream():
-    cfg = SearchConfig(rollouts_per_episode=4, max_episodes=8)
+    cfg = _cfg(rollouts_per_episode=4, max_episodes=8)
     rec = Recorder()
     result = run_search(UpstreamToyRunner(key=0), BO, _means(0, 0.05), config=cfg,
                         observer=rec, seed=1)
@@ -126,7 +140,7 @@ def test_flat_sub_goal_hands_the_update_upstream():
 
 
 def test_paper_switch_rule_without_upstream():
-    cfg = SearchConfig(rollouts_per_episode=4, max_episodes=4, upstream=False)
+    cfg = _cfg(rollouts_per_episode=4, max_episodes=4, upstream=False)
     rec = Recorder()
     result = run_search(UpstreamToyRunner(key=0), BO, _means(0, 0.05), config=cfg,
                         observer=rec, seed=1)
@@ -143,7 +157,7 @@ def _pair_state(cycle, state=2):
 def test_switch_cycles_e_s_p_and_skips_flat_states():
     from learners.policy_search.loop import _switch
 
-    cfg = SearchConfig(patience=1, switch_threshold=5.0)
+    cfg = _cfg(patience=1, switch_threshold=5.0)
     varied, flat = np.array([90.0, 120.0, 100.0]), np.array([100.0, 101.0, 100.0])
     ps = _pair_state((2, 1, 0))
     _switch(ps, 101.0, varied, cfg)  # stalled, responsive: e -> s
@@ -161,7 +175,7 @@ def test_switch_cycles_e_s_p_and_skips_flat_states():
 def test_switch_with_every_state_flat_follows_the_cycle():
     from learners.policy_search.loop import _switch
 
-    cfg = SearchConfig(patience=1)
+    cfg = _cfg(patience=1)
     flat = np.full(4, 50.0)
     ps = _pair_state((2, 1))
     ps.last_return = 50.0
@@ -173,7 +187,7 @@ def test_switch_with_every_state_flat_follows_the_cycle():
 def test_rollouts_all_better_than_their_mean_are_not_flat():
     from learners.policy_search.loop import _switch
 
-    cfg = SearchConfig(patience=1)
+    cfg = _cfg(patience=1)
     ps = _pair_state((2, 1, 0))
     ps.last_return = 227.0
     _switch(ps, 227.0, np.array([250.0, 250.0, 247.0, 250.0]), cfg)  # the mean lags
@@ -198,7 +212,10 @@ class TwoPairRunner:
             return self._r12(theta[:3] if context.state == 2 else means[2, :3])
         return 100.0 if self._ok(means) else 0.0
 
-    def execute_mean(self, episode, means):
+    def upstream(self, pair):
+        return ()
+
+    def execute_mean(self, episode, means, focus=None):
         ok = self._ok(means)
         a = assess_subgoals([0, 1, 2, 3], [0, 1, 2, 2] if ok else [0, 1, 1, 1], [0, 1, 2, 3])
         seg = {(1, 2): self._r12(means[2, :3]), (2, 3): 100.0 if ok else 0.0}
@@ -210,7 +227,7 @@ def test_a_new_pair_is_judged_against_the_latest_mean_execution():
     means[2, 2] += 0.05
     rec = Recorder()
     result = run_search(TwoPairRunner(), BO, means, observer=rec, seed=0,
-                        config=SearchConfig(rollouts_per_episode=4, max_episodes=8))
+                        config=_cfg(rollouts_per_episode=4, max_episodes=8))
     assert result.initial_assessment.pairs == ((1, 2), (2, 3))
     later = [e for e in rec.episodes if e.pair == (2, 3)]
     assert later, "pair (1, 2) must be repaired first"
@@ -223,7 +240,7 @@ def test_a_new_pair_is_judged_against_the_latest_mean_execution():
 def test_switch_reaches_further_upstream_once_the_whole_cycle_is_flat():
     from learners.policy_search.loop import _PairState, _switch
 
-    cfg = SearchConfig(patience=1)
+    cfg = _cfg(patience=1)
     flat = np.full(4, 80.0)
     ps = _PairState((2, 3), 3, last_return=80.0, cycle=(3, 2, 1), reserve=(0,))
     _switch(ps, 80.0, flat, cfg)
@@ -240,23 +257,23 @@ def test_cycle_from_the_runner_upstream_states():
         def upstream(self, pair):
             return (3, 1, 3, 0)  # a state executed twice counts once
 
-    assert _cycle(R(), (4, 5), SearchConfig()) == ((5, 4, 3), (1, 0))
-    assert _cycle(R(), (4, 5), SearchConfig(upstream=False)) == ((5, 4), ())
-    assert _cycle(object(), (4, 5), SearchConfig()) == ((5, 4), ())
+    assert _cycle(R(), (4, 5), _cfg()) == ((5, 4, 3), (1, 0))
+    assert _cycle(R(), (4, 5), _cfg(upstream=False)) == ((5, 4), ())
+    assert _cycle(R(), (4, 5), SearchConfig(rules=RULES["paper"])) == ((5, 4), ())
 
 
-def test_flat_rules_gain_and_spread():
+def test_flat_means_no_rollout_beats_the_mean_by_the_threshold():
     from learners.policy_search.loop import _flat
 
-    gain, spread = SearchConfig(flat_rule="gain"), SearchConfig(flat_rule="spread")
+    cfg = _cfg()
     one_knock = np.array([100.0, 101.0, 30.0, 100.0])  # one rollout knocked the lid
-    assert _flat(one_knock, 100.0, gain) and not _flat(one_knock, 100.0, spread)
+    assert _flat(one_knock, 100.0, cfg)
     better = np.array([100.0, 106.0, 100.0])  # one rollout beats the mean by 6
-    assert not _flat(better, 100.0, gain) and not _flat(better, 100.0, spread)
+    assert not _flat(better, 100.0, cfg)
     lagging = np.array([250.0, 249.0, 250.0])  # all beat a mean of 227
-    assert not _flat(lagging, 227.0, gain) and not _flat(lagging, 227.0, spread)
-    with pytest.raises(ValueError, match="flat_rule"):
-        SearchConfig(flat_rule="median")
+    assert not _flat(lagging, 227.0, cfg)
+    with pytest.raises(ValueError, match="widen"):
+        Rules(widen=3.0, max_widen=2.25)
 
 
 class FlatRunner(ToyRunner):
@@ -270,14 +287,14 @@ class FlatRunner(ToyRunner):
         self.thetas.setdefault(context.episode, []).append(np.array(theta[:3]))
         return 50.0
 
-    def execute_mean(self, episode, means):
+    def execute_mean(self, episode, means, focus=None):
         a = assess_subgoals([0, 1, 2], [0, 1, 1], [0, 1, 2])
         return MeanExecution(a, {(1, 2): 50.0}, 50.0)
 
 
 def test_flat_episodes_widen_the_next_rollouts_of_that_state():
     runner = FlatRunner()
-    cfg = SearchConfig(rollouts_per_episode=400, max_episodes=6, upstream=False,
+    cfg = _cfg(rollouts_per_episode=400, max_episodes=6, upstream=False,
                        position_std=0.04)
     rec = Recorder()
     result = run_search(runner, GaussianSampler(), _means(2, 0.05), config=cfg,
@@ -294,7 +311,7 @@ def test_flat_episodes_widen_the_next_rollouts_of_that_state():
 
 def test_no_widening_with_widen_one():
     runner = FlatRunner()
-    cfg = SearchConfig(rollouts_per_episode=400, max_episodes=3, upstream=False, widen=1.0)
+    cfg = _cfg(rollouts_per_episode=400, max_episodes=3, upstream=False, widen=1.0)
     run_search(runner, GaussianSampler(), _means(2, 0.05), config=cfg, seed=3)
     std = [float(np.std(np.asarray(runner.thetas[k]) - _means(2, 0.05)[[2, 1, 2][k], :3]))
            for k in range(3)]
@@ -305,21 +322,21 @@ class GoalFirstRunner(ToyRunner):
     """The skill return reaches 250 at the target while keyframe 1 still decodes a goal
     state other than the expected one (an intermediate sub-goal 'fails')."""
 
-    def execute_mean(self, episode, means):
+    def execute_mean(self, episode, means, focus=None):
         r = self._ret(means[self.key, :3])
         a = assess_subgoals([0, 1, 2], [0, 0, 2] if r >= 249.0 else [0, 1, 1], [0, 1, 2])
         return MeanExecution(a, {(1, 2): r, (0, 1): 100.0}, r)
 
 
 def test_the_repair_stops_once_the_skill_return_reaches_its_goal():
-    cfg = SearchConfig(rollouts_per_episode=5, position_std=0.03)
+    cfg = _cfg(rollouts_per_episode=5, position_std=0.03)
     result = run_search(GoalFirstRunner(), GaussianSampler(), _means(2, 0.06), seed=0,
                         config=cfg)
     assert result.success and result.final_return >= 245.0
     assert not result.final_assessment.success  # Alg. 1 still flags keyframe 1
     # without the goal return the repair goes on to the intermediate pair and fails
     off = run_search(GoalFirstRunner(), GaussianSampler(), _means(2, 0.06), seed=0,
-                     config=SearchConfig(rollouts_per_episode=5, position_std=0.03,
+                     config=_cfg(rollouts_per_episode=5, position_std=0.03,
                                          goal_return=None))
     assert not off.success and off.episodes > result.episodes
 
@@ -328,7 +345,7 @@ class TwoFailRunner(ToyRunner):
     """State 2 is off its target, and Alg. 1 flags keyframes 1 and 2: the first pair,
     (0, 1), cannot change the return (its rollouts leave state 2 alone); (1, 2) can."""
 
-    def execute_mean(self, episode, means):
+    def execute_mean(self, episode, means, focus=None):
         ok = np.linalg.norm(means[self.key, :3] - TARGET[self.key]) < 0.02
         a = assess_subgoals([0, 1, 2], [0, 1, 2] if ok else [0, 0, 1], [0, 1, 2])
         r = self._ret(means[self.key, :3])
@@ -336,8 +353,8 @@ class TwoFailRunner(ToyRunner):
 
 
 def _give_up_cfg(**kw) -> SearchConfig:
-    return SearchConfig(rollouts_per_episode=5, position_std=0.03, max_episodes=8,
-                        upstream=False, **kw)
+    return _cfg(rollouts_per_episode=5, position_std=0.03, max_episodes=8, upstream=False,
+                **kw)
 
 
 def test_give_up_flat_leaves_a_flat_sub_goal_for_the_next_failed_one():
@@ -348,11 +365,6 @@ def test_give_up_flat_leaves_a_flat_sub_goal_for_the_next_failed_one():
     pairs = [e.pair for e in rec.episodes]
     assert pairs[:2] == [(0, 1), (0, 1)]  # e flat, s flat: (0, 1) is left
     assert set(pairs[2:]) == {(1, 2)} and result.success
-    # the guard: each state of (0, 1) flat twice (the second time widened) first
-    guarded = Recorder()
-    run_search(TwoFailRunner(), GaussianSampler(), _means(2, 0.06), seed=0,
-               config=_give_up_cfg(give_up_min_flat=2), observer=guarded)
-    assert [e.pair for e in guarded.episodes][:5] == [(0, 1)] * 4 + [(1, 2)]
     # the paper's rule: the flat pair uses its whole budget
     keep = Recorder()
     run_search(TwoFailRunner(), GaussianSampler(), _means(2, 0.06), seed=0,
@@ -362,8 +374,50 @@ def test_give_up_flat_leaves_a_flat_sub_goal_for_the_next_failed_one():
 
 def test_give_up_flat_keeps_the_only_failed_sub_goal():
     # with no other failed pair to try, leaving would end the repair with budget left
-    cfg = SearchConfig(rollouts_per_episode=4, max_episodes=8, upstream=False)
-    assert cfg.give_up_flat  # the default
+    cfg = _cfg(rollouts_per_episode=4, max_episodes=8, upstream=False)
+    assert cfg.rules.give_up_flat  # the default
     result = run_search(FlatRunner(), GaussianSampler(), _means(2, 0.05), seed=3,
                         config=cfg)
     assert not result.success and result.episodes == 8
+
+
+def test_the_paper_rules_update_every_episode_and_toggle_s_and_e():
+    # kflog holds every flat episode of FlatRunner (no update, wider rollouts next); the
+    # paper's loop updates after each one, never widens, and toggles e <-> s
+    runner = FlatRunner()
+    rec = Recorder()
+    cfg = SearchConfig(rollouts_per_episode=400, max_episodes=4, position_std=0.04,
+                       rules=RULES["paper"])
+    result = run_search(runner, GaussianSampler(), _means(2, 0.05), config=cfg,
+                        observer=rec, seed=3)
+    assert [e.state for e in rec.episodes] == [2, 1, 2, 1]
+    assert [u.episode for u in rec.updates] == [0, 1, 2, 3]
+    std = [float(np.std(np.asarray(runner.thetas[k]) - _means(2, 0.05)[[2, 1, 2, 1][k], :3]))
+           for k in range(2)]  # the first episode of each state: no widening before it
+    np.testing.assert_allclose(std, [0.04, 0.04], rtol=0.1)
+    assert result.episodes == 4 and not result.success
+
+
+def test_the_paper_rules_ignore_upstream_states_and_the_goal_return():
+    paper = SearchConfig(rollouts_per_episode=4, max_episodes=4, rules=RULES["paper"])
+    rec = Recorder()
+    run_search(UpstreamToyRunner(key=0), BO, _means(0, 0.05), config=paper, observer=rec,
+               seed=1)
+    assert {e.state for e in rec.episodes} <= {1, 2}
+    # GoalFirstRunner reaches a return of 250 with keyframe 1 still flagged: kflog stops,
+    # the paper's loop goes on to the intermediate pair
+    kflog = run_search(GoalFirstRunner(), GaussianSampler(), _means(2, 0.06), seed=0,
+                       config=_cfg(rollouts_per_episode=5, position_std=0.03))
+    pap = run_search(GoalFirstRunner(), GaussianSampler(), _means(2, 0.06), seed=0,
+                     config=SearchConfig(rollouts_per_episode=5, position_std=0.03,
+                                         rules=RULES["paper"]))
+    assert kflog.success and not pap.success and pap.episodes > kflog.episodes
+
+
+def test_rule_presets_have_names():
+    from learners.policy_search import rules_preset
+
+    assert rules_preset("kflog").name == "kflog" and rules_preset("paper").name == "paper"
+    assert dataclasses.replace(RULES["kflog"], widen=1.0).name == "custom"
+    with pytest.raises(ValueError, match="unknown rules"):
+        rules_preset("fast")

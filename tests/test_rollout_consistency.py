@@ -10,35 +10,25 @@ up to 215 of 250 (close-box-2).
 
 import pytest
 
-from kflog.improve import (
-    ImproveLog,
-    SimRunner,
-    expected_samples_per_keyframe,
-    skill_reward,
-)
+from kflog.execution import prepare
+from kflog.improve import ImproveLog, SimRunner
 from kflog.record import learn_sim_skill
-from kflog.sim.camera import CameraConfig
+from kflog.sim.camera import learning_camera
 from kflog.sim.env import PandaTaskEnv
 from kflog.sim.tasks import get_task
-from learners.policy_search import RolloutContext
+from learners.policy_search import Focus, RolloutContext
 from learners.policy_search.samplers import Proposal
 
 
 @pytest.fixture(scope="module")
 def runner():
-    cam = CameraConfig(width=80, height=60)
+    cam = learning_camera()
     task = "close-box-2"
     skill = learn_sim_skill(task, seed=1, camera=cam)
-    traj = skill.trajectory()
-    for k, off in get_task(task).perturbations:
-        state = int(traj.action_states[k])
-        mean = skill.dbn.means_action_[state].copy()
-        mean[:3] += off
-        skill.dbn.set_action_mean(state, mean)
-    reward = skill_reward(skill, expected_samples_per_keyframe(traj.poses))
+    ready = prepare(skill, dict(get_task(task).perturbations))
     env = PandaTaskEnv(task, camera=cam)
-    r = SimRunner(skill, env, reward, ImproveLog(None), seed=1, rollouts_per_episode=6)
-    yield r, skill.dbn.means_action_.copy()
+    r = SimRunner(ready.executor, env, ImproveLog(None), seed=1, rollouts_per_episode=6)
+    yield r, ready.means
     env.close()
 
 
@@ -50,8 +40,7 @@ def test_rollout_at_the_mean_replays_the_mean_execution(runner):
     for pair in first.assessment.pairs:
         for state in (*pair, *runner.upstream(pair)[:2]):  # e, s and two states before s
             ctx = RolloutContext(0, 0, pair, state, Proposal(means[state].copy()), "test")
-            runner.current = ctx
-            mean = runner.execute_mean(0, means.copy())
+            mean = runner.execute_mean(0, means.copy(), Focus(pair, state, "test"))
             kf = runner.mean_run.kf_sample
             j_e = runner.windows[pair][1]
             progress_mean = runner.mean_run.ground_truth[int(kf[j_e])].progress
@@ -74,7 +63,6 @@ def test_rollout_logs_upstream_means_whose_quaternion_is_off_unit(runner):
     p = runner.upstream(pair)[0]
     means[pair[0], 3:] *= 0.997  # s is commanded after theta (the update of p)
     ctx = RolloutContext(0, 0, pair, p, Proposal(means[p].copy()), "test")
-    runner.current = ctx
-    runner.execute_mean(0, means)
+    runner.execute_mean(0, means, Focus(pair, p, "test"))
     ret = runner.rollout(ctx, means, means[p].copy())
     assert 0.0 <= ret <= 250.0

@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
+
+from kflog.execution import PERTURB_HELP
 
 EXAMPLE = """\
 example:
   kflog execute skill.json --task close-box-1 --log exec.mcap
   kflog execute skill.json --perturb paper      # the paper's failure-inducing offsets
+  kflog execute skill.json --perturb '3:0,0,0.09' --json   # keyframe 3 (counted from 1)
 """
 
 
@@ -23,18 +27,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("skill", type=Path, help="skill file (.json) from kflog learn")
     p.add_argument("--task", default=None, help="task (default: the skill's)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--perturb", default="none",
-                   help="'none', 'paper', or 'K:dx,dy,dz;...' (1-based keyframe, metres)")
+    p.add_argument("--perturb", default="none", help=PERTURB_HELP + " (default: none)")
     p.add_argument("--log", type=Path, default=None, help="execution log to write (.mcap)")
     p.add_argument("--width", type=int, default=80, help="camera width (default 80)")
     p.add_argument("--height", type=int, default=60, help="camera height (default 60)")
+    p.add_argument("--json", action="store_true",
+                   help="print the result as one JSON object (task_success, progress, pairs, "
+                        "return, keyframes), named as kflog improve --json's initial fields")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Execute and print the report; exit 0 on success, 3 when the task failed."""
     from kflog.execute import execute_skill, format_result
-    from kflog.improve import parse_perturbations
+    from kflog.execution import parse_perturbations
     from kflog.sim.teachers import PAPER_PERTURBATIONS
     from kflog.skill import load_skill
 
@@ -44,5 +50,5 @@ def run(args: argparse.Namespace) -> int:
     result = execute_skill(skill, task=task, seed=args.seed, width=args.width,
                            height=args.height, perturbations=parse_perturbations(
                                args.perturb, paper), log_path=args.log)
-    print(format_result(result))
+    print(json.dumps(result.to_json()) if args.json else format_result(result))
     return 0 if result.success else 3

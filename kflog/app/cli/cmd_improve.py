@@ -6,6 +6,10 @@ import argparse
 import json
 import sys
 
+from kflog.errors import InputError
+from kflog.execution import PERTURB_HELP
+from learners.policy_search.loop import RULES
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``improve`` subcommand."""
@@ -22,10 +26,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--skill", required=True, help="skill file (JSON) from kflog learn")
     p.add_argument("--task", required=True, help="simulation task, e.g. close-box-1")
-    p.add_argument("--perturb", default="paper",
-                   help="'paper', 'none', or 'K:dx,dy,dz;...' with K the 1-based keyframe "
-                        "number and offsets in m (object frame), e.g. '3:0,0,0.09;4:0,0,0.06'")
-    p.add_argument("--method", choices=["bo-pi2", "pi2-es-cov"], default="bo-pi2")
+    p.add_argument("--perturb", default="paper", help=PERTURB_HELP + " (default: paper)")
+    p.add_argument("--method", choices=["bo-pi2", "pi2-es-cov"], default="bo-pi2",
+                   help="policy search method (default bo-pi2)")
+    p.add_argument("--rules", choices=sorted(RULES), default="kflog",
+                   help="the loop's rules: 'kflog' (upstream states, flat-episode holding, "
+                        "widening, leaving a flat sub-goal, the goal-return stop) or 'paper' "
+                        "(s <-> e switching only); docs/algorithms.md §9 (default kflog)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="MCAP log to write")
     p.add_argument("--rollouts", type=int, default=None, help="rollouts per episode K")
@@ -43,17 +50,23 @@ def run(args: argparse.Namespace) -> int:
     """Run ``kflog improve``."""
     from dataclasses import replace
 
-    from kflog.improve import improve, parse_perturbations
+    from kflog.execution import parse_perturbations
+    from kflog.improve import improve
     from kflog.sim.camera import CameraConfig
     from kflog.sim.tasks import get_task
-    from learners.policy_search import SearchConfig
+    from learners.policy_search import SearchConfig, rules_preset
 
     spec = get_task(args.task)
     perturbations = parse_perturbations(args.perturb, dict(spec.perturbations))
-    cfg = SearchConfig()
+    cfg = SearchConfig(rules=rules_preset(args.rules))
     if args.rollouts is not None:
+        if args.rollouts < 1:
+            raise InputError(f"--rollouts must be >= 1 (got {args.rollouts})")
         cfg = replace(cfg, rollouts_per_episode=args.rollouts)
     if args.max_episodes is not None:
+        if args.max_episodes < 0:
+            raise InputError(f"--max-episodes must be >= 0 (got {args.max_episodes}; 0 "
+                             "executes and assesses the perturbed skill without repairing)")
         cfg = replace(cfg, max_episodes=args.max_episodes)
     result = improve(args.skill, args.task, perturbations, args.method, args.seed, out=args.out,
                      camera=CameraConfig(width=args.width, height=args.height), config=cfg,
@@ -63,7 +76,8 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(result.to_json()))
     else:
         verdict = "repaired" if result.success else "NOT repaired"
-        print(f"{args.method} on {args.task} (seed {args.seed}): {verdict} after "
+        print(f"{args.method} ({args.rules} rules) on {args.task} (seed {args.seed}): "
+              f"{verdict} after "
               f"{result.episodes} episodes; return {result.initial_return:.1f} -> "
               f"{result.final_return:.1f} / 250; task success (ground truth) "
               f"{result.task_success}, progress {result.progress:.2f}; displacement "

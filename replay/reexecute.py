@@ -8,6 +8,7 @@ test at the end with the logged ground truth.
 
 A rollout of a sub-goal (s, e) started, in the improve run, from the simulator state
 saved at a keyframe of the latest mean-skill execution (``kflog.improve.SimRunner``).
+Poses are executed by :func:`kflog.execution.run_chunks`, the executor's own path.
 That state is rebuilt here by executing the mean skill's keyframe poses, one by one, up
 to the keyframe the rollout started from: the poses come from the trajectory of the
 latest ModelSnapshot before the rollout (the means the mean skill ran with), or from the
@@ -24,6 +25,7 @@ from scipy.spatial.transform import Rotation
 
 from kflog.constants import Topic
 from kflog.errors import InputError, KflogError
+from kflog.execution import run_chunks
 from kflog.log import LogReader
 from schemas import EndEffectorPose, Keyframe, ModelSnapshot, ObjectGroundTruth, Pose, Rollout
 
@@ -321,8 +323,9 @@ def reexecute(segment: Segment) -> ReplayReport:
     with PandaTaskEnv(segment.task) as env:
         options = None if segment.start_q is None else {"start_q": segment.start_q}
         env.reset(seed=segment.seed, options=options)
-        for pose in segment.prefix:  # one pose per execution, as the mean skill was run
-            env.execute(pose[None], capture_clouds=False, capture_keyframe_clouds=False)
+        # one pose per chunk, as the mean skill was run (kflog.execution)
+        run_chunks(env, [p[None] for p in segment.prefix], capture_clouds=False,
+                   capture_keyframe_clouds=False)
         notes = list(segment.notes)
         logged = segment.logged_ee
         here = env.ee_pose()
@@ -343,18 +346,12 @@ def reexecute(segment: Segment) -> ReplayReport:
 
 
 def _run(env, poses: np.ndarray, chunked: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Execute ``poses`` (K, 7) in one motion, or one execution per pose when ``chunked``.
+    """Execute ``poses`` (K, 7) in one motion, or one chunk per pose when ``chunked``
+    (:func:`kflog.execution.run_chunks`, as the executor runs a skill).
 
     Returns sample times (n,), end-effector poses (n, 7) and the pose reached at each
-    keyframe (K, 7). A chunk's first sample repeats the previous chunk's last one and is
-    dropped, as ``kflog.improve`` does.
+    keyframe (K, 7).
     """
     chunks = [p[None] for p in poses] if chunked else [poses]
-    t, ee, reached = [], [], []
-    for chunk in chunks:
-        ex = env.execute(chunk, capture_clouds=False, capture_keyframe_clouds=False)
-        skip = 1 if t else 0
-        t += list(ex.t_ns[skip:])
-        ee += list(ex.ee_pose[skip:])
-        reached += list(ex.keyframe_ee_pose)
-    return np.asarray(t, dtype=np.int64), np.asarray(ee).reshape(-1, 7), np.asarray(reached)
+    ex = run_chunks(env, chunks, capture_clouds=False, capture_keyframe_clouds=False)
+    return ex.t_ns, ex.ee_pose, ex.keyframe_ee_pose

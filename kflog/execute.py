@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from kflog import __version__
+from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH
 from kflog.errors import InputError
 from kflog.execution import prepare
 from kflog.skill import Skill
@@ -87,8 +88,8 @@ def execute_skill(
     *,
     task: str | None = None,
     seed: int = 0,
-    width: int = 80,
-    height: int = 60,
+    width: int = CAMERA_WIDTH,
+    height: int = CAMERA_HEIGHT,
     perturbations: dict[int, np.ndarray] | None = None,
     log_path: str | Path | None = None,
 ) -> ExecuteResult:
@@ -103,7 +104,7 @@ def execute_skill(
     seed : int
         Seed of the environment reset.
     width, height : int
-        Camera resolution.
+        Camera resolution (default ``kflog.constants.CAMERA_WIDTH`` x ``CAMERA_HEIGHT``).
     perturbations : dict of int to array of shape (3,), optional
         0-based keyframe index -> offset (m) added to that keyframe's action-state mean
         (:func:`kflog.execution.parse_perturbations`).

@@ -281,7 +281,7 @@ def improve(
     out : str, optional
         MCAP log to write (None: no log).
     camera : kflog.sim.camera.CameraConfig, optional
-        Default 80 x 60.
+        Default :func:`kflog.sim.camera.learning_camera` (80 x 60).
     config : learners.policy_search.SearchConfig, optional
         Its ``rules`` choose kflog's loop (default) or the paper's.
     n_candidates, alpha : optional
@@ -297,7 +297,7 @@ def improve(
 
     from kflog import __version__
     from kflog.log import LogWriter
-    from kflog.sim.camera import CameraConfig
+    from kflog.sim.camera import learning_camera
     from kflog.sim.env import PandaTaskEnv
     from kflog.skill import Skill, load_skill, skill_to_json
     from learners.policy_search import (
@@ -314,7 +314,7 @@ def improve(
                            alpha=ALPHA if alpha is None else alpha)
     ready = prepare(skill, perturbations)
     skill = ready.skill  # the perturbed copy; model snapshots follow its updates
-    env = PandaTaskEnv(task, camera=camera or CameraConfig(width=80, height=60))
+    env = PandaTaskEnv(task, camera=camera or learning_camera())
     info = s.SessionInfo(kind="improve", task=task, object_name=env.task.object_name, seed=seed,
                          software_version=__version__,
                          notes=f"method={method} rules={cfg.rules.name} config={cfg!r}")

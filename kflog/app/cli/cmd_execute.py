@@ -6,6 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
+from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH
 from kflog.execution import PERTURB_HELP
 
 EXAMPLE = """\
@@ -29,8 +30,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--perturb", default="none", help=PERTURB_HELP + " (default: none)")
     p.add_argument("--log", type=Path, default=None, help="execution log to write (.mcap)")
-    p.add_argument("--width", type=int, default=80, help="camera width (default 80)")
-    p.add_argument("--height", type=int, default=60, help="camera height (default 60)")
+    p.add_argument("--width", type=int, default=CAMERA_WIDTH,
+                   help=f"camera width in pixels (default {CAMERA_WIDTH})")
+    p.add_argument("--height", type=int, default=CAMERA_HEIGHT,
+                   help=f"camera height in pixels (default {CAMERA_HEIGHT})")
     p.add_argument("--json", action="store_true",
                    help="print the result as one JSON object (task_success, progress, pairs, "
                         "return, keyframes), named as kflog improve --json's initial fields")

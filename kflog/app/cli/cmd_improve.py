@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 
+from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH
 from kflog.errors import InputError
 from kflog.execution import PERTURB_HELP
-from learners.policy_search.loop import RULES
+from learners.policy_search import ALPHA, N_CANDIDATES, RULES, SearchConfig
+
+_DEFAULTS = SearchConfig()
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -33,14 +37,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="the loop's rules: 'kflog' (upstream states, flat-episode holding, "
                         "widening, leaving a flat sub-goal, the goal-return stop) or 'paper' "
                         "(s <-> e switching only); docs/algorithms.md §9 (default kflog)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the environment and sampler "
+                   "(default 0)")
     p.add_argument("--out", required=True, help="MCAP log to write")
-    p.add_argument("--rollouts", type=int, default=None, help="rollouts per episode K")
-    p.add_argument("--max-episodes", type=int, default=None, help="episode budget per sub-goal")
-    p.add_argument("--candidates", type=int, default=None, help="BO-PI2 UCB candidates N")
-    p.add_argument("--alpha", type=float, default=None, help="BO-PI2 UCB weight")
-    p.add_argument("--width", type=int, default=80, help="camera width (pixels)")
-    p.add_argument("--height", type=int, default=60, help="camera height (pixels)")
+    p.add_argument("--rollouts", type=int, default=None,
+                   help=f"rollouts per episode K (default {_DEFAULTS.rollouts_per_episode})")
+    p.add_argument("--max-episodes", type=int, default=None,
+                   help=f"episode budget per sub-goal (default {_DEFAULTS.max_episodes}; 0 "
+                        "only executes and assesses the perturbed skill)")
+    p.add_argument("--candidates", type=int, default=None,
+                   help=f"BO-PI2 UCB candidates N (default {N_CANDIDATES})")
+    p.add_argument("--alpha", type=float, default=None,
+                   help=f"BO-PI2 UCB weight (default {ALPHA})")
+    p.add_argument("--width", type=int, default=CAMERA_WIDTH,
+                   help=f"camera width in pixels (default {CAMERA_WIDTH})")
+    p.add_argument("--height", type=int, default=CAMERA_HEIGHT,
+                   help=f"camera height in pixels (default {CAMERA_HEIGHT})")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(func=run)
@@ -54,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     from kflog.improve import improve
     from kflog.sim.camera import CameraConfig
     from kflog.sim.tasks import get_task
-    from learners.policy_search import SearchConfig, rules_preset
+    from learners.policy_search import rules_preset
 
     spec = get_task(args.task)
     perturbations = parse_perturbations(args.perturb, dict(spec.perturbations))
@@ -68,6 +80,10 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"--max-episodes must be >= 0 (got {args.max_episodes}; 0 "
                              "executes and assesses the perturbed skill without repairing)")
         cfg = replace(cfg, max_episodes=args.max_episodes)
+    if args.candidates is not None and args.candidates < 1:
+        raise InputError(f"--candidates must be >= 1 (got {args.candidates})")
+    if args.alpha is not None and not (math.isfinite(args.alpha) and args.alpha >= 0):
+        raise InputError(f"--alpha must be a finite number >= 0 (got {args.alpha})")
     result = improve(args.skill, args.task, perturbations, args.method, args.seed, out=args.out,
                      camera=CameraConfig(width=args.width, height=args.height), config=cfg,
                      n_candidates=args.candidates, alpha=args.alpha,

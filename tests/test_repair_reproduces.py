@@ -19,7 +19,7 @@ from kflog.log import LogReader
 from kflog.sim.camera import CameraConfig
 from kflog.sim.tasks import get_task
 from kflog.skill import skill_from_json
-from learners.policy_search import SearchConfig
+from learners.policy_search import RULES, SearchConfig
 
 GOLDEN = json.loads((Path(__file__).parent / "data" / "repair_558b771.json").read_text())
 
@@ -60,3 +60,25 @@ def test_kflog_rules_reproduce_the_recorded_repair_run(tmp_path, method):
     res = result.to_json()
     for key, value in want["result"].items():
         assert res[key] == value, key
+    assert res["rules"] == "kflog"
+    assert "rules=kflog" in LogReader(out).session.notes
+
+
+@pytest.mark.slow
+def test_the_paper_rules_run_the_same_repair_their_own_way(tmp_path):
+    g = GOLDEN
+    skill = skill_from_json(g["skill"], source="repair_558b771.json")
+    out = tmp_path / "paper.mcap"
+    result = improve(skill, g["task"], dict(get_task(g["task"]).perturbations), "pi2-es-cov",
+                     g["seed"], out=str(out), camera=CameraConfig(*g["camera"]),
+                     config=SearchConfig(max_episodes=3, rules=RULES["paper"]), progress=False)
+    assert result.rules == "paper" and "rules=paper" in LogReader(out).session.notes
+    rollouts, updates = _logged(out)
+    kflog = GOLDEN["runs"]["pi2-es-cov"]
+    # the same first execution and first episode's rollouts (same sampler, same seed) ...
+    assert result.initial_return == kflog["result"]["initial_return"]
+    assert rollouts[:6] == kflog["rollouts"][:6]
+    # ... but every episode updates (kflog held episodes 4 and 6), and only s or e
+    assert [u["episode"] for u in updates] == sorted({r["episode"] for r in rollouts})
+    assert all(r["state"] in r["subgoal"] for r in rollouts)
+    assert any(r["state"] not in r["subgoal"] for r in kflog["rollouts"])  # kflog: upstream

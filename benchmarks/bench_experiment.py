@@ -18,8 +18,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from kflog import pipeline
+from kflog.app import pipeline
 from kflog.app.experiment import ALL_TASKS, ExperimentConfig, run_sweep
+from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH, N_DEMOS
 
 TARGET_S = 60.0
 
@@ -28,9 +29,9 @@ def one_case(task: str, seed: int, root: Path) -> list[tuple[str, float]]:
     """Time each stage of one case."""
     rows = []
     t = time.perf_counter()
-    logs = pipeline.record_demonstrations(task=task, teacher="expert", n_demos=6, seed=seed,
-                                          out_dir=root / "demos", progress=False)
-    rows.append(("record 6 demonstrations", time.perf_counter() - t))
+    logs = pipeline.record_demonstrations(task=task, teacher="expert", n_demos=N_DEMOS,
+                                          seed=seed, out_dir=root / "demos", progress=False)
+    rows.append((f"record {N_DEMOS} demonstrations", time.perf_counter() - t))
     t = time.perf_counter()
     pipeline.learn_skill_from_logs(logs, out=root / "skill.json", learn_log=root / "learn.mcap",
                                    random_state=seed)
@@ -67,7 +68,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         rows = one_case(args.task, args.seed, root / "case")
-        print(f"### One case: {args.task}, seed {args.seed}, camera 80x60\n")
+        print(f"### One case: {args.task}, seed {args.seed}, "
+              f"camera {CAMERA_WIDTH}x{CAMERA_HEIGHT}\n")
         print("| stage | wall s | vs 60 s target |\n|---|---:|---:|")
         for name, s in rows:
             print(f"| {name} | {s:.1f} | {s / TARGET_S:.2f}x |")

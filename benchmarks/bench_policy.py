@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH
+
 TASKS = ("close-box-1", "close-box-2", "open-box-2", "open-drawer")
 METHODS = ("bo-pi2", "pi2-es-cov")
 #: Paper Table III (expert, real robot, 5 repeats): success %, return, termination episodes.
@@ -118,7 +120,7 @@ def reward_case(task: str, n: int, width: int,
     staircase : the same with the belief-weighted value alone (the paper's b . V)
     progress : the simulator's final progress (evaluation only)
     """
-    from kflog.improve import expected_samples_per_keyframe, skill_reward
+    from kflog.execution import expected_samples_per_keyframe, skill_reward
     from kflog.record import learn_sim_skill
     from kflog.sim.camera import CameraConfig
     from kflog.sim.env import PandaTaskEnv
@@ -172,8 +174,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--tasks", default=",".join(TASKS))
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--width", type=int, default=80)
-    ap.add_argument("--height", type=int, default=60)
+    ap.add_argument("--width", type=int, default=CAMERA_WIDTH)
+    ap.add_argument("--height", type=int, default=CAMERA_HEIGHT)
     ap.add_argument("--jsonl", default="", help="append per-run results to this file")
     ap.add_argument("--reward", action="store_true", help="validate the reward instead")
     ap.add_argument("--rollouts", type=int, default=24, help="executions per task (--reward)")

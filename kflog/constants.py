@@ -1,4 +1,5 @@
-"""Names shared across kflog: topics, frames, rates. Times are integer nanoseconds."""
+"""Names and defaults shared across kflog: topics, frames, rates, the camera resolution
+and number of demonstrations of the skill pipeline. Times are integer nanoseconds."""
 
 from __future__ import annotations
 
@@ -43,3 +44,19 @@ SESSION_METADATA = "kflog.session"
 
 #: MCAP profile and library string written by kflog.
 MCAP_PROFILE = ""
+
+#: Depth-camera resolution (pixels) of learning, execution and repair: ``kflog execute``,
+#: ``kflog improve``, the pipeline, ``kflog experiment`` and ``make demo``
+#: (``kflog.sim.camera.learning_camera()``). The goal features need no more and a repair
+#: runs thousands of captures.
+CAMERA_WIDTH = 80
+CAMERA_HEIGHT = 60
+
+#: Default resolution (pixels) of the simulated camera itself (``CameraConfig()``, so of
+#: ``PandaTaskEnv``) and of ``kflog record``, whose logs are also for people to look at.
+RECORD_CAMERA_WIDTH = 160
+RECORD_CAMERA_HEIGHT = 120
+
+#: Demonstrations recorded per skill (the paper used 6): ``kflog record``, the pipeline,
+#: ``kflog experiment`` and ``make demo``.
+N_DEMOS = 6

@@ -19,18 +19,19 @@ and the environment, so the same seed gives the same keyframes.
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Protocol, TypeVar
 
 import numpy as np
 
 from kflog import __version__
-from kflog.constants import Frame, Topic
+from kflog.constants import N_DEMOS, Frame, Topic
 from kflog.errors import InputError
 from kflog.log import LogWriter
 from kflog.robot import Execution
-from kflog.sim.camera import CameraConfig
+from kflog.sim.camera import CameraConfig, learning_camera
 from kflog.sim.env import PandaTaskEnv
 from kflog.sim.tasks import TCP_OFFSET, get_task
 from kflog.sim.teachers import TEACHERS
@@ -42,6 +43,9 @@ from schemas import (
     Pose,
     SessionInfo,
 )
+
+if TYPE_CHECKING:
+    from kflog.skill import Skill
 
 
 @dataclass(frozen=True)
@@ -127,11 +131,7 @@ def record_demonstration(env: PandaTaskEnv, path: str | Path, *, teacher: str, s
     """
     if teacher not in TEACHERS:
         raise InputError(f"unknown teacher {teacher!r}; choose one of {', '.join(TEACHERS)}")
-    s = demo_seed(seed, demo_index)
-    env.reset(seed=s)
-    poses, labels = TEACHERS[teacher](env.task, np.random.default_rng(s))
-    t0 = env.clock_ns
-    ex = env.execute(poses)
+    ex, labels, s, t0 = _demonstrate(env, teacher, seed, demo_index)
     session = SessionInfo(
         kind="demonstration", task=env.task.name, object_name=env.task.object_name,
         teacher=teacher, seed=int(seed), software_version=__version__, demo_index=demo_index,
@@ -174,34 +174,85 @@ def record_demonstrations(task: str, teacher: str, n_demos: int, seed: int,
         recorded is deleted) and is not returned. The learner never sees the test.
     """
     spec = get_task(task)
-    if n_demos < 1:
-        raise InputError(f"--demos must be at least 1 (got {n_demos})")
-    if redo_failed < 0:
-        raise InputError(f"--redo-failed must be >= 0 (got {redo_failed})")
-    if teacher not in TEACHERS:
-        raise InputError(f"unknown teacher {teacher!r}; choose one of {', '.join(TEACHERS)}")
+    _check_counts(n_demos, redo_failed, teacher)
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(f"cannot create output directory {out}: {exc}") from exc
     results = []
-    spare = n_demos  # demonstration index of the next repeat
     with PandaTaskEnv(spec, camera=camera, gui=gui) as env:
-        for d in range(n_demos):
-            r = record_demonstration(env, out / demo_filename(task, teacher, seed, d),
-                                     teacher=teacher, seed=seed, demo_index=d)
-            for _ in range(redo_failed):
-                if r.success:
-                    break
-                _reject(r.path)
-                r = record_demonstration(env, out / demo_filename(task, teacher, seed, spare),
-                                         teacher=teacher, seed=seed, demo_index=spare)
-                spare += 1
+
+        def attempt(d: int) -> DemoResult:
+            return record_demonstration(env, out / demo_filename(task, teacher, seed, d),
+                                        teacher=teacher, seed=seed, demo_index=d)
+
+        for r in _kept_demos(n_demos, redo_failed, attempt, lambda r: _reject(r.path)):
             results.append(r)
             if on_demo is not None:
                 on_demo(r)
     return results
+
+
+def _check_counts(n_demos: int, redo_failed: int, teacher: str) -> None:
+    """Raise InputError for a bad number of demonstrations, of repeats, or teacher."""
+    if n_demos < 1:
+        raise InputError(f"--demos must be at least 1 (got {n_demos})")
+    if redo_failed < 0:
+        raise InputError(f"--redo-failed must be >= 0 (got {redo_failed})")
+    if teacher not in TEACHERS:
+        raise InputError(f"unknown teacher {teacher!r}; choose one of {', '.join(TEACHERS)}")
+
+
+def _demonstrate(env: PandaTaskEnv, teacher: str, seed: int, demo_index: int, *,
+                 capture_clouds: bool = True) -> tuple[Execution, list[str], int, int]:
+    """Reset ``env`` and execute the teacher's demonstration ``demo_index``.
+
+    The one seeding scheme of demonstrations: the reset (start jitter, depth noise) and
+    the teacher's generator both use ``demo_seed(seed, demo_index)``.
+
+    Returns
+    -------
+    ex : Execution
+    labels : list of str
+        The teacher's keyframe labels.
+    demo_seed : int
+    t0_ns : int
+        The session clock when the demonstration started.
+    """
+    s = demo_seed(seed, demo_index)
+    env.reset(seed=s)
+    poses, labels = TEACHERS[teacher](env.task, np.random.default_rng(s))
+    t0 = env.clock_ns
+    return env.execute(poses, capture_clouds=capture_clouds), labels, s, t0
+
+
+class _Attempt(Protocol):
+    @property
+    def success(self) -> bool: ...
+
+
+_A = TypeVar("_A", bound=_Attempt)
+
+
+def _kept_demos(n_demos: int, redo_failed: int, attempt: Callable[[int], _A],
+                reject: Callable[[_A], None]) -> Iterator[_A]:
+    """The kept demonstrations, in order, with the repeats of failed ones.
+
+    Demonstration ``d < n_demos`` is ``attempt(d)``; while it fails (``success`` False),
+    up to ``redo_failed`` times, it is passed to ``reject`` and replaced by the next
+    spare index ``n_demos, n_demos + 1, ...``.
+    """
+    spare = n_demos  # demonstration index of the next repeat
+    for d in range(n_demos):
+        r = attempt(d)
+        for _ in range(redo_failed):
+            if r.success:
+                break
+            reject(r)
+            r = attempt(spare)
+            spare += 1
+        yield r
 
 
 def _reject(path: Path) -> None:
@@ -211,29 +262,68 @@ def _reject(path: Path) -> None:
     path.replace(target)
 
 
-def learn_sim_skill(task: str, *, seed: int, n_demos: int = 6, camera=None,
-                    teacher: str = "expert"):
+@dataclass(frozen=True)
+class _SimDemo:
+    """One demonstration of :func:`learn_sim_skill` (nothing written)."""
+
+    demo_index: int
+    poses: np.ndarray
+    clouds: list[np.ndarray]
+    success: bool
+
+
+def learn_sim_skill(task: str, *, seed: int, n_demos: int = N_DEMOS,
+                    camera: CameraConfig | None = None, teacher: str = "expert",
+                    redo_failed: int = 0) -> Skill:
     """Record demonstrations in simulation (no log files) and learn a skill from them.
 
     For tests and benchmarks; ``kflog record`` + ``kflog learn`` are the logged route.
-    Demonstration d is executed after ``reset(seed=seed * 1000 + d)``.
+    The demonstrations are those :func:`record_demonstrations` records with the same
+    ``task``, ``teacher``, ``n_demos``, ``seed`` and ``redo_failed``: demonstration ``d``
+    resets the environment and seeds the teacher with ``demo_seed(seed, d)``, and a
+    failed one is repeated as there (its spare indices, ``n_demos + k``, included).
+
+    Parameters
+    ----------
+    task : str
+    seed : int
+        The recording's seed, also the ``random_state`` of the fit.
+    n_demos : int
+        Default ``kflog.constants.N_DEMOS``.
+    camera : CameraConfig, optional
+        Default :func:`kflog.sim.camera.learning_camera` (80 x 60). The keyframes do not
+        depend on it; the keyframe clouds, and so the goal features, do.
+    teacher : {"expert", "naive"}
+    redo_failed : int
+        As in :func:`record_demonstrations` (default 0: every demonstration is kept).
+
+    Returns
+    -------
+    Skill
+        Its ``demos`` reference each demonstration by the sha256 of its keyframe poses.
     """
     from kflog.learn import fit_skill
     from schemas.skill import DemoRef
 
-    rng = np.random.default_rng(seed)
-    xs, clouds = [], []
-    with PandaTaskEnv(task, camera=camera or CameraConfig(width=80, height=60)) as env:
-        for d in range(n_demos):
-            env.reset(seed=seed * 1000 + d)
-            poses, _ = TEACHERS[teacher](task, rng)
-            ex = env.execute(poses, capture_clouds=False)
-            xs.append(poses)
-            clouds.append(ex.keyframe_clouds)
+    _check_counts(n_demos, redo_failed, teacher)
+    cam = camera or learning_camera()
+    # with depth noise every capture draws from the environment's generator: capture the
+    # whole stream, as a recording does, so that the keyframe clouds are the recorded ones
+    stream = cam.noise_std > 0
+    with PandaTaskEnv(task, camera=cam) as env:
+
+        def attempt(d: int) -> _SimDemo:
+            ex, _, _, _ = _demonstrate(env, teacher, seed, d, capture_clouds=stream)
+            final = ex.final_ground_truth
+            return _SimDemo(d, ex.commanded, ex.keyframe_clouds,
+                            bool(final is not None and final.success))
+
+        demos = list(_kept_demos(n_demos, redo_failed, attempt, lambda _r: None))
     # no log files: each demo is referenced by the sha256 of its keyframe poses
-    refs = [DemoRef(file=f"sim:{task}/seed{seed}/demo{d}", n_keyframes=len(x),
-                    sha256=hashlib.sha256(np.ascontiguousarray(x).tobytes()).hexdigest())
-            for d, x in enumerate(xs)]
-    skill, _ = fit_skill(task, xs, clouds, refs, random_state=seed,
+    refs = [DemoRef(file=f"sim:{task}/seed{seed}/demo{r.demo_index}", n_keyframes=len(r.poses),
+                    sha256=hashlib.sha256(np.ascontiguousarray(r.poses).tobytes()).hexdigest())
+            for r in demos]
+    skill, _ = fit_skill(task, [r.poses for r in demos], [r.clouds for r in demos], refs,
+                         random_state=seed,
                          notes=f"learned in simulation by learn_sim_skill, {teacher}")
     return skill

@@ -5,8 +5,8 @@ usage: python scripts/screenshot_logs.py DIR [--synthetic]
 Writes DIR/demo.mcap (an expert demonstration recorded in the simulation, as
 `kflog record` does), DIR/bo_pi2.mcap and DIR/pi2_es_cov.mcap (repair runs of the two
 methods on close-box-1 with the paper's perturbation, as `kflog.improve.improve` writes
-them). With --synthetic the logs are synthetic sessions from replay._synthetic written
-with LogWriter (quick, for checking the viewer alone).
+them). With --synthetic the logs are synthetic sessions from tests/synthetic_logs.py
+written with LogWriter (quick, for checking the viewer alone).
 """
 
 from __future__ import annotations
@@ -16,8 +16,11 @@ import sys
 from pathlib import Path
 
 from kflog.log import LogWriter
-from replay import _synthetic
 from schemas import SessionInfo
+
+# the synthetic sessions are a test fixture: they live in the repository's tests/ folder
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+import synthetic_logs  # noqa: E402
 
 TASK = "close-box-1"
 
@@ -33,11 +36,11 @@ def write(path: Path, triples: list) -> None:
 
 def synthetic(out: Path) -> None:
     """Synthetic stand-ins for the three logs."""
-    write(out / "demo.mcap", _synthetic.demonstration(seed=0))
-    write(out / "bo_pi2.mcap", _synthetic.improve(seed=0, episodes=6, rollouts=6))
+    write(out / "demo.mcap", synthetic_logs.demonstration(seed=0))
+    write(out / "bo_pi2.mcap", synthetic_logs.improve(seed=0, episodes=6, rollouts=6))
     write(
         out / "pi2_es_cov.mcap",
-        _synthetic.improve(seed=1, sampler="pi2-es-cov", episodes=6, rollouts=6, gain=0.5),
+        synthetic_logs.improve(seed=1, sampler="pi2-es-cov", episodes=6, rollouts=6, gain=0.5),
     )
 
 
@@ -49,7 +52,7 @@ def real(out: Path) -> None:
 
     (result,) = record_demonstrations(TASK, "expert", 1, 0, out / "rec")
     shutil.move(result.path, out / "demo.mcap")
-    skill = learn_sim_skill(TASK, seed=0, n_demos=6)
+    skill = learn_sim_skill(TASK, seed=0)
     perturbation = dict(PAPER_PERTURBATIONS[TASK])
     for method, name in (("bo-pi2", "bo_pi2"), ("pi2-es-cov", "pi2_es_cov")):
         r = improve(

@@ -53,3 +53,22 @@ def test_ray_backend_runs_the_same_sweep(tmp_path):
     assert [o.status for o in outcomes] == ["done"]
     d = Case("expert", "close-box-1", 0).directory(tmp_path)
     assert json.loads((d / "pi2-es-cov.json").read_text())["method"] == "pi2-es-cov"
+
+
+def test_a_results_directory_saved_with_the_retired_extra_field_resumes(tmp_path):
+    from kflog.app.experiment.runner import prepare_output
+
+    config = ExperimentConfig(**TINY)
+    old = {**json.loads(config.to_json()), "extra": {}}  # as saved before `extra` went
+    (tmp_path / "config.json").write_text(json.dumps(old))
+    assert ExperimentConfig.from_json(json.dumps(old)) == config
+    prepare_output(config, tmp_path)  # the same settings: no "other settings" refusal
+    assert "extra" not in json.loads((tmp_path / "config.json").read_text())
+
+
+def test_the_default_budget_is_the_search_config_one():
+    from learners.policy_search import SearchConfig
+
+    assert ExperimentConfig().max_episodes == SearchConfig().max_episodes
+    saved = json.loads(ExperimentConfig().to_json())
+    assert saved["max_episodes"] == SearchConfig().max_episodes  # the number is recorded

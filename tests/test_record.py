@@ -9,11 +9,11 @@ from kflog.app.cli import main
 from kflog.constants import Topic
 from kflog.log import LogReader
 from kflog.record import demo_filename, demo_seed, record_demonstrations
-from kflog.sim import CameraConfig
+from kflog.sim import CameraConfig, learning_camera
 
 pytestmark = pytest.mark.slow
 
-SMALL = CameraConfig(width=80, height=60)
+SMALL = learning_camera()
 
 
 def _keyframes(path):
@@ -93,3 +93,42 @@ def test_redo_failed_rejects_a_negative_count(tmp_path):
 
     with pytest.raises(InputError, match="--redo-failed"):
         record_demonstrations("open-box-2", "naive", 1, 0, tmp_path, redo_failed=-1)
+
+
+def _sha(poses: np.ndarray) -> str:
+    import hashlib
+
+    return hashlib.sha256(np.ascontiguousarray(poses).tobytes()).hexdigest()
+
+
+def test_learn_sim_skill_learns_from_the_demonstrations_record_would_record(tmp_path):
+    from kflog.demos import read_demonstrations
+    from kflog.record import learn_sim_skill
+
+    cam = CameraConfig(width=40, height=30)
+    recorded = record_demonstrations("close-box-1", "expert", 2, 5, tmp_path, camera=cam)
+    skill = learn_sim_skill("close-box-1", seed=5, n_demos=2, camera=cam)
+    # learn_sim_skill references each demonstration by the sha256 of its keyframe poses
+    assert [d.file for d in skill.demos] == ["sim:close-box-1/seed5/demo0",
+                                             "sim:close-box-1/seed5/demo1"]
+    assert [d.sha256 for d in skill.demos] == [_sha(r.keyframes) for r in recorded]
+    assert [d.n_keyframes for d in skill.demos] == [len(r.keyframes) for r in recorded]
+    logged = read_demonstrations([r.path for r in recorded])
+    for d, r in zip(logged, recorded, strict=True):
+        np.testing.assert_array_equal(d.poses, r.keyframes)
+    assert _sha(recorded[0].keyframes) != _sha(recorded[1].keyframes)
+
+
+def test_learn_sim_skill_repeats_failed_demonstrations_as_record_does(tmp_path):
+    from kflog.record import learn_sim_skill
+
+    cam = CameraConfig(width=40, height=30)
+    recorded = record_demonstrations("open-box-2", "naive", 2, 1, tmp_path, camera=cam,
+                                     redo_failed=5)
+    assert recorded[0].path.name != demo_filename("open-box-2", "naive", 1, 0)  # a repeat
+    skill = learn_sim_skill("open-box-2", seed=1, n_demos=2, camera=cam, teacher="naive",
+                            redo_failed=5)
+    assert [d.sha256 for d in skill.demos] == [_sha(r.keyframes) for r in recorded]
+    spare = int(recorded[0].path.stem.rsplit("_d", 1)[1])
+    assert [d.file for d in skill.demos] == [f"sim:open-box-2/seed1/demo{spare}",
+                                             "sim:open-box-2/seed1/demo1"]

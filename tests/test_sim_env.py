@@ -12,6 +12,7 @@ from kflog.sim import (
     CameraConfig,
     PandaTaskEnv,
     expert_keyframes,
+    learning_camera,
     perturb,
 )
 
@@ -20,7 +21,7 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def envs():
-    made = {name: PandaTaskEnv(name, camera=CameraConfig(width=80, height=60)) for name in TASKS}
+    made = {name: PandaTaskEnv(name, camera=learning_camera()) for name in TASKS}
     yield made
     for env in made.values():
         env.close()

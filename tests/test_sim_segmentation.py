@@ -5,7 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from kflog.sim import TASKS, CameraConfig, PandaTaskEnv, expert_keyframes, mask_iou
+from kflog.sim import (
+    TASKS,
+    CameraConfig,
+    PandaTaskEnv,
+    expert_keyframes,
+    learning_camera,
+    mask_iou,
+)
 from kflog.sim.segmentation import LinkBox, segment_object
 
 
@@ -81,7 +88,7 @@ def test_camera_config_is_validated():
 def test_segmentation_at_low_resolution():
     # the clustering radius follows the pixel footprint, so sparse surfaces stay attached
     for task in TASKS:
-        with PandaTaskEnv(task, camera=CameraConfig(width=80, height=60)) as env:
+        with PandaTaskEnv(task, camera=learning_camera()) as env:
             env.reset(seed=0)
             _, mask, sim = env.segment(with_mask=True)
             assert mask_iou(mask, sim) >= 0.9, task

@@ -9,14 +9,14 @@ import numpy as np
 from kflog.app.cli import main
 from kflog.log import LogReader
 from kflog.record import record_demonstrations
-from kflog.sim.camera import CameraConfig
+from kflog.sim.camera import learning_camera
 from replay.rrd_read import read_rrd
 from schemas import DBNStateEstimate, Keyframe, ModelSnapshot, PointCloud
 
 
 def test_record_and_learn_logs_in_the_viewer(tmp_path):
     demos = record_demonstrations(
-        "close-box-1", "expert", 2, 0, tmp_path / "demos", camera=CameraConfig(width=80, height=60)
+        "close-box-1", "expert", 2, 0, tmp_path / "demos", camera=learning_camera()
     )
     paths = [str(d.path) for d in demos]
     skill = tmp_path / "skill.json"

@@ -21,7 +21,8 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--task", default="close-box-1")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=Path("runs/demo"))
-    p.add_argument("--max-episodes", type=int, default=8)
+    p.add_argument("--max-episodes", type=int, default=None,
+                   help="episode budget per sub-goal (default: SearchConfig's)")
     return p.parse_args(argv)
 
 
@@ -31,14 +32,15 @@ def _step(msg: str) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the demo; return the exit code."""
-    from kflog import pipeline
+    from kflog.app import pipeline
+    from kflog.constants import N_DEMOS
 
     args = _parse(argv)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    _step(f"1/5 record 6 expert demonstrations of {args.task} -> {out}/demos/")
-    logs = pipeline.record_demonstrations(task=args.task, teacher="expert", n_demos=6,
+    _step(f"1/5 record {N_DEMOS} expert demonstrations of {args.task} -> {out}/demos/")
+    logs = pipeline.record_demonstrations(task=args.task, teacher="expert", n_demos=N_DEMOS,
                                           seed=args.seed, out_dir=out / "demos")
     _step("2/5 learn the skill (goal features + DBN)")
     from kflog.learn import format_summary

@@ -10,10 +10,13 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 
+from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH
+
 
 def record_demonstrations(
     *, task: str, teacher: str, n_demos: int, seed: int, out_dir: str | Path,
-    width: int = 80, height: int = 60, progress: bool = True, redo_failed: int = 0,
+    width: int = CAMERA_WIDTH, height: int = CAMERA_HEIGHT, progress: bool = True,
+    redo_failed: int = 0,
 ) -> list[Path]:
     """Record ``n_demos`` demonstrations in simulation; return their log paths.
 
@@ -49,8 +52,8 @@ def learn_skill_from_logs(
     return summary
 
 
-def check_skill(skill_path: str | Path, *, task: str, seed: int, width: int = 80,
-                height: int = 60, log_path: str | Path | None = None) -> dict:
+def check_skill(skill_path: str | Path, *, task: str, seed: int, width: int = CAMERA_WIDTH,
+                height: int = CAMERA_HEIGHT, log_path: str | Path | None = None) -> dict:
     """Execute an unperturbed skill once; return success, progress and failed sub-goals."""
     from kflog.execute import execute_skill
     from kflog.skill import load_skill
@@ -63,25 +66,29 @@ def check_skill(skill_path: str | Path, *, task: str, seed: int, width: int = 80
 
 def repair_skill(
     *, skill_path: str | Path, task: str, method: str, seed: int, perturb: str = "paper",
-    out: str | Path | None = None, width: int = 80, height: int = 60, max_episodes: int = 10,
-    progress: bool = False,
+    out: str | Path | None = None, width: int = CAMERA_WIDTH, height: int = CAMERA_HEIGHT,
+    max_episodes: int | None = None, progress: bool = False,
 ) -> dict:
     """Perturb and repair a skill with one method; return the result as a JSON-able dict.
 
     The dict has the fields documented in :data:`kflog.app.experiment.report.RESULT_FIELDS`.
+    ``max_episodes`` (the episode budget per sub-goal) defaults to ``SearchConfig``'s.
     """
     import dataclasses
 
     import numpy as np
 
-    from kflog.improve import improve, parse_perturbations
+    from kflog.execution import parse_perturbations
+    from kflog.improve import improve
     from kflog.sim import CameraConfig
     from kflog.sim.teachers import PAPER_PERTURBATIONS
     from kflog.skill import load_skill
     from learners.policy_search import SearchConfig
 
     perturbations = parse_perturbations(perturb, dict(PAPER_PERTURBATIONS.get(task, [])))
-    config = dataclasses.replace(SearchConfig(), max_episodes=max_episodes)
+    config = SearchConfig()
+    if max_episodes is not None:
+        config = dataclasses.replace(config, max_episodes=max_episodes)
     r = improve(load_skill(skill_path), task, perturbations, method, seed,
                 out=None if out is None else str(out),
                 camera=CameraConfig(width=width, height=height), config=config,

@@ -20,6 +20,7 @@ from typing import Any
 _WHERE = {
     "Execution": "kflog.robot", "Robot": "kflog.robot",
     "KINECT_V1": "kflog.sim.camera", "CameraConfig": "kflog.sim.camera",
+    "learning_camera": "kflog.sim.camera",
     "EnvState": "kflog.sim.env", "PandaTaskEnv": "kflog.sim.env",
     "SegmentationConfig": "kflog.sim.segmentation", "mask_iou": "kflog.sim.segmentation",
     "segment_object": "kflog.sim.segmentation",
@@ -54,6 +55,7 @@ __all__ = [
     "TaskSpec",
     "expert_keyframes",
     "get_task",
+    "learning_camera",
     "mask_iou",
     "naive_keyframes",
     "perturb",

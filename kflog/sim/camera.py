@@ -13,6 +13,12 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet
 
+from kflog.constants import (
+    CAMERA_HEIGHT,
+    CAMERA_WIDTH,
+    RECORD_CAMERA_HEIGHT,
+    RECORD_CAMERA_WIDTH,
+)
 from kflog.sim.world import BulletClient
 
 
@@ -23,7 +29,9 @@ class CameraConfig:
     Attributes
     ----------
     width, height : int
-        Image size in pixels (Kinect v1: 640 x 480; default 160 x 120 for speed).
+        Image size in pixels (Kinect v1: 640 x 480; default
+        ``kflog.constants.RECORD_CAMERA_WIDTH`` x ``RECORD_CAMERA_HEIGHT``, 160 x 120, for
+        speed; :func:`learning_camera` is lower still).
     fov_v_deg : float
         Vertical field of view (degrees); the horizontal one follows from the aspect
         ratio (43 deg at 4:3 gives 55 deg, close to the Kinect's 57).
@@ -34,8 +42,8 @@ class CameraConfig:
         depth squared. 0 disables noise; 0.0015 is Kinect-like.
     """
 
-    width: int = 160
-    height: int = 120
+    width: int = RECORD_CAMERA_WIDTH
+    height: int = RECORD_CAMERA_HEIGHT
     fov_v_deg: float = 43.0
     min_range: float = 0.4
     max_range: float = 4.0
@@ -51,6 +59,18 @@ class CameraConfig:
 
 #: The paper's sensor at full resolution.
 KINECT_V1 = CameraConfig(width=640, height=480, noise_std=0.0015)
+
+
+def learning_camera() -> CameraConfig:
+    """The camera of learning, execution and repair (noise-free).
+
+    Returns
+    -------
+    CameraConfig
+        ``kflog.constants.CAMERA_WIDTH`` x ``CAMERA_HEIGHT`` (80 x 60), lower than the
+        class default (160 x 120): the goal features need no more.
+    """
+    return CameraConfig(width=CAMERA_WIDTH, height=CAMERA_HEIGHT)
 
 _NEAR, _FAR = 0.1, 5.0
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import shlex
 import time
 from pathlib import Path
@@ -19,7 +20,8 @@ Re-running the same command resumes: finished runs are not redone.
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``experiment`` subcommand."""
-    from kflog.app.experiment.config import ALL_TASKS
+    from kflog.app.experiment.config import ALL_TASKS, JOBS, N_SEEDS
+    from kflog.constants import N_DEMOS
 
     p = sub.add_parser(
         "experiment", help="run the paper's experiments (demos, learn, perturb, repair)",
@@ -29,14 +31,18 @@ def register(sub: argparse._SubParsersAction) -> None:
         epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--suite", choices=["expert", "naive"], default="expert")
-    p.add_argument("--seeds", type=int, default=10, help="number of seeds, 0..N-1 (default 10)")
+    p.add_argument("--seeds", type=int, default=N_SEEDS,
+                   help=f"number of seeds, 0..N-1 (default {N_SEEDS})")
     p.add_argument("--first-seed", type=int, default=0, help="first seed (default 0)")
     p.add_argument("--tasks", nargs="+", choices=ALL_TASKS, default=list(ALL_TASKS))
-    p.add_argument("--jobs", type=int, default=2, help="parallel worker processes (default 2)")
+    p.add_argument("--jobs", type=int, default=JOBS,
+                   help=f"parallel worker processes (default {JOBS})")
     p.add_argument("--backend", choices=["local", "ray"], default="local")
-    p.add_argument("--max-episodes", type=int, default=8,
-                   help="episode budget per sub-goal (default 8)")
-    p.add_argument("--demos", type=int, default=6, help="demonstrations per case (default 6)")
+    p.add_argument("--max-episodes", type=int, default=None,
+                   help="episode budget per sub-goal (default: that of "
+                   "learners.policy_search.SearchConfig)")
+    p.add_argument("--demos", type=int, default=N_DEMOS,
+                   help=f"demonstrations per case (default {N_DEMOS})")
     p.add_argument("--redo-failed-demos", type=int, default=0, metavar="N",
                    help="repeat a demonstration that fails the physical test up to N times, as "
                    "a teacher who sees the result would (default 0: keep every one)")
@@ -53,12 +59,15 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--seeds and --jobs must be >= 1 (got {args.seeds}, {args.jobs})")
     if args.redo_failed_demos < 0:
         raise InputError(f"--redo-failed-demos must be >= 0 (got {args.redo_failed_demos})")
+    if args.max_episodes is not None and args.max_episodes < 1:
+        raise InputError(f"--max-episodes must be >= 1 (got {args.max_episodes})")
     config = ExperimentConfig(
         suite=args.suite, tasks=tuple(args.tasks),
         seeds=tuple(range(args.first_seed, args.first_seed + args.seeds)),
-        n_demos=args.demos, max_episodes=args.max_episodes,
-        redo_failed_demos=args.redo_failed_demos,
+        n_demos=args.demos, redo_failed_demos=args.redo_failed_demos,
     )
+    if args.max_episodes is not None:  # else SearchConfig's budget
+        config = dataclasses.replace(config, max_episodes=args.max_episodes)
     t0 = time.perf_counter()
     outcomes = run_sweep(config, args.out, jobs=args.jobs, backend=args.backend)
     crashed = [f"{o.case.name}: {o.detail}" for o in outcomes if o.status == "crashed"]

@@ -6,6 +6,7 @@ import argparse
 
 from tqdm import tqdm
 
+from kflog.constants import N_DEMOS, RECORD_CAMERA_HEIGHT, RECORD_CAMERA_WIDTH
 from kflog.sim.tasks import TASK_NAMES
 from kflog.sim.teachers import TEACHERS
 
@@ -22,11 +23,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--task", required=True, choices=TASK_NAMES)
     p.add_argument("--teacher", default="expert", choices=sorted(TEACHERS))
-    p.add_argument("--demos", type=int, default=6, help="number of demonstrations (default 6)")
+    p.add_argument("--demos", type=int, default=N_DEMOS,
+                   help=f"number of demonstrations (default {N_DEMOS})")
     p.add_argument("--seed", type=int, default=0, help="recording seed (default 0)")
     p.add_argument("--out", default="demos", help="output directory (default demos/)")
-    p.add_argument("--width", type=int, default=160, help="camera width in pixels (default 160)")
-    p.add_argument("--height", type=int, default=120, help="camera height (default 120)")
+    p.add_argument("--width", type=int, default=RECORD_CAMERA_WIDTH,
+                   help=f"camera width in pixels (default {RECORD_CAMERA_WIDTH})")
+    p.add_argument("--height", type=int, default=RECORD_CAMERA_HEIGHT,
+                   help=f"camera height (default {RECORD_CAMERA_HEIGHT})")
     p.add_argument("--noise", type=float, default=0.0,
                    help="depth noise std (m) at 1 m, e.g. 0.0015 for a Kinect v1 (default 0)")
     p.add_argument("--redo-failed", type=int, default=0, metavar="N",

@@ -7,11 +7,26 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Literal
 
+from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH, N_DEMOS
+
 Suite = Literal["expert", "naive"]
 Backend = Literal["local", "ray"]
 
 ALL_TASKS: tuple[str, ...] = ("close-box-1", "close-box-2", "open-box-2", "open-drawer")
 METHODS: tuple[str, ...] = ("bo-pi2", "pi2-es-cov")
+#: Seeds of a sweep by default (0 .. N_SEEDS - 1).
+N_SEEDS = 10
+#: Parallel worker processes of a sweep by default.
+JOBS = 2
+#: Fields of configs saved by earlier versions, read and ignored (``extra``: never used).
+_RETIRED_FIELDS = ("extra",)
+
+
+def _search_max_episodes() -> int:
+    """``SearchConfig``'s episode budget (imported here: ``kflog --help`` stays fast)."""
+    from learners.policy_search import SearchConfig
+
+    return int(SearchConfig.max_episodes)
 
 
 @dataclass(frozen=True)
@@ -30,11 +45,14 @@ class ExperimentConfig:
     methods : tuple of str
         Policy-search methods, run on the same cases.
     n_demos : int
-        Demonstrations recorded per case (the paper used 6).
+        Demonstrations recorded per case (default ``kflog.constants.N_DEMOS``, the
+        paper's 6).
     camera_width, camera_height : int
-        Simulated depth-camera resolution (low: the goal features do not need more).
+        Simulated depth-camera resolution (default ``kflog.constants.CAMERA_WIDTH`` x
+        ``CAMERA_HEIGHT``; low: the goal features do not need more).
     max_episodes : int
-        Episode budget per sub-goal.
+        Episode budget per sub-goal (default ``learners.policy_search.SearchConfig``'s;
+        the saved config holds the number used).
     redo_failed_demos : int
         Repeat a demonstration that fails the physical test up to this many times
         (:func:`kflog.record.record_demonstrations`); 0 keeps every demonstration.
@@ -42,14 +60,13 @@ class ExperimentConfig:
 
     suite: Suite = "expert"
     tasks: tuple[str, ...] = ALL_TASKS
-    seeds: tuple[int, ...] = tuple(range(10))
+    seeds: tuple[int, ...] = tuple(range(N_SEEDS))
     methods: tuple[str, ...] = METHODS
-    n_demos: int = 6
-    camera_width: int = 80
-    camera_height: int = 60
-    max_episodes: int = 8
+    n_demos: int = N_DEMOS
+    camera_width: int = CAMERA_WIDTH
+    camera_height: int = CAMERA_HEIGHT
+    max_episodes: int = field(default_factory=_search_max_episodes)
     redo_failed_demos: int = 0
-    extra: dict[str, str] = field(default_factory=dict)
 
     def to_json(self) -> str:
         """Serialise (for the results directory, so a resumed sweep can check it)."""
@@ -57,8 +74,10 @@ class ExperimentConfig:
 
     @classmethod
     def from_json(cls, text: str) -> ExperimentConfig:
-        """Inverse of :meth:`to_json`."""
+        """Inverse of :meth:`to_json`; also reads configs with retired fields."""
         d = json.loads(text)
+        for k in _RETIRED_FIELDS:
+            d.pop(k, None)
         for k in ("tasks", "seeds", "methods"):
             d[k] = tuple(d[k])
         return cls(**d)

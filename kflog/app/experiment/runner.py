@@ -20,7 +20,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from kflog.app.experiment.config import Backend, Case, ExperimentConfig
+from kflog.app.experiment.config import JOBS, Backend, Case, ExperimentConfig
 from kflog.errors import InputError
 
 
@@ -135,7 +135,7 @@ def run_sweep(
     config: ExperimentConfig,
     out: Path,
     *,
-    jobs: int = 2,
+    jobs: int = JOBS,
     backend: Backend = "local",
     progress: bool = True,
 ) -> list[CaseOutcome]:

@@ -18,6 +18,7 @@ def test_local_sweep_resumes_and_isolates_crashes(tmp_path):
     for method in ("bo-pi2", "pi2-es-cov"):
         result = json.loads((d / f"{method}.json").read_text())
         assert result["method"] == method and result["episodes"] >= 1
+        assert result["rules"] == "kflog"
         assert 0.0 <= result["final_return"] <= 250.0
         assert (d / f"{method}.mcap").stat().st_size > 0
     first = (d / "bo-pi2.json").read_text()
@@ -34,12 +35,16 @@ def test_local_sweep_resumes_and_isolates_crashes(tmp_path):
     assert "no-such-task" in crashed[0]
     md = write_report(tmp_path, bad, "kflog experiment (test)", 1.0, crashed).read_text()
     assert "| close-box-1 | bo-pi2 | 1 |" in md and "Crashed cases" in md
+    assert "Rules: kflog" in md
 
 
 def test_settings_change_is_refused(tmp_path):
     run_sweep(ExperimentConfig(**{**TINY, "tasks": ()}), tmp_path, progress=False)
     with pytest.raises(Exception, match="other settings"):
         run_sweep(ExperimentConfig(**{**TINY, "tasks": (), "n_demos": 3}), tmp_path,
+                  progress=False)
+    with pytest.raises(Exception, match="other settings"):  # the rules are a setting too
+        run_sweep(ExperimentConfig(**{**TINY, "tasks": (), "rules": "paper"}), tmp_path,
                   progress=False)
 
 
@@ -60,6 +65,7 @@ def test_a_results_directory_saved_with_the_retired_extra_field_resumes(tmp_path
 
     config = ExperimentConfig(**TINY)
     old = {**json.loads(config.to_json()), "extra": {}}  # as saved before `extra` went
+    del old["rules"]  # and before the rule presets: those runs used kflog's rules
     (tmp_path / "config.json").write_text(json.dumps(old))
     assert ExperimentConfig.from_json(json.dumps(old)) == config
     prepare_output(config, tmp_path)  # the same settings: no "other settings" refusal

@@ -46,6 +46,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--redo-failed-demos", type=int, default=0, metavar="N",
                    help="repeat a demonstration that fails the physical test up to N times, as "
                    "a teacher who sees the result would (default 0: keep every one)")
+    p.add_argument("--rules", choices=["kflog", "paper"], default="kflog",
+                   help="the repair loop's rules for both methods: 'kflog' or the paper's "
+                        "(docs/algorithms.md §9.3; default kflog)")
     p.add_argument("--out", type=Path, required=True, help="results directory")
     p.add_argument("--no-rrd", action="store_true", help="skip the combined .rrd")
     p.set_defaults(func=run)
@@ -64,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
     config = ExperimentConfig(
         suite=args.suite, tasks=tuple(args.tasks),
         seeds=tuple(range(args.first_seed, args.first_seed + args.seeds)),
-        n_demos=args.demos, redo_failed_demos=args.redo_failed_demos,
+        n_demos=args.demos, redo_failed_demos=args.redo_failed_demos, rules=args.rules,
     )
     if args.max_episodes is not None:  # else SearchConfig's budget
         config = dataclasses.replace(config, max_episodes=args.max_episodes)

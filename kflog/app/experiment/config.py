@@ -56,6 +56,9 @@ class ExperimentConfig:
     redo_failed_demos : int
         Repeat a demonstration that fails the physical test up to this many times
         (:func:`kflog.record.record_demonstrations`); 0 keeps every demonstration.
+    rules : {"kflog", "paper"}
+        The repair loop's rule preset (``learners.policy_search.RULES``), the same for
+        every method. Configs saved before it existed load as "kflog", which they ran.
     """
 
     suite: Suite = "expert"
@@ -67,6 +70,7 @@ class ExperimentConfig:
     camera_height: int = CAMERA_HEIGHT
     max_episodes: int = field(default_factory=_search_max_episodes)
     redo_failed_demos: int = 0
+    rules: str = "kflog"
 
     def to_json(self) -> str:
         """Serialise (for the results directory, so a resumed sweep can check it)."""

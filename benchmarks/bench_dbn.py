@@ -26,8 +26,7 @@ from scipy.linalg import block_diag
 from threadpoolctl import threadpool_limits
 
 from learners import quaternion as quat
-from learners.dbn import KeyframeDBN
-from learners.dbn._structs import _Batch
+from learners.dbn import KeyframeDBN, SequenceBatch
 from learners.features import GridDescriptor
 
 N_ITER = 20
@@ -68,7 +67,7 @@ def joint_hmm(model: KeyframeDBN) -> GaussianHMM:
 
 def time_kflog(model: KeyframeDBN, demos) -> float:
     """Seconds per EM iteration (E-step + M-step) of the DBN."""
-    batch = _Batch([model.align_actions(x) for x, _ in demos], [y for _, y in demos])
+    batch = SequenceBatch([model.align_actions(x) for x, _ in demos], [y for _, y in demos])
     t0 = time.perf_counter()
     for _ in range(N_ITER):
         stats, _ = model._estep(batch)

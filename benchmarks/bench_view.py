@@ -2,7 +2,7 @@
 
 usage: python benchmarks/bench_view.py [N_CLOUDS] [POINTS_PER_CLOUD]
 
-Writes a synthetic repair log (replay._synthetic, clouds enlarged) with LogWriter into a
+Writes a synthetic repair log (tests/synthetic_logs.py, clouds enlarged) with LogWriter into a
 temporary directory, then times reading it (LogReader), logging it to Rerun (to an .rrd
 file) and the .rrd read-back.
 """
@@ -17,14 +17,17 @@ from pathlib import Path
 import numpy as np
 
 from kflog.log import LogReader, LogWriter
-from replay import _synthetic
 from replay.rrd_read import read_rrd
 from replay.view import log_files, new_stream
 from schemas import PointCloud, SessionInfo
 
+# the synthetic sessions are a test fixture: they live in the repository's tests/ folder
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+import synthetic_logs  # noqa: E402
+
 
 def _log(path: Path, n_clouds: int, n_points: int) -> int:
-    triples = _synthetic.improve(seed=0, episodes=20, rollouts=8)
+    triples = synthetic_logs.improve(seed=0, episodes=20, rollouts=8)
     rng = np.random.default_rng(0)
     session = next(m for _, _, m in triples if isinstance(m, SessionInfo))
     clouds = 0

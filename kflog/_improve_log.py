@@ -1,8 +1,8 @@
 """Logging of a repair run: every rollout, reward, estimate, update, failure, episode.
 
 ``ImproveLog`` writes the messages of ``schemas.learning`` (and the 10 Hz streams and
-keyframes of each execution) to one MCAP log; ``Clock`` keeps one session time across
-the simulator resets of a run. Used by :mod:`kflog.improve`.
+keyframes of each execution) to one MCAP log; ``SessionClock`` keeps one session time
+across the simulator resets of a run. Used by :mod:`kflog.improve`.
 """
 
 from __future__ import annotations
@@ -17,8 +17,12 @@ from learners.policy_search import EpisodeRecord, UpdateRecord
 from learners.subgoals import Assessment
 
 
-class Clock:
-    """Session time (ns) across resets: every execution continues after the last one."""
+class SessionClock:
+    """Session time (ns) across resets: every execution continues after the last one.
+
+    It *places* log times while a run is written; ``replay._clock.TimelineLookup`` is
+    the reading side, mapping a written log's times to the viewer's timelines.
+    """
 
     def __init__(self) -> None:
         self.now_ns = 0
@@ -46,7 +50,7 @@ class ImproveLog:
 
     def __init__(self, writer: LogWriter | None) -> None:
         self.writer = writer
-        self.clock = Clock()
+        self.clock = SessionClock()
 
     def _w(self, topic: str, msg: s.KflogMessage, t: int | None = None) -> None:
         if self.writer is not None:

@@ -19,8 +19,7 @@ from kflog.demos import Demonstration
 from kflog.errors import InputError
 from kflog.log import LogWriter
 from kflog.skill import Skill, demo_ref, skill_to_json
-from learners.dbn import KeyframeDBN
-from learners.dbn._validate import DemoError
+from learners.dbn import DemoError, KeyframeDBN
 from learners.features import GoalFeatureModel, make_encoder
 from schemas import DBNStateEstimate, Keyframe, ModelSnapshot, Pose, SessionInfo
 from schemas.skill import DemoRef

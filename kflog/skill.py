@@ -23,7 +23,7 @@ from kflog.errors import InputError
 from learners.dbn import KeyframeDBN, Trajectory
 from learners.features import GoalFeatureModel, PointCloudEncoder, make_encoder
 from learners.progress import ProgressAxis, fit_progress_axis
-from schemas._types import Matrix
+from schemas import Matrix
 from schemas.skill import (
     SKILL_FORMAT,
     SKILL_SCHEMA_VERSION,

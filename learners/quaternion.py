@@ -82,7 +82,9 @@ def average(q: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
     return mean
 
 
-def align_hemisphere(q: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
+def align_hemisphere(
+    q: np.ndarray, reference: np.ndarray | None = None, *, normalise: bool = True
+) -> np.ndarray:
     """Flip signs so every quaternion has a non-negative dot product with ``reference``.
 
     Parameters
@@ -90,14 +92,23 @@ def align_hemisphere(q: np.ndarray, reference: np.ndarray | None = None) -> np.n
     q : array of shape (n, 4) or (4,)
     reference : array of shape (4,), optional
         Defaults to ``average(q)``, which is deterministic.
+    normalise : bool
+        True (the DBN): scale ``q`` and ``reference`` to unit norm first. False (the
+        policy search's distribution and update): only flip signs and use ``reference``
+        as given, so the update stays a pure function of the logged samples and
+        ``kflog reupdate`` reproduces it bit for bit.
 
     Returns
     -------
-    array of the same shape as ``q``, rows of unit norm.
+    array of the same shape as ``q``; rows of unit norm when ``normalise``.
     """
     q = np.asarray(q, dtype=float)
-    q2 = normalize(np.atleast_2d(q))
-    ref = average(q2) if reference is None else normalize(np.asarray(reference, dtype=float))
+    if normalise:
+        q2 = normalize(np.atleast_2d(q))
+        ref = average(q2) if reference is None else normalize(np.asarray(reference, dtype=float))
+    else:
+        q2 = np.atleast_2d(q)
+        ref = average(q2) if reference is None else np.asarray(reference, dtype=float)
     s = np.where(q2 @ ref < 0, -1.0, 1.0)
     out = q2 * s[:, None]
     return out.reshape(q.shape)

@@ -39,8 +39,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import logsumexp
 
+from learners.dbn import forward_filter, full_covars, log_density
 from learners.progress import ProgressAxis
 
 #: Discount of the POMRP value (ALGORITHMS.md §3).
@@ -212,6 +212,9 @@ def stream_transition(chain: np.ndarray, samples_per_keyframe: float) -> np.ndar
 def gaussian_loglik(y: np.ndarray, means: np.ndarray, covars: np.ndarray) -> np.ndarray:
     """Log density of each observation under each full-covariance Gaussian.
 
+    A thin front to :func:`learners.dbn.log_density` (the one implementation);
+    diagonal variances are expanded to full matrices first.
+
     Parameters
     ----------
     y : array of shape (T, d)
@@ -225,45 +228,8 @@ def gaussian_loglik(y: np.ndarray, means: np.ndarray, covars: np.ndarray) -> np.
     y = np.atleast_2d(np.asarray(y, dtype=float))
     covars = np.asarray(covars, dtype=float)
     if covars.ndim == 2:  # diagonal variances (k, d)
-        covars = np.stack([np.diag(c) for c in covars])
-    out = np.empty((y.shape[0], means.shape[0]))
-    d = y.shape[1]
-    for j, (mu, cov) in enumerate(zip(means, covars, strict=True)):
-        chol = np.linalg.cholesky(cov)
-        z = np.linalg.solve(chol, (y - mu).T)
-        logdet = 2.0 * np.log(np.diag(chol)).sum()
-        out[:, j] = -0.5 * (np.sum(z * z, axis=0) + logdet + d * np.log(2.0 * np.pi))
-    return out
-
-
-def forward_filter(
-    log_emission: np.ndarray, transition: np.ndarray, prior: np.ndarray
-) -> np.ndarray:
-    """Online forward filter b_t(g) = P(g_t | y_1..t) in log space.
-
-    Parameters
-    ----------
-    log_emission : array of shape (T, n_goal)
-        log p(y_t | g).
-    transition : array of shape (n_goal, n_goal)
-        Stream-rate transition matrix.
-    prior : array of shape (n_goal,)
-        Belief before the first observation (it is propagated once, then updated).
-
-    Returns
-    -------
-    array of shape (T, n_goal)
-        Filtered beliefs, rows sum to 1.
-    """
-    with np.errstate(divide="ignore"):
-        log_t = np.log(transition)
-        log_b = np.log(np.asarray(prior, dtype=float))
-    out = np.empty_like(log_emission, dtype=float)
-    for t, le in enumerate(log_emission):
-        log_b = logsumexp(log_b[:, None] + log_t, axis=0) + le
-        log_b = log_b - logsumexp(log_b)
-        out[t] = np.exp(log_b)
-    return out
+        covars = full_covars(covars, "diag")
+    return log_density(y, np.asarray(means, dtype=float), covars, "full")
 
 
 @dataclass(frozen=True)

@@ -19,8 +19,11 @@ from schemas import Keyframe, Rollout
 
 
 @dataclass(frozen=True)
-class Clock:
+class TimelineLookup:
     """Lookup tables from log time to keyframe, episode and rollout counters.
+
+    It reads a written log's times onto the viewer's timelines; ``kflog``'s
+    ``SessionClock`` (kflog/_improve_log.py) is the writing side that places them.
 
     Attributes
     ----------
@@ -43,7 +46,7 @@ class Clock:
     @classmethod
     def build(
         cls, keyframes: Sequence[tuple[int, Keyframe]], rollouts: Sequence[tuple[int, Rollout]]
-    ) -> Clock:
+    ) -> TimelineLookup:
         """Build from ``(log_time_ns, message)`` pairs of keyframes and rollouts."""
         kf = sorted(keyframes, key=lambda p: p[0])
         ro = sorted(rollouts, key=lambda p: rollout_start(*p))

@@ -8,7 +8,7 @@ import numpy as np
 import rerun as rr
 
 from replay import _paths
-from replay._clock import Clock
+from replay._clock import TimelineLookup
 from schemas import FrameTransform
 
 
@@ -44,7 +44,7 @@ class FrameTree:
 def log_transforms(
     rec: rr.RecordingStream,
     tree: FrameTree,
-    clock: Clock,
+    clock: TimelineLookup,
     transforms: Sequence[tuple[int, FrameTransform]],
 ) -> None:
     """Log every frame transform as a time series of Transform3D on the child's entity."""

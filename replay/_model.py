@@ -9,7 +9,7 @@ import numpy as np
 import rerun as rr
 
 from replay import _paths
-from replay._clock import Clock, rollout_start, shown_return
+from replay._clock import TimelineLookup, rollout_start, shown_return
 from replay._geometry import covariance_ellipsoids
 from replay._skill_json import ActionEmissions, parse_action_emissions
 from schemas import EpisodeSummary, Keyframe, ModelSnapshot, PolicyUpdate, Rollout, SubgoalFailure
@@ -33,7 +33,7 @@ class Snapshots:
 def log_snapshots(
     rec: rr.RecordingStream,
     base: str,
-    clock: Clock,
+    clock: TimelineLookup,
     snapshots: Sequence[tuple[int, ModelSnapshot]],
 ) -> tuple[Snapshots, int]:
     """Log each snapshot's action emissions as ellipsoids (1 sigma, position part).
@@ -89,7 +89,7 @@ def _state_positions(
 def log_failures(
     rec: rr.RecordingStream,
     base: str,
-    clock: Clock,
+    clock: TimelineLookup,
     failures: Sequence[tuple[int, SubgoalFailure]],
     snapshots: Snapshots,
     keyframes: dict[int, Keyframe],
@@ -142,7 +142,7 @@ def log_failures(
 def clear_failures_on_success(
     rec: rr.RecordingStream,
     base: str,
-    clock: Clock,
+    clock: TimelineLookup,
     summaries: Sequence[tuple[int, EpisodeSummary]],
 ) -> None:
     """Clear the failed-state highlight once an episode reports the whole skill succeeded."""
@@ -155,7 +155,10 @@ def clear_failures_on_success(
 
 
 def log_candidates(
-    rec: rr.RecordingStream, base: str, clock: Clock, rollouts: Sequence[tuple[int, Rollout]]
+    rec: rr.RecordingStream,
+    base: str,
+    clock: TimelineLookup,
+    rollouts: Sequence[tuple[int, Rollout]],
 ) -> None:
     """Show the rollout candidates of the current episode, the best one in gold.
 
@@ -190,7 +193,10 @@ def log_candidates(
 
 
 def log_updates(
-    rec: rr.RecordingStream, base: str, clock: Clock, updates: Sequence[tuple[int, PolicyUpdate]]
+    rec: rr.RecordingStream,
+    base: str,
+    clock: TimelineLookup,
+    updates: Sequence[tuple[int, PolicyUpdate]],
 ) -> None:
     """Show each update's new mean (gold frame) and search distribution (1 sigma ellipsoid)."""
     for t, u in updates:
@@ -223,7 +229,10 @@ def log_updates(
 
 
 def log_trajectories(
-    rec: rr.RecordingStream, base: str, clock: Clock, rollouts: Sequence[tuple[int, Rollout]]
+    rec: rr.RecordingStream,
+    base: str,
+    clock: TimelineLookup,
+    rollouts: Sequence[tuple[int, Rollout]],
 ) -> None:
     """Show the keyframe poses of each executed mean skill (its commanded poses) as frames.
 

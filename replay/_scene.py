@@ -8,7 +8,7 @@ import numpy as np
 import rerun as rr
 
 from replay import _paths
-from replay._clock import Clock
+from replay._clock import TimelineLookup
 from replay._frames import FrameTree
 from replay._geometry import transform_points
 from schemas import EndEffectorPose, Keyframe, PointCloud
@@ -17,7 +17,7 @@ from schemas import EndEffectorPose, Keyframe, PointCloud
 def log_clouds(
     rec: rr.RecordingStream,
     tree: FrameTree,
-    clock: Clock,
+    clock: TimelineLookup,
     clouds: Sequence[tuple[int, str, PointCloud]],
 ) -> dict[str, int]:
     """Log point clouds, one entity per (topic, frame), as one column batch each.
@@ -61,7 +61,7 @@ def log_clouds(
 def log_ee(
     rec: rr.RecordingStream,
     tree: FrameTree,
-    clock: Clock,
+    clock: TimelineLookup,
     poses: Sequence[tuple[int, EndEffectorPose]],
     run_plots: str,
 ) -> None:
@@ -99,7 +99,7 @@ def log_ee(
 
 
 def _log_path(
-    rec: rr.RecordingStream, entity: str, clock: Clock, times: np.ndarray, xyz: np.ndarray
+    rec: rr.RecordingStream, entity: str, clock: TimelineLookup, times: np.ndarray, xyz: np.ndarray
 ) -> None:
     if not clock.has_rollouts:
         rec.log(
@@ -140,7 +140,7 @@ def keyframe_sequences(
 def log_keyframes(
     rec: rr.RecordingStream,
     tree: FrameTree,
-    clock: Clock,
+    clock: TimelineLookup,
     keyframes: Sequence[tuple[int, Keyframe]],
 ) -> None:
     """Log each keyframe as a frame (Transform3D + axes) and all of them as labelled points.

@@ -8,7 +8,7 @@ import numpy as np
 import rerun as rr
 
 from replay import _paths
-from replay._clock import Clock, rollout_start, shown_return
+from replay._clock import TimelineLookup, rollout_start, shown_return
 from schemas import (
     DBNStateEstimate,
     EpisodeSummary,
@@ -53,7 +53,7 @@ def log_returns(
     run: str,
     label: str,
     color: tuple[int, int, int, int],
-    clock: Clock,
+    clock: TimelineLookup,
     rollouts: Sequence[tuple[int, Rollout]],
     summaries: Sequence[tuple[int, EpisodeSummary]],
 ) -> None:
@@ -94,7 +94,7 @@ def _log_gp(
     entity: str,
     label: str,
     color: tuple[int, int, int, int],
-    clock: Clock,
+    clock: TimelineLookup,
     ordered: Sequence[tuple[int, Rollout]],
 ) -> None:
     """BO-PI2's GP prediction of each executed candidate's return (crosses)."""
@@ -120,7 +120,10 @@ def _log_gp(
 
 
 def log_step_rewards(
-    rec: rr.RecordingStream, run: str, clock: Clock, steps: Sequence[tuple[int, StepReward]]
+    rec: rr.RecordingStream,
+    run: str,
+    clock: TimelineLookup,
+    steps: Sequence[tuple[int, StepReward]],
 ) -> None:
     """Dense reward and the online goal belief at each 10 Hz step."""
     if not steps:
@@ -148,7 +151,7 @@ def log_step_rewards(
 def log_estimates(
     rec: rr.RecordingStream,
     run: str,
-    clock: Clock,
+    clock: TimelineLookup,
     estimates: Sequence[tuple[int, DBNStateEstimate]],
 ) -> None:
     """Goal belief of each DBN estimate, and expected vs observed (Viterbi) goal states.
@@ -201,7 +204,7 @@ def log_estimates(
 def log_features(
     rec: rr.RecordingStream,
     run: str,
-    clock: Clock,
+    clock: TimelineLookup,
     features: Sequence[tuple[int, GoalFeatures]],
     truth: Sequence[tuple[int, ObjectGroundTruth]],
 ) -> None:

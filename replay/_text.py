@@ -7,7 +7,7 @@ from collections.abc import Iterable
 import numpy as np
 import rerun as rr
 
-from replay._clock import Clock
+from replay._clock import TimelineLookup
 from schemas import (
     DBNStateEstimate,
     EpisodeSummary,
@@ -84,7 +84,10 @@ def describe(msg: KflogMessage) -> tuple[str, str] | None:
 
 
 def log_text(
-    rec: rr.RecordingStream, entity: str, clock: Clock, messages: Iterable[tuple[int, KflogMessage]]
+    rec: rr.RecordingStream,
+    entity: str,
+    clock: TimelineLookup,
+    messages: Iterable[tuple[int, KflogMessage]],
 ) -> int:
     """Log one TextLog row per described message; return the number of rows."""
     rows = [(t, d) for t, m in messages if (d := describe(m)) is not None]

@@ -13,7 +13,7 @@ import numpy as np
 import rerun as rr
 
 from replay import _paths
-from replay._clock import Clock, rollout_start
+from replay._clock import TimelineLookup, rollout_start
 from schemas import Rollout
 
 #: Radii (m) of a candidate and of the chosen one.
@@ -27,7 +27,10 @@ def _chosen_label(r: Rollout, best: float) -> str:
 
 
 def log_ucb_candidates(
-    rec: rr.RecordingStream, base: str, clock: Clock, rollouts: Sequence[tuple[int, Rollout]]
+    rec: rr.RecordingStream,
+    base: str,
+    clock: TimelineLookup,
+    rollouts: Sequence[tuple[int, Rollout]],
 ) -> int:
     """Show each rollout's scored candidates and the chosen one, one row per rollout.
 

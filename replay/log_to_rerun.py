@@ -16,7 +16,7 @@ import numpy as np
 import rerun as rr
 
 from replay import _model, _paths, _scene, _series, _text, _ucb
-from replay._clock import Clock
+from replay._clock import TimelineLookup
 from replay._frames import FrameTree, log_transforms
 from schemas import (
     REGISTRY,
@@ -135,7 +135,7 @@ def log_session(
         return RunSummary(
             run, label, "other", None, {}, _paths.world(run) + "/object", dict(skipped)
         )
-    clock = Clock.build(g[Keyframe], g[Rollout])
+    clock = TimelineLookup.build(g[Keyframe], g[Rollout])
     tree = FrameTree(run, [m for _, m in g[FrameTransform]])
     obj = tree.entity("object")
     log_transforms(rec, tree, clock, g[FrameTransform])

@@ -10,8 +10,7 @@ from hmmlearn.hmm import GaussianHMM
 from scipy.linalg import block_diag
 
 from learners import quaternion as quat
-from learners.dbn import PARAM_NAMES, DemoError, KeyframeDBN
-from learners.dbn._gaussian import full_covars
+from learners.dbn import PARAM_NAMES, DemoError, KeyframeDBN, forward_filter, full_covars
 
 
 def random_dbn(
@@ -256,6 +255,18 @@ def test_goal_filter_equals_hmm_posterior_at_the_last_step():
     for t in range(1, len(y) + 1):
         np.testing.assert_allclose(beliefs[t - 1], hmm.predict_proba(y[:t])[-1], atol=1e-10)
 
+
+
+def test_forward_filter_continues_the_goal_filter_from_its_first_belief():
+    rng = np.random.default_rng(22)
+    model = random_dbn(rng, l_a=3, l_g=3, d=2)
+    model.goal_occupancy_ = rng.uniform(0.1, 2.0, (3, 3))
+    y = model.sample(n_keyframes=6, random_state=rng)[1]
+    beliefs = model.filter_goal(y)
+    # GoalFilter corrects the start probabilities with y_1; forward_filter predicts from
+    # its prior first, so started from b_1 it gives b_2..b_m
+    rest = forward_filter(model.goal_log_likelihood(y[1:]), model.goal_transmat(), beliefs[0])
+    np.testing.assert_allclose(rest, beliefs[1:], atol=1e-12)
 
 def test_generated_path_is_the_most_probable_without_revisits():
     rng = np.random.default_rng(30)

@@ -117,6 +117,8 @@ def test_filter_step_is_bayes_rule():
     prior = np.array([0.8 * 0.9 + 0.2 * 0.1, 0.8 * 0.1 + 0.2 * 0.9])
     b2 = np.exp(k.filter_step(np.log(b1), ls, lt, np.log([0.3, 0.6])))
     np.testing.assert_allclose(b2, prior * [0.3, 0.6] / (prior @ [0.3, 0.6]))
+    with pytest.raises(ValueError, match="log_startprob"):
+        k.filter_step(None, None, lt, np.log([0.3, 0.6]))
 
 
 @pytest.mark.parametrize("seed", [4, 5])

@@ -37,6 +37,24 @@ def test_average_is_sign_invariant_and_weighted():
         quat.average(np.stack([a, b]), weights=np.array([-1.0, 1.0]))
 
 
+
+def test_align_hemisphere_with_and_without_normalising():
+    rng = np.random.default_rng(3)
+    q = rng.normal(size=(12, 4)) * rng.uniform(0.5, 2.0, (12, 1))  # off-unit on purpose
+    ref = np.array([0.0, 0.0, 0.0, 3.0])  # not unit either
+    signs = np.where(q @ ref < 0, -1.0, 1.0)[:, None]
+    # normalise=False (policy search): exactly q * sign, norms and reference untouched
+    raw = quat.align_hemisphere(q, ref, normalise=False)
+    assert np.array_equal(raw, q * signs)
+    assert np.all(raw @ ref >= 0)
+    # normalise=True (DBN, the default): the same signs, rows of unit norm
+    unit = quat.align_hemisphere(q, ref)
+    np.testing.assert_allclose(unit, q * signs / np.linalg.norm(q, axis=1, keepdims=True))
+    np.testing.assert_allclose(np.linalg.norm(unit, axis=1), 1.0)
+    # a single quaternion keeps its shape either way
+    assert quat.align_hemisphere(-ref, ref, normalise=False).tolist() == ref.tolist()
+    assert quat.align_hemisphere(-ref, ref).tolist() == [0.0, 0.0, 0.0, 1.0]
+
 def test_slerp_matches_scipy_and_takes_the_short_arc():
     q0 = Rotation.from_euler("xyz", [0.1, 0.2, 0.3]).as_quat()
     q1 = Rotation.from_euler("xyz", [1.0, -0.5, 2.0]).as_quat()

@@ -14,8 +14,15 @@ import schemas as s
 from kflog.app.cli import main as cli_main
 from kflog.constants import Topic
 from kflog.errors import LogFormatError
-from kflog.log import SCHEMA_VERSION_KEY, LogReader, LogWriter, RecoveredLogWarning, recover
-from kflog.log._proto import file_descriptor_set, message_class
+from kflog.log import (
+    SCHEMA_VERSION_KEY,
+    LogReader,
+    LogWriter,
+    RecoveredLogWarning,
+    file_descriptor_set,
+    message_class,
+    recover,
+)
 
 
 def _ee(x: float) -> s.EndEffectorPose:
@@ -290,7 +297,7 @@ def test_empty_log(tmp_path):
 def test_crc_check_catches_corruption_that_still_decodes(tmp_path):
     from mcap.writer import CompressionType
 
-    from kflog.log._codecs import encoder_for
+    from kflog.log import encoder_for
 
     path = tmp_path / "raw.mcap"
     enc = encoder_for(s.Keyframe)

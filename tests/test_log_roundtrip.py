@@ -12,8 +12,7 @@ from hypothesis import strategies as st
 from pydantic import BaseModel
 
 import schemas as s
-from kflog.log import LogReader, LogWriter
-from kflog.log._proto import file_descriptor_set
+from kflog.log import LogReader, LogWriter, file_descriptor_set
 
 FLOATS = st.floats(allow_nan=False, allow_infinity=False, width=64)
 SMALL = st.floats(-1e6, 1e6, allow_nan=False)

@@ -6,10 +6,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import synthetic_logs
 
 from kflog.app.cli import main
 from kflog.log import LogWriter
-from replay import _synthetic
 from replay.blueprint import Layout, build_blueprint, choose_layout
 from replay.rrd_read import read_rrd
 from replay.view import log_files, new_stream
@@ -29,9 +29,9 @@ def write_log(path: Path, triples: list) -> Path:
 def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Path, list]]:
     d = tmp_path_factory.mktemp("logs")
     sessions = {
-        "demo": _synthetic.demonstration(seed=0),
-        "bo": _synthetic.improve(seed=0, sampler="bo-pi2"),
-        "es": _synthetic.improve(seed=1, sampler="pi2-es-cov", gain=0.5),
+        "demo": synthetic_logs.demonstration(seed=0),
+        "bo": synthetic_logs.improve(seed=0, sampler="bo-pi2"),
+        "es": synthetic_logs.improve(seed=1, sampler="pi2-es-cov", gain=0.5),
     }
     return {k: (write_log(d / f"{k}.mcap", v), v) for k, v in sessions.items()}
 

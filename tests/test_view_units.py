@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from replay._clock import Clock, shown_return
+from replay._clock import TimelineLookup, shown_return
 from replay._geometry import covariance_ellipsoids, transform_points
 from replay._paths import Timeline, sanitize
 from replay._skill_json import parse_action_emissions
@@ -95,7 +95,8 @@ def _rollout(ep: int, k: int, start: int, **kw) -> tuple[int, Rollout]:
 def test_clock_maps_times_to_keyframe_episode_rollout():
     pose = Pose(position=[0, 0, 0], orientation=[0, 0, 0, 1])
     kfs = [(10, Keyframe(index=0, pose=pose)), (30, Keyframe(index=1, pose=pose))]
-    clock = Clock.build(kfs, [_rollout(0, 0, 100), _rollout(0, 1, 200), _rollout(1, 0, 300)])
+    rollouts = [_rollout(0, 0, 100), _rollout(0, 1, 200), _rollout(1, 0, 300)]
+    clock = TimelineLookup.build(kfs, rollouts)
     v = clock.values([0, 15, 35, 150, 250, 305])
     assert v[Timeline.KEYFRAME].tolist() == [0, 0, 1, 1, 1, 1]
     assert v[Timeline.ROLLOUT].tolist() == [0, 0, 0, 0, 1, 2]

@@ -31,6 +31,12 @@ def log_density(
 ) -> np.ndarray:
     """Log N(x_n; mu_k, S_k) for every observation and state.
 
+    The one Gaussian log density of the learners: the DBN's emissions and the POMRP
+    reward's goal likelihoods (:func:`learners.reward.gaussian_loglik`) both use it.
+    The full case solves L z = x - mu with the Cholesky factor L of each S_k (batched
+    over states) and adds ``maha + logdet + d log 2 pi`` in that order, so the rewards
+    of recorded repair runs reproduce bit for bit.
+
     Parameters
     ----------
     x : array of shape (N, d)
@@ -47,12 +53,12 @@ def log_density(
     if covariance_type == "diag":
         maha = np.einsum("knd,kd->nk", diff * diff, 1.0 / covars)
         logdet = np.sum(np.log(covars), axis=1)
-    else:
-        chol = np.linalg.cholesky(covars)
-        z = np.einsum("kij,knj->kni", np.linalg.inv(chol), diff)  # (K, N, d)
-        maha = np.sum(z * z, axis=2).T
-        logdet = 2.0 * np.sum(np.log(np.diagonal(chol, axis1=1, axis2=2)), axis=1)
-    return -0.5 * (d * _LOG_2PI + logdet[None, :] + maha)
+        return -0.5 * (d * _LOG_2PI + logdet[None, :] + maha)
+    chol = np.linalg.cholesky(covars)  # (K, d, d)
+    z = np.linalg.solve(chol, np.swapaxes(diff, 1, 2))  # (K, d, N)
+    maha = np.sum(z * z, axis=1)  # (K, N)
+    logdet = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)  # (K,)
+    return np.ascontiguousarray((-0.5 * (maha + logdet[:, None] + d * _LOG_2PI)).T)
 
 
 def weighted_fit(

@@ -17,6 +17,7 @@ E-step). Loops run over time only; states are vectorised.
 from __future__ import annotations
 
 import numpy as np
+from scipy.special import logsumexp as _scipy_logsumexp
 
 
 def logsumexp(a: np.ndarray, axis: int) -> np.ndarray:
@@ -199,17 +200,24 @@ def viterbi(
 
 def filter_step(
     log_belief: np.ndarray | None,
-    log_startprob: np.ndarray,
+    log_startprob: np.ndarray | None,
     log_transmat: np.ndarray,
     log_frameprob: np.ndarray,
 ) -> np.ndarray:
     """One step of the online forward filter: predict with the transition, correct.
 
+    The one filter step of the learners: :class:`~learners.dbn.goal_filter.GoalFilter`
+    and :func:`~learners.dbn.goal_filter.forward_filter` (the POMRP reward's beliefs)
+    both use it. It sums with :func:`scipy.special.logsumexp`, not :func:`logsumexp`,
+    as the reward's filter always did, so recorded repair runs reproduce bit for bit.
+
     Parameters
     ----------
     log_belief : array of shape (S,), or None before the first observation
-        Normalised log belief after the previous observation.
-    log_startprob : array of shape (S,), used when ``log_belief`` is None
+        Normalised log belief after the previous observation (or a prior to predict from).
+    log_startprob : array of shape (S,), or None
+        Used (and then required) when ``log_belief`` is None: the first observation
+        corrects it without a prediction step.
     log_transmat : array of shape (S, S), row-stochastic (no terminal term)
     log_frameprob : array of shape (S,): log p(y_t | state)
 
@@ -218,11 +226,13 @@ def filter_step(
     array of shape (S,): normalised log belief p(state_t | y_1..t).
     """
     if log_belief is None:
+        if log_startprob is None:
+            raise ValueError("filter_step needs log_startprob before the first observation")
         prior = log_startprob
     else:
-        prior = logsumexp(log_belief[:, None] + log_transmat, axis=0)
+        prior = _scipy_logsumexp(log_belief[:, None] + log_transmat, axis=0)
     post = prior + log_frameprob
-    return post - logsumexp(post, axis=0)
+    return post - _scipy_logsumexp(post)
 
 
 def forward_backward_scaled(

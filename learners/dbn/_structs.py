@@ -48,8 +48,16 @@ class ConvergenceMonitor:
         return len(h) > 1 and h[-1] - h[-2] < self.tol
 
 
-class _Batch:
-    """Observations of several sequences pooled (N, .) plus their padded layout."""
+class SequenceBatch:
+    """Observations of several sequences pooled (N, .) plus their padded layout.
+
+    Parameters
+    ----------
+    xs : list of arrays of shape (m_i, 7)
+        Aligned action observations (``KeyframeDBN.align_actions``) of each sequence.
+    ys : list of arrays of shape (m_i, d)
+        Goal observations of each sequence.
+    """
 
     def __init__(self, xs: list[np.ndarray], ys: list[np.ndarray]) -> None:
         self.x = np.concatenate(xs)
@@ -69,4 +77,4 @@ class _Batch:
         return out.reshape(len(self.lengths), self.t_max, -1)
 
 
-__all__ = ["ConvergenceMonitor", "Posteriors", "Trajectory"]
+__all__ = ["ConvergenceMonitor", "Posteriors", "SequenceBatch", "Trajectory"]

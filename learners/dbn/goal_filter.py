@@ -1,4 +1,9 @@
-"""Online forward filter over the goal chain of a fitted KeyframeDBN (ALGORITHMS.md §3)."""
+"""Online forward filter over the goal chain (ALGORITHMS.md §3).
+
+:class:`GoalFilter` filters a fitted KeyframeDBN's goal observations one at a time;
+:func:`forward_filter` filters a whole stream of log-likelihoods from a prior (the POMRP
+reward's beliefs, :mod:`learners.reward`). Both run :func:`_kernels.filter_step`.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +15,38 @@ from learners.dbn import _kernels as k
 
 if TYPE_CHECKING:
     from learners.dbn.model import KeyframeDBN
+
+
+def forward_filter(
+    log_emission: np.ndarray, transition: np.ndarray, prior: np.ndarray
+) -> np.ndarray:
+    """Online forward filter b_t(g) = P(g_t | y_1..t) in log space.
+
+    Unlike :class:`GoalFilter`, whose first observation corrects the start
+    probabilities directly, ``prior`` is the belief *before* the stream: it is
+    propagated once, then updated.
+
+    Parameters
+    ----------
+    log_emission : array of shape (T, n_goal)
+        log p(y_t | g).
+    transition : array of shape (n_goal, n_goal)
+        Stream-rate transition matrix.
+    prior : array of shape (n_goal,)
+        Belief before the first observation.
+
+    Returns
+    -------
+    array of shape (T, n_goal)
+        Filtered beliefs, rows sum to 1.
+    """
+    log_t = k.safe_log(transition)
+    log_b = k.safe_log(np.asarray(prior, dtype=float))
+    out = np.empty_like(log_emission, dtype=float)
+    for t, le in enumerate(log_emission):
+        log_b = k.filter_step(log_b, None, log_t, le)
+        out[t] = np.exp(log_b)
+    return out
 
 
 class GoalFilter:
@@ -48,4 +85,4 @@ class GoalFilter:
         return np.exp(self.log_belief)
 
 
-__all__ = ["GoalFilter"]
+__all__ = ["GoalFilter", "forward_filter"]

@@ -24,7 +24,7 @@ from learners.dbn._init import (
     temporal_labels,
     time_order,
 )
-from learners.dbn._structs import ConvergenceMonitor, Posteriors, Trajectory, _Batch
+from learners.dbn._structs import ConvergenceMonitor, Posteriors, SequenceBatch, Trajectory
 from learners.dbn._validate import ACTION_DIM, check_demos, check_sequence
 from learners.dbn.goal_filter import GoalFilter
 
@@ -117,7 +117,7 @@ class KeyframeDBN:
     def _fit(self, xs: list[np.ndarray], ys: list[np.ndarray]) -> KeyframeDBN:
         """Choose l_A and l_G, initialise twice, run EM, keep the better run."""
         self.quat_reference_ = quat.average(np.concatenate(xs)[:, 3:])
-        batch = _Batch([self._align(x) for x in xs], ys)
+        batch = SequenceBatch([self._align(x) for x in xs], ys)
         n_obs = len(batch.x)
         l_a = self.n_action_states or int(batch.lengths.max())
         if l_a > n_obs:
@@ -159,7 +159,7 @@ class KeyframeDBN:
             raise ValueError("reg_covar must be >= 0 and pseudo_count > 0")
 
     def _fit_one(
-        self, batch: _Batch, act: tuple, goal: tuple
+        self, batch: SequenceBatch, act: tuple, goal: tuple
     ) -> tuple[dict[str, np.ndarray], ConvergenceMonitor]:
         """Initialise from the action and goal mixtures, then run EM."""
         means_a, covars_a, a_lab, _ = act
@@ -182,7 +182,7 @@ class KeyframeDBN:
             self._mstep(stats, batch)
         return self._get_params(), monitor
 
-    def _estep(self, batch: _Batch) -> tuple[dict[str, np.ndarray], float]:
+    def _estep(self, batch: SequenceBatch) -> tuple[dict[str, np.ndarray], float]:
         """Forward-backward on the joint chain; returns sufficient statistics and log P.
 
         Uses the scaled kernel, falling back to log space if a scale underflows.
@@ -208,7 +208,7 @@ class KeyframeDBN:
         }
         return stats, float(log_prob.sum())
 
-    def _mstep(self, stats: dict[str, np.ndarray], batch: _Batch) -> None:
+    def _mstep(self, stats: dict[str, np.ndarray], batch: SequenceBatch) -> None:
         """Closed-form updates of ALGORITHMS.md §2 (M-step), with pseudo-counts."""
         l_a, l_g, pc = self.n_action_states_, self.n_goal_states_, self.pseudo_count
         xi = stats["xi"].reshape(l_a, l_g, l_a, l_g)
@@ -340,7 +340,7 @@ class KeyframeDBN:
     def score(self, demos: Sequence[Demo]) -> float:
         """Total log-likelihood of the demonstrations (terminal term included)."""
         xs, ys = check_demos(demos, self.means_goal_.shape[1], min_keyframes=1)
-        return self._estep(_Batch([self._align(x) for x in xs], ys))[1]
+        return self._estep(SequenceBatch([self._align(x) for x in xs], ys))[1]
 
     def decode(self, x: np.ndarray, y: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         """Viterbi decoding of one sequence.
@@ -363,7 +363,7 @@ class KeyframeDBN:
     def predict_proba(self, x: np.ndarray, y: np.ndarray) -> Posteriors:
         """Posteriors of one sequence (x (m, 7), y (m, d)) over joint, action and goal states."""
         x, y = self._check(x, y)
-        batch = _Batch([x], [y])
+        batch = SequenceBatch([x], [y])
         log_start, log_trans, log_end = self._log_joint()
         lfp = batch.padded(self._log_frameprob(x, y))
         alpha, lp = k.forward(log_start, log_trans, log_end, lfp, batch.lengths)

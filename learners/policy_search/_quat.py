@@ -1,7 +1,8 @@
-"""Sign-only quaternion helpers (x, y, z, w) of the search distribution and update.
+"""The search's pose mean (x, y, z, qx, qy, qz, qw) for the update.
 
-Unlike :func:`learners.quaternion.align_hemisphere`, which also re-normalises, these
-only flip signs: the update is a pure function of the logged samples, and
+Quaternions are only sign-flipped into the old mean's hemisphere
+(:func:`learners.quaternion.align_hemisphere` with ``normalise=False``), never
+re-normalised one by one: the update is a pure function of the logged samples, and
 ``kflog reupdate`` reproduces it bit for bit. Everything else comes from
 :mod:`learners.quaternion`."""
 
@@ -9,24 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from learners.quaternion import normalize_poses
-
-
-def align_hemisphere(quats: np.ndarray, reference: np.ndarray) -> np.ndarray:
-    """Flip quaternions whose dot product with ``reference`` is negative.
-
-    Parameters
-    ----------
-    quats : array of shape (n, 4)
-    reference : array of shape (4,)
-
-    Returns
-    -------
-    array of shape (n, 4)
-    """
-    q = np.asarray(quats, dtype=float)
-    sign = np.where(q @ np.asarray(reference, dtype=float) < 0.0, -1.0, 1.0)
-    return q * sign[:, None]
+from learners.quaternion import align_hemisphere, normalize_poses
 
 
 def weighted_mean_pose(poses: np.ndarray, weights: np.ndarray, reference: np.ndarray) -> np.ndarray:
@@ -45,6 +29,6 @@ def weighted_mean_pose(poses: np.ndarray, weights: np.ndarray, reference: np.nda
     """
     p = np.asarray(poses, dtype=float)
     w = np.asarray(weights, dtype=float)
-    q = align_hemisphere(p[:, 3:7], reference)
+    q = align_hemisphere(p[:, 3:7], reference, normalise=False)
     mean = np.concatenate([w @ p[:, :3], w @ q])
     return normalize_poses(mean)

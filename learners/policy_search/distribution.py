@@ -6,8 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from learners.policy_search._quat import align_hemisphere
-from learners.quaternion import normalize_poses
+from learners.quaternion import align_hemisphere, normalize_poses
 
 #: Dimension of a policy parameter: position (3, m) and quaternion (4, x y z w).
 POSE_DIM = 7
@@ -74,7 +73,7 @@ class SearchDistribution:
         the mean's hemisphere."""
         raw = rng.multivariate_normal(self.mean, self.covariance, size=n, method="cholesky")
         poses = normalize_poses(raw)
-        poses[:, 3:7] = align_hemisphere(poses[:, 3:7], self.mean[3:7])
+        poses[:, 3:7] = align_hemisphere(poses[:, 3:7], self.mean[3:7], normalise=False)
         return poses
 
     @property

@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from learners.policy_search._quat import align_hemisphere, weighted_mean_pose
+from learners.policy_search._quat import weighted_mean_pose
 from learners.policy_search.distribution import POSE_DIM, SearchDistribution
+from learners.quaternion import align_hemisphere
 
 #: Eagerness of the reward-weighted average (ALGORITHMS.md §5; PI2 literature default).
 H = 10.0
@@ -137,7 +138,7 @@ def update(
     weights = rollout_weights(returns, h)
     old = distribution.mean
     aligned = theta.copy()
-    aligned[:, 3:7] = align_hemisphere(theta[:, 3:7], old[3:7])
+    aligned[:, 3:7] = align_hemisphere(theta[:, 3:7], old[3:7], normalise=False)
     new_mean = weighted_mean_pose(aligned, weights, old[3:7])
     diff = aligned - old
     cov = (diff * weights[:, None]).T @ diff

@@ -2,7 +2,9 @@
 
 They exercise every message type the viewer shows; real sessions come from
 ``kflog record`` / ``kflog improve``. The "object" is a box whose lid closes as progress
-goes from 0 to 1.
+goes from 0 to 1. A test fixture, not product code: tests import it as
+``synthetic_logs`` (pytest puts tests/ on ``sys.path``); ``benchmarks/bench_view.py`` and
+``scripts/screenshot_logs.py`` add the tests folder to ``sys.path`` themselves.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """EM time per iteration: KeyframeDBN vs hmmlearn's GaussianHMM on the equivalent joint HMM.
 
-ALGORITHMS.md §2: the DBN is an HMM over z = (a, g) with l_A * l_G states, factorised
+docs/algorithms.md §2.3: the DBN is an HMM over z = (a, g) with l_A * l_G states, factorised
 transitions and block-diagonal emissions. hmmlearn fits that HMM with its C++
 forward-backward; kflog fits the DBN with vectorised log-space numpy kernels. Both
 start from the same parameters and run the same number of EM iterations.

@@ -1,7 +1,7 @@
 """Policy-search benchmark: BO-PI2 vs PI2-ES-Cov on the paper's four perturbed skills.
 
 For each task and seed an expert skill is learned in simulation (6 demos), perturbed
-by the paper's offsets (ALGORITHMS.md §6) and repaired by both methods on the same
+by the paper's offsets (docs/algorithms.md §10.4) and repaired by both methods on the same
 seed. Prints a markdown table beside the paper's real-robot figures.
 
 ``--reward`` instead validates the learned return against the simulator's true

@@ -1,6 +1,6 @@
 """Learn a skill offline from demonstration logs (``kflog learn``), and write its learn log.
 
-Pipeline (ALGORITHMS.md §1-2): keyframe clouds -> descriptor (``learners.features``) ->
+Pipeline (docs/algorithms.md §1-§2): keyframe clouds -> descriptor (``learners.features``) ->
 PCA fitted on the demonstrations -> goal features Y; keyframe poses X; the two-chain
 DBN fitted by EM on the (X, Y) pairs.
 """

@@ -1,4 +1,4 @@
-"""Goal features: object point cloud -> fixed descriptor -> PCA -> <= 8 dims (ALGORITHMS.md §1).
+"""Goal features: point cloud -> fixed descriptor -> PCA -> <= 8 dims (docs/algorithms.md §1).
 
 Two pieces:
 
@@ -206,7 +206,7 @@ class GoalFeatureModel:
     Parameters
     ----------
     n_components : int
-        Maximum number of features (8 in ALGORITHMS.md §1); fewer if the descriptors'
+        Maximum number of features (8 in docs/algorithms.md §1); fewer if the descriptors'
         rank is lower.
     whiten : bool
         False: all scores are divided by one scale, the standard deviation of the

@@ -1,6 +1,6 @@
 """Unit-quaternion helpers shared by the learners (x, y, z, w order, scalar last).
 
-ALGORITHMS.md §1: quaternions are put in one hemisphere before a Gaussian is fitted,
+docs/algorithms.md §2.1: quaternions are put in one hemisphere before a Gaussian is fitted,
 and poses built from means are re-normalised. ``q`` and ``-q`` are the same rotation;
 every function here is invariant to that sign unless it says otherwise.
 """
@@ -157,7 +157,7 @@ def slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray | float) -> np.ndarray:
 
 
 def interpolate_poses(p0: np.ndarray, p1: np.ndarray, n_steps: int) -> np.ndarray:
-    """Straight-line pose path: position linear, orientation slerp (ALGORITHMS.md §2).
+    """Straight-line pose path: position linear, orientation slerp (docs/algorithms.md §3).
 
     Parameters
     ----------

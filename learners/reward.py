@@ -1,4 +1,4 @@
-"""POMRP reward learned from the goal chain of the DBN (ALGORITHMS.md §3).
+"""POMRP reward learned from the goal chain of the DBN (docs/algorithms.md §4).
 
 After Eteke, Kebude and Akgun (2021): the goal part of the DBN is read as a
 partially observable Markov reward process. Goal states where demonstrations end
@@ -43,7 +43,7 @@ import numpy as np
 from learners.dbn import forward_filter, full_covars, log_density
 from learners.progress import ProgressAxis
 
-#: Discount of the POMRP value (ALGORITHMS.md §3).
+#: Discount of the POMRP value (docs/algorithms.md §4).
 GAMMA = 0.9
 #: Upper end of the reported return range (the paper's tables).
 RETURN_SCALE = 250.0
@@ -344,7 +344,7 @@ def fit_pomrp_reward(
     progress: ProgressAxis | None = None,
     progress_weight: float = PROGRESS_WEIGHT,
 ) -> POMRPReward:
-    """Build the POMRP reward from a fitted DBN's goal part (ALGORITHMS.md §3).
+    """Build the POMRP reward from a fitted DBN's goal part (docs/algorithms.md §4).
 
     Parameters
     ----------

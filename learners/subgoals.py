@@ -1,4 +1,4 @@
-"""Sub-goal assessment of the paper's Alg. 1 (ALGORITHMS.md §4).
+"""Sub-goal assessment of the paper's Alg. 1 (docs/algorithms.md §6).
 
 The generated trajectory is executed, Viterbi decodes the observed action and goal
 states at each keyframe, and keyframes whose observed goal state differs from the
@@ -6,7 +6,7 @@ expected one mark a failed sub-goal.
 
 Reading of the paper's line 6: it tests ``ExpectedGoalHS[i-1] not in SubGoals`` but
 appends ``ObsActionHS[i-1]``; the list holds action states, so the test is read as
-``ObsActionHS[i-1] not in SubGoals`` (ALGORITHMS.md §4).
+``ObsActionHS[i-1] not in SubGoals`` (docs/algorithms.md §6).
 
 Pairs: the paper takes consecutive pairs of the list. Pairs are formed per failed
 keyframe i >= 1 as ``(ObsActionHS[i-1], ObsActionHS[i])`` (deduplicated, in order),

@@ -1,7 +1,7 @@
 """BO-PI2's choice in 3D: every candidate the GP scored, and the one it executed.
 
 BO-PI2 draws N candidate poses from the search distribution, scores each position by
-the UCB of the GP's predicted return and executes the best (ALGORITHMS.md §5 step 2);
+the UCB of the GP's predicted return and executes the best (docs/algorithms.md §8);
 ``Rollout.candidate_positions`` / ``candidate_scores`` (schema version 2) record them.
 """
 

@@ -53,7 +53,7 @@ class DBNStateEstimate(KflogMessage):
 
 
 class StepReward(KflogMessage):
-    """Dense reward at one 10 Hz step of an executed segment (ALGORITHMS.md §3)."""
+    """Dense reward at one 10 Hz step of an executed segment (docs/algorithms.md §4)."""
 
     schema_name = "kflog.StepReward"
 
@@ -81,7 +81,7 @@ class Rollout(KflogMessage):
     updated_state: NonNegInt
     parameters: list[Finite] = Field(description="candidate pose theta, shape (7,)")
     commanded_poses: list[Pose] = Field(default_factory=list)
-    return_value: Finite = Field(description="the rollout return R (ALGORITHMS.md §3)")
+    return_value: Finite = Field(description="sum_t r_t of the rollout (docs/algorithms.md §4)")
     normalised_return: Finite | None = None
     gp_mean: Finite | None = None
     gp_std: Finite | None = None
@@ -126,7 +126,7 @@ class Rollout(KflogMessage):
 
 
 class PolicyUpdate(KflogMessage):
-    """One PI2-ES-Cov update of an action state's search distribution (ALGORITHMS.md §5.3)."""
+    """One PI2-ES-Cov update of an action state's search distribution (docs/algorithms.md §7)."""
 
     schema_name = "kflog.PolicyUpdate"
 
@@ -163,7 +163,7 @@ class PolicyUpdate(KflogMessage):
 
 
 class SubgoalFailure(KflogMessage):
-    """A failed sub-goal found by the assessment of paper Alg. 1 (ALGORITHMS.md §4).
+    """A failed sub-goal found by the assessment of paper Alg. 1 (docs/algorithms.md §6).
 
     Version 2 appended ``observed_progress`` and ``progress_floor`` (docs/repair.md):
     a keyframe whose goal state is the expected one also fails when its progress is

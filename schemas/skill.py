@@ -127,7 +127,7 @@ class GoalStateScore(BaseModel):
 
 
 class DBNSpec(BaseModel):
-    """Parameters of ``learners.dbn.KeyframeDBN`` (ALGORITHMS.md §2)."""
+    """Parameters of ``learners.dbn.KeyframeDBN`` (docs/algorithms.md §2)."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 

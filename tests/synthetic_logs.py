@@ -203,7 +203,7 @@ def _rollout(
 def _update(
     t: int, ep: int, mean: np.ndarray, cov: np.ndarray, thetas: np.ndarray, rets: list[float]
 ) -> tuple[Triple, np.ndarray, np.ndarray]:
-    """The PI2-ES-Cov update of ALGORITHMS.md §5.3 on the episode's rollouts."""
+    """The PI2-ES-Cov update of docs/algorithms.md §7 on the episode's rollouts."""
     r = np.asarray(rets)
     w = np.exp(10 * (r - r.min()) / (np.ptp(r) or 1.0))
     w /= w.sum()

@@ -46,7 +46,7 @@ def random_dbn(
 
 
 def joint_hmm(model: KeyframeDBN) -> GaussianHMM:
-    """The equivalent GaussianHMM over z = (a, g) (ALGORITHMS.md §2)."""
+    """The equivalent GaussianHMM over z = (a, g) (docs/algorithms.md §2.3)."""
     l_a, l_g = model.n_action_states_, model.n_goal_states_
     hmm = GaussianHMM(n_components=l_a * l_g, covariance_type="full", init_params="",
                       params="")

@@ -1,4 +1,4 @@
-"""The PI2-ES-Cov update (ALGORITHMS.md §5 step 3) on hand-computed values."""
+"""The PI2-ES-Cov update (docs/algorithms.md §7) on hand-computed values."""
 
 import math
 

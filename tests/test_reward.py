@@ -1,4 +1,4 @@
-"""POMRP reward (ALGORITHMS.md §3) on hand-built goal chains."""
+"""POMRP reward (docs/algorithms.md §4) on hand-built goal chains."""
 
 import numpy as np
 import pytest

@@ -37,8 +37,8 @@ def test_naive_is_noisier_and_sometimes_misses_or_adds_a_keyframe():
 
 
 def test_paper_perturbations_match_the_paper_magnitudes():
-    # ALGORITHMS.md §6 (cm, 1-based states): close box 1: 3, 4 by 9, 6; close box 2: 3, 4 by
-    # 10.2, 14; open box 2: 2, 4 by 5, 10.4; open drawer: 3 by 9.8.
+    # docs/algorithms.md §10.4 (cm, 1-based keyframes): close box 1: 3, 4 by 9, 6; close
+    # box 2: 3, 4 by 10.2, 14; open box 2: 2, 4 by 5, 10.4; open drawer: 3 by 9.8.
     expected = {"close-box-1": {2: 9.0, 3: 6.0}, "close-box-2": {2: 10.2, 3: 14.0},
                 "open-box-2": {1: 5.0, 3: 10.4}, "open-drawer": {2: 9.8}}
     for task, per in expected.items():

@@ -1,4 +1,4 @@
-"""Sub-goal assessment (paper Alg. 1, ALGORITHMS.md §4): one test per branch."""
+"""Sub-goal assessment (paper Alg. 1, docs/algorithms.md §6): one test per branch."""
 
 import numpy as np
 import pytest

@@ -55,7 +55,7 @@ class TaskSpec:
     labels : tuple of str
         A name per keyframe, as a person would mark them.
     perturbations : tuple of (int, tuple of float)
-        The paper's failure-inducing perturbations (ALGORITHMS.md §6): 0-based keyframe
+        The paper's failure-inducing perturbations (docs/algorithms.md §10.4): 0-based keyframe
         index and offset (m, object frame).
     camera_eye, camera_target : tuple of float
         Camera position and look-at point (object frame).

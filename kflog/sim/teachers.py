@@ -22,7 +22,7 @@ NAIVE_ROT_STD_DEG = 6.0
 NAIVE_P_MISSING = 0.25
 NAIVE_P_EXTRA = 0.25
 
-#: The paper's failure-inducing perturbations (ALGORITHMS.md §6) per task:
+#: The paper's failure-inducing perturbations (docs/algorithms.md §10.4) per task:
 #: (0-based keyframe index, offset (3,) in metres, object frame).
 PAPER_PERTURBATIONS: dict[str, list[tuple[int, np.ndarray]]] = {
     name: [(i, np.asarray(off, dtype=float)) for i, off in spec.perturbations]

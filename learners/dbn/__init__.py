@@ -1,4 +1,4 @@
-"""The keyframe DBN: two coupled hidden chains learned by EM (ALGORITHMS.md §2).
+"""The keyframe DBN: two coupled hidden chains learned by EM (docs/algorithms.md §2).
 
 Besides the model, the Gaussian log density of its emissions (:func:`log_density`,
 :func:`full_covars`) and the goal-chain filter (:func:`forward_filter`) are public:

@@ -1,4 +1,4 @@
-"""Sampling joint state paths from the DBN's generative story (ALGORITHMS.md §2).
+"""Sampling joint state paths from the DBN's generative story (docs/algorithms.md §3).
 
 Joint states are indexed z = a * l_G + g. Inputs are the joint prior (S,), the
 row-stochastic joint transition A (S, S) and the terminal probabilities tau (S,).

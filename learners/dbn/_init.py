@@ -1,4 +1,4 @@
-"""Initialisation of the DBN from Gaussian mixtures (ALGORITHMS.md §2, "Initialisation").
+"""Initialisation of the DBN from Gaussian mixtures (docs/algorithms.md §2.5).
 
 Mixtures (``n_init`` restarts, best kept) are fitted on the pooled action and the
 pooled goal observations; their hard assignments give counts for the priors,
@@ -112,7 +112,7 @@ def select_goal_states(
 ) -> tuple[int, dict[int, float], tuple[np.ndarray, np.ndarray, np.ndarray, float]]:
     """Number of goal states by the BIC of a Gaussian mixture on the goal observations.
 
-    **Decision** (ALGORITHMS.md §2 leaves the criterion open): the BIC of the whole
+    **Decision** (docs/algorithms.md §2.5; the paper picks l_G by hand): the BIC of the whole
     DBN is dominated by its l_A l_G (l_A + l_G - 1) transition parameters, most of
     them set by pseudo-counts, and with ~36 keyframes it always picks the smallest
     l_G. Goal states are clusters of object observations, so the mixture's BIC on the

@@ -1,6 +1,6 @@
 """Pure log-space HMM kernels with a terminal (end-of-sequence) probability.
 
-The DBN of ALGORITHMS.md §2 is an HMM over the joint state z = (a, g); these kernels
+The DBN of docs/algorithms.md §2.3 is an HMM over the joint state z = (a, g); these kernels
 work on any S-state HMM given as log arrays:
 
 - ``log_startprob`` (S,): log pi(z)
@@ -10,8 +10,8 @@ work on any S-state HMM given as log arrays:
 - ``log_frameprob`` (T, S) for one sequence, or (n, T, S) for a padded batch with
   ``lengths`` (n,); entries past a sequence's length are ignored.
 
-So log P(O) = logsumexp(alpha_m + log_end) with beta_m = log_end (ALGORITHMS.md §2
-E-step). Loops run over time only; states are vectorised.
+So log P(O) = logsumexp(alpha_m + log_end) with beta_m = log_end (docs/algorithms.md
+§2.3-§2.4). Loops run over time only; states are vectorised.
 """
 
 from __future__ import annotations

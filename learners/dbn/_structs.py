@@ -17,7 +17,7 @@ class Posteriors(NamedTuple):
 
 
 class Trajectory(NamedTuple):
-    """A generated keyframe trajectory (ALGORITHMS.md §2, trajectory generation)."""
+    """A generated keyframe trajectory (docs/algorithms.md §3)."""
 
     poses: np.ndarray  #: (m, 7) action-state means, unit quaternions
     action_states: np.ndarray  #: (m,) int

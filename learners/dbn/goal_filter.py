@@ -1,4 +1,4 @@
-"""Online forward filter over the goal chain (ALGORITHMS.md §3).
+"""Online forward filter over the goal chain (docs/algorithms.md §2.7).
 
 :class:`GoalFilter` filters a fitted KeyframeDBN's goal observations one at a time;
 :func:`forward_filter` filters a whole stream of log-likelihoods from a prior (the POMRP
@@ -50,7 +50,7 @@ def forward_filter(
 
 
 class GoalFilter:
-    """Online forward filter over the goal chain only (ALGORITHMS.md §3).
+    """Online forward filter over the goal chain only (docs/algorithms.md §2.7).
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""KeyframeDBN: two coupled hidden chains (action, goal) learned by EM (ALGORITHMS.md §2).
+"""KeyframeDBN: two coupled hidden chains (action, goal) learned by EM (docs/algorithms.md §2).
 
 Joint state index: z = a * l_G + g, for a in [0, l_A), g in [0, l_G). Multiple
 sequences are given as a list of ``(X, Y)`` pairs, X of shape (m_i, 7) (position,
@@ -209,7 +209,7 @@ class KeyframeDBN:
         return stats, float(log_prob.sum())
 
     def _mstep(self, stats: dict[str, np.ndarray], batch: SequenceBatch) -> None:
-        """Closed-form updates of ALGORITHMS.md §2 (M-step), with pseudo-counts."""
+        """Closed-form M-step of docs/algorithms.md §2.4, with pseudo-counts."""
         l_a, l_g, pc = self.n_action_states_, self.n_goal_states_, self.pseudo_count
         xi = stats["xi"].reshape(l_a, l_g, l_a, l_g)
         ta = xi.sum(axis=3) + pc
@@ -284,7 +284,7 @@ class KeyframeDBN:
         return self._align(np.atleast_2d(x))
 
     def set_action_mean(self, state: int, mean: np.ndarray) -> None:
-        """Replace the emission mean of action state ``state`` (policy search, §5 step 3).
+        """Replace the emission mean of action state ``state`` (docs/algorithms.md §7).
 
         Parameters
         ----------
@@ -374,7 +374,10 @@ class KeyframeDBN:
 
     # -------------------------------------------------------------- goal chain
     def goal_transmat(self) -> np.ndarray:
-        """P_g(g -> g') = sum_a w(a|g) T_g[a, g, g'] with w from ``goal_occupancy_`` (§3).
+        """P_g(g -> g') = sum_a w(a|g) T_g[a, g, g'] with w from ``goal_occupancy_``.
+
+        The goal filter's chain (docs/algorithms.md §2.7); the reward's chain (§4)
+        also makes termination absorbing.
 
         Returns
         -------
@@ -446,7 +449,7 @@ class KeyframeDBN:
     ) -> Trajectory:
         """Keyframe trajectory: most probable sampled path that never revisits an action state.
 
-        ALGORITHMS.md §2: sample ``n_paths`` joint paths, drop those revisiting an
+        docs/algorithms.md §3: sample ``n_paths`` joint paths, drop those revisiting an
         action state, keep the most probable (first one on ties). If none is valid,
         the most probable ended path is used with repeated action states removed, and
         ``valid`` is False. Deterministic for a seed.

@@ -3,7 +3,7 @@
 - :class:`GaussianSampler` (PI2-ES-Cov): theta ~ N(mu_u, Sigma_u).
 - :class:`GPUCBSampler` (BO-PI2): N candidates from the same Gaussian, the one with
   the highest UCB of the return predicted by a Gaussian process on the 3-D position
-  (ALGORITHMS.md §5 step 2, paper Eqn. 2).
+  (docs/algorithms.md §8, paper Eqn. 2).
 
 Samplers are stateless: the GP data set (positions and returns seen so far for this
 sub-goal and state) is passed in, so the loop owns all state.

@@ -1,4 +1,4 @@
-"""The PI2-ES-Cov update shared by both methods (ALGORITHMS.md §5 step 3).
+"""The PI2-ES-Cov update shared by both methods (docs/algorithms.md §7).
 
 ``update`` is a pure function of the old distribution, the rollout parameters and
 their returns (plus h and the floor), so an offline re-run on logged values gives
@@ -13,7 +13,7 @@ from learners.policy_search._quat import weighted_mean_pose
 from learners.policy_search.distribution import POSE_DIM, SearchDistribution
 from learners.quaternion import align_hemisphere
 
-#: Eagerness of the reward-weighted average (ALGORITHMS.md §5; PI2 literature default).
+#: Eagerness of the reward-weighted average (docs/algorithms.md §7; PI2 literature default).
 H = 10.0
 #: Covariance floor (variance, in pose coordinates): (5 mm)^2. About the expert noise
 #: of the demonstrations; below it rollouts differ less than the execution noise.

@@ -1,4 +1,4 @@
-"""The paper's experiments as one sweep: ``kflog experiment`` (ALGORITHMS.md §6).
+"""The paper's experiments as one sweep: ``kflog experiment`` (docs/algorithms.md §10.6).
 
 Public names (imported lazily, so ``kflog --help`` stays fast): ``ExperimentConfig``,
 ``Case``, ``ALL_TASKS``, ``METHODS`` (``config``), ``run_sweep``, ``CaseOutcome``

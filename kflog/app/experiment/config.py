@@ -31,7 +31,7 @@ def _search_max_episodes() -> int:
 
 @dataclass(frozen=True)
 class ExperimentConfig:
-    """Settings of one sweep (ALGORITHMS.md §6).
+    """Settings of one sweep (docs/algorithms.md §10.6).
 
     Attributes
     ----------

@@ -6,7 +6,8 @@ give the segmented point cloud of the object of interest. Every pose is an array
 ``(x, y, z, qx, qy, qz, qw)`` in the OBJECT frame (metres, unit quaternion); clouds are
 float32 arrays of shape (n, 3) in the object frame; times are integer nanoseconds since
 the session started. The simulation (:class:`kflog.sim.PandaTaskEnv`) is the built-in
-implementation; a real arm plugs in by implementing :class:`Robot`.
+implementation; a real arm plugs in by implementing :class:`Robot`. Every skill
+execution goes through :mod:`kflog.execution`, which needs nothing else from a robot.
 """
 
 from __future__ import annotations
@@ -70,8 +71,14 @@ class Execution:
 class Robot(Protocol):
     """What kflog needs from a robot (simulated or real)."""
 
-    def execute(self, poses: np.ndarray, *, capture_clouds: bool = True) -> Execution:
-        """Move through ``poses`` (K, 7) (object frame) from the current pose; block until done."""
+    def execute(self, poses: np.ndarray, *, capture_clouds: bool = True,
+                capture_keyframe_clouds: bool = True) -> Execution:
+        """Move through ``poses`` (K, 7) (object frame) from the current pose; block until done.
+
+        Each segment starts from the pose the tool is at (not the previous commanded
+        pose). ``capture_clouds``: the object cloud at every sample;
+        ``capture_keyframe_clouds``: at each keyframe instant.
+        """
         ...
 
     def ee_pose(self) -> np.ndarray:

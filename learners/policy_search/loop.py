@@ -97,7 +97,7 @@ def rules_preset(name: str) -> Rules:
 
 @dataclass(frozen=True)
 class SearchConfig:
-    """Hyper-parameters of the loop (docs/algorithms.md §9; reasons in docs/repair.md).
+    """Hyper-parameters of the loop (docs/algorithms.md §9.1; reasons in docs/repair.md).
 
     Attributes
     ----------

@@ -26,9 +26,8 @@ from learners.policy_search.distribution import SearchDistribution
 #: the best of them is near the best of the Gaussian's 2-sigma ball in 3-D.
 N_CANDIDATES = 64
 #: Default UCB exploration weight: mu + 1 sigma. The candidates already come from the
-#: search distribution, which does the exploring. With 2 sigma, close-box-2 repairs
-#: crept up a few return points per episode: 10.4 episodes on seeds 20-29, against 5.4
-#: with 1 sigma and 5.5 with 0.5 sigma (docs/repair.md).
+#: search distribution, which does the exploring; with 2 sigma close-box-2 repairs crept
+#: up a few return points per episode (measured in docs/repair.md, hyper-parameters).
 ALPHA = 1.0
 
 

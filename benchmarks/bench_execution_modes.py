@@ -9,7 +9,7 @@ either way, and what the sub-goal assessment says of the chunked run
 (docs/algorithms.md §10.1).
 
 Run: ``.venv/bin/python benchmarks/bench_execution_modes.py [--seeds 10] [--json OUT]``.
-Prints a markdown table; about 5 minutes for 10 seeds on 2 cores.
+Prints a markdown table; about 3 minutes for 10 seeds on 2 cores.
 """
 
 from __future__ import annotations

@@ -19,12 +19,13 @@ for the result's ``task_success`` / ``progress``; it never feeds the learner.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 import schemas as s
 from kflog._improve_log import ImproveLog
-from kflog.execution import Run, SkillExecutor, prepare
+from kflog.execution import Judgement, Run, SkillExecutor, prepare
 from learners import quaternion as quat
 from learners.policy_search import (
     EpisodeRecord,
@@ -34,6 +35,9 @@ from learners.policy_search import (
     UpdateRecord,
 )
 from learners.reward import normalised_return
+
+if TYPE_CHECKING:
+    from kflog.sim.env import PandaTaskEnv
 
 
 @dataclass
@@ -87,56 +91,61 @@ class ImproveResult:
 class SimRunner:
     """:class:`learners.policy_search.SegmentRunner` on :class:`kflog.sim.env.PandaTaskEnv`.
 
-    Rollouts of sub-goal (s, e) restore the snapshot taken at keyframe s during the
-    latest mean-skill execution and command ``[theta]`` when the end state e is
-    updated, or restore at the keyframe before s and command ``[theta, mu_e]`` when s
-    is updated (so the motion into s is part of the rollout), or, for a state p
-    executed before s (:meth:`upstream`), restore at the keyframe before p and
-    command ``[theta, ..., mu_s, mu_e]``. Each commanded pose is its own chunk, as in
-    the mean execution. The return window of the mean execution used for the GP is the
-    same window (docs/algorithms.md §10).
+    Rollouts of sub-goal (s, e), whose e is keyframe j of the trajectory, restore the
+    snapshot taken at keyframe j - 1 during the latest mean-skill execution and command
+    ``[theta]`` when e is updated, or restore at keyframe j - 2 and command ``[theta,
+    mu_e]`` when s is updated (so the motion into s is part of the rollout), or, for a
+    state p executed before s (:meth:`upstream`), restore at the keyframe before p and
+    command ``[theta, ..., mu_s, mu_e]``. Each commanded pose is its own chunk, as in the
+    mean execution (docs/algorithms.md §10.5).
 
-    The runner keeps only what the world holds: the simulator states saved during the
-    latest mean execution, that execution (``mean_run``) and the keyframe window of each
-    failed sub-goal found so far.
+    What a call needs comes in its arguments (the pair, the state, the keyframe j); the
+    runner keeps only what the world holds: the simulator states saved during the latest
+    mean execution and that execution (``mean_run``), whose beliefs a rollout resumes.
+
+    Parameters
+    ----------
+    executor : SkillExecutor
+    env : PandaTaskEnv
+        Needs ``reset(seed=...)``, ``snapshot()`` and ``restore(state)`` besides the
+        :class:`kflog.robot.Robot` protocol.
+    log : ImproveLog
+    seed : int
+        Seed of every reset.
+    rollouts_per_episode : int
+        K, the rollout index the mean execution is logged with.
     """
 
-    def __init__(self, executor: SkillExecutor, env, log: ImproveLog, *, seed: int,
-                 rollouts_per_episode: int) -> None:
+    def __init__(self, executor: SkillExecutor, env: PandaTaskEnv, log: ImproveLog, *,
+                 seed: int, rollouts_per_episode: int) -> None:
         self.executor, self.env, self.log = executor, env, log
         self.seed, self.k = seed, rollouts_per_episode
         self.traj = executor.trajectory
         self.snapshots: list = []
         self.mean_run: Run | None = None
-        self.last_rollout: Run | None = None
-        self.windows: dict[tuple[int, int], tuple[int, int]] = {}
+        self.last_rollout: Run | None = None  # for inspection; nothing reads it
 
     # ------------------------------------------------------------ mean skill
-    def upstream(self, pair: tuple[int, int]) -> tuple[int, ...]:
+    def upstream(self, pair: tuple[int, int], keyframe: int) -> tuple[int, ...]:
         """The action states executed before ``pair[0]``, nearest first."""
-        j_s = self.windows[pair][1] - 1
-        return tuple(int(a) for a in self.traj.action_states[:max(j_s, 0)][::-1])
+        return tuple(int(a) for a in self.traj.action_states[:max(keyframe - 1, 0)][::-1])
 
-    def _depth(self, pair: tuple[int, int], state: int) -> int:
-        """Keyframes the rollout of ``pair`` updating ``state`` commands (e 1, s 2, p_k
-        k + 2 for the k-th state before s)."""
+    def _start(self, pair: tuple[int, int], keyframe: int, state: int) -> int:
+        """Index of the keyframe the rollout of ``pair`` updating ``state`` restarts at
+        (-1: from the reset); it then commands keyframes start + 1 .. ``keyframe``."""
         if state == pair[1]:
-            return 1
+            return keyframe - 1
         if state == pair[0]:
-            return 2
-        before = self.upstream(pair)
+            return keyframe - 2
+        before = self.upstream(pair, keyframe)
         if state in before:
-            return before.index(state) + 3
+            return keyframe - 3 - before.index(state)
         raise ValueError(f"state {state} is not e, s or a state before s of pair {pair}")
 
-    def _window(self, pair: tuple[int, int], j_e: int, state: int) -> tuple[int, int]:
-        """Keyframe window (start, stop] of the rollout of ``pair`` updating ``state``."""
-        return j_e - self._depth(pair, state), j_e
-
     @staticmethod
-    def _segment_return(run: Run, j_start: int, j_e: int) -> float:
-        lo = int(run.kf_sample[j_start]) if j_start >= 0 else 0
-        return normalised_return(run.rewards[lo: int(run.kf_sample[j_e]) + 1])
+    def _return_at(run: Run, keyframe: int) -> float:
+        """The normalised return of ``run`` up to keyframe ``keyframe`` (250 r at it)."""
+        return normalised_return(run.rewards[: int(run.kf_sample[keyframe]) + 1])
 
     def execute_mean(self, episode: int, means: np.ndarray,
                      focus: Focus | None = None) -> MeanExecution:
@@ -146,18 +155,16 @@ class SimRunner:
         run, judged = self.executor.run_means(
             self.env, means, after_chunk=lambda: snaps.append(self.env.snapshot()))
         self.snapshots, self.mean_run = snaps, run
-        assessment, executed = judged.assessment, judged.executed_action
-        for i in assessment.failed_keyframes:
-            if i > 0:
-                self.windows.setdefault((int(executed[i - 1]), int(executed[i])), (i - 1, i))
-        seg = {}
-        for pair, (_, j_e) in self.windows.items():
-            state = focus.state if focus is not None and focus.pair == pair else pair[1]
-            seg[pair] = self._segment_return(run, *self._window(pair, j_e, state))
+        assessment = judged.assessment
+        seg = {pair: self._return_at(run, j)
+               for pair, j in zip(assessment.pairs, assessment.pair_keyframes, strict=True)}
+        if focus is not None:
+            seg[focus.pair] = self._return_at(run, focus.keyframe)
         self._log_mean(episode + 1, run, means, seg, judged, focus)
         return MeanExecution(assessment, seg, normalised_return(run.rewards))
 
-    def _log_mean(self, episode: int, run: Run, means, seg, judged, focus) -> None:
+    def _log_mean(self, episode: int, run: Run, means: np.ndarray, seg: dict,
+                  judged: Judgement, focus: Focus | None) -> None:
         log, poses = self.log, judged.poses
         t = log.clock.place(run.t_ns)
         clouds = self._cloud_msgs(run.clouds)
@@ -186,9 +193,8 @@ class SimRunner:
     # ------------------------------------------------------------ rollouts
     def rollout(self, context: RolloutContext, means: np.ndarray, theta: np.ndarray) -> float:
         """Execute one segment rollout and return its normalised return."""
-        pair, state = context.pair, context.state
-        j_e = self.windows[pair][1]
-        j_start, _ = self._window(pair, j_e, state)
+        j_e = context.keyframe
+        j_start = self._start(context.pair, j_e, context.state)
         run0 = self.mean_run
         if j_start >= 0:
             self.env.restore(self.snapshots[j_start])

@@ -48,11 +48,18 @@ class Assessment:
         Action states to improve, in the order Alg. 1 appends them.
     pairs : tuple of (int, int)
         Sub-goals (start action state, end action state) to repair.
+    pair_keyframes : tuple of int
+        For each pair, the index of the first failed keyframe it ends at (its e).
     """
 
     failed_keyframes: tuple[int, ...]
     improvement_list: tuple[int, ...]
     pairs: tuple[tuple[int, int], ...]
+    pair_keyframes: tuple[int, ...] = ()
+
+    def keyframe_of(self, pair: tuple[int, int]) -> int:
+        """The index of the failed keyframe that ``pair`` ends at."""
+        return self.pair_keyframes[self.pairs.index(tuple(pair))]
 
     @property
     def success(self) -> bool:
@@ -139,13 +146,15 @@ def assess_subgoals(
                                       ahead)
     obs_a = np.asarray(observed_action, dtype=int)
     pairs: list[tuple[int, int]] = []
+    ends: list[int] = []
     for i in failed:
         if i == 0:
             continue
         pair = (int(obs_a[i - 1]), int(obs_a[i]))
         if pair[0] != pair[1] and pair not in pairs:
             pairs.append(pair)
-    return Assessment(tuple(failed), tuple(states), tuple(pairs))
+            ends.append(int(i))
+    return Assessment(tuple(failed), tuple(states), tuple(pairs), tuple(ends))
 
 
 __all__ = ["Assessment", "assess_subgoals", "improvement_list"]

@@ -53,7 +53,7 @@ class LoggedToyRunner:
                          is_mean=False, t_ns=t)
         return ret
 
-    def upstream(self, pair):
+    def upstream(self, pair, keyframe):
         return ()
 
     def execute_mean(self, episode, means, focus=None):

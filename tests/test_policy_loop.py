@@ -42,7 +42,7 @@ class ToyRunner:
         pos = theta[:3] if context.state == self.key else means[self.key, :3]
         return self._ret(pos)
 
-    def upstream(self, pair):
+    def upstream(self, pair, keyframe):
         return ()  # the paper's s <-> e
 
     def execute_mean(self, episode, means, focus=None):
@@ -119,7 +119,7 @@ def test_same_seed_same_search():
 class UpstreamToyRunner(ToyRunner):
     """Only state 0, executed before pair (1, 2)'s start, matters (a cascaded failure)."""
 
-    def upstream(self, pair):
+    def upstream(self, pair, keyframe):
         return tuple(range(pair[0] - 1, -1, -1))
 
 
@@ -212,7 +212,7 @@ class TwoPairRunner:
             return self._r12(theta[:3] if context.state == 2 else means[2, :3])
         return 100.0 if self._ok(means) else 0.0
 
-    def upstream(self, pair):
+    def upstream(self, pair, keyframe):
         return ()
 
     def execute_mean(self, episode, means, focus=None):
@@ -254,12 +254,12 @@ def test_cycle_from_the_runner_upstream_states():
     from learners.policy_search.loop import _cycle
 
     class R:
-        def upstream(self, pair):
+        def upstream(self, pair, keyframe):
             return (3, 1, 3, 0)  # a state executed twice counts once
 
-    assert _cycle(R(), (4, 5), _cfg()) == ((5, 4, 3), (1, 0))
-    assert _cycle(R(), (4, 5), _cfg(upstream=False)) == ((5, 4), ())
-    assert _cycle(R(), (4, 5), SearchConfig(rules=RULES["paper"])) == ((5, 4), ())
+    assert _cycle(R(), (4, 5), 5, _cfg()) == ((5, 4, 3), (1, 0))
+    assert _cycle(R(), (4, 5), 5, _cfg(upstream=False)) == ((5, 4), ())
+    assert _cycle(R(), (4, 5), 5, SearchConfig(rules=RULES["paper"])) == ((5, 4), ())
 
 
 def test_flat_means_no_rollout_beats_the_mean_by_the_threshold():

@@ -38,11 +38,12 @@ def test_rollout_at_the_mean_replays_the_mean_execution(runner):
     assert first.assessment.pairs, "the perturbation must make a sub-goal fail"
     checked = 0
     for pair in first.assessment.pairs:
-        for state in (*pair, *runner.upstream(pair)[:2]):  # e, s and two states before s
-            ctx = RolloutContext(0, 0, pair, state, Proposal(means[state].copy()), "test")
-            mean = runner.execute_mean(0, means.copy(), Focus(pair, state, "test"))
+        j_e = first.assessment.keyframe_of(pair)
+        for state in (*pair, *runner.upstream(pair, j_e)[:2]):  # e, s, two states before s
+            ctx = RolloutContext(0, 0, pair, state, Proposal(means[state].copy()), "test",
+                                 j_e)
+            mean = runner.execute_mean(0, means.copy(), Focus(pair, state, "test", j_e))
             kf = runner.mean_run.kf_sample
-            j_e = runner.windows[pair][1]
             progress_mean = runner.mean_run.ground_truth[int(kf[j_e])].progress
             ret = runner.rollout(ctx, means.copy(), means[state].copy())
             # the rollout's last sample is the mean execution's sample at keyframe j_e
@@ -60,9 +61,10 @@ def test_rollout_logs_upstream_means_whose_quaternion_is_off_unit(runner):
     means = means.copy()
     first = runner.execute_mean(-1, means)
     pair = first.assessment.pairs[-1]
-    p = runner.upstream(pair)[0]
+    j_e = first.assessment.keyframe_of(pair)
+    p = runner.upstream(pair, j_e)[0]
     means[pair[0], 3:] *= 0.997  # s is commanded after theta (the update of p)
-    ctx = RolloutContext(0, 0, pair, p, Proposal(means[p].copy()), "test")
-    runner.execute_mean(0, means, Focus(pair, p, "test"))
+    ctx = RolloutContext(0, 0, pair, p, Proposal(means[p].copy()), "test", j_e)
+    runner.execute_mean(0, means, Focus(pair, p, "test", j_e))
     ret = runner.rollout(ctx, means, means[p].copy())
     assert 0.0 <= ret <= 250.0

@@ -75,3 +75,11 @@ def test_goal_reached_early_is_met_when_flagged_ahead():
     # when the last keyframe misses its goal, early arrivals are compared strictly
     a = assess_subgoals([0, 1, 2], [0, 2, 1], actions, ahead=[False, True, False])
     assert a.failed_keyframes == (1, 2)
+
+
+def test_a_pair_knows_the_keyframe_it_failed_at_when_its_states_repeat():
+    # action states 0 1 2 1 2: the pair (1, 2) ends at keyframes 2 and 4; only 4 fails
+    a = assess_subgoals([0, 1, 2, 3, 4], [0, 1, 2, 3, 3], [0, 1, 2, 1, 2])
+    assert a.pairs == ((1, 2),) and a.keyframe_of((1, 2)) == 4
+    b = assess_subgoals([0, 1, 2, 3, 4], [0, 0, 1, 3, 3], [0, 1, 2, 1, 2])
+    assert b.pairs == ((0, 1), (1, 2)) and b.pair_keyframes == (1, 2)

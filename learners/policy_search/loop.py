@@ -143,7 +143,23 @@ class SearchConfig:
 
 @dataclass(frozen=True)
 class RolloutContext:
-    """Where a rollout sits in the search (for the runner's logging)."""
+    """Everything the runner needs to execute and log one rollout.
+
+    Attributes
+    ----------
+    episode, rollout_index : int
+        Search episode (from 0) and rollout index in it (from 0).
+    pair : (int, int)
+        The sub-goal (s, e), action states.
+    state : int
+        The action state the rollout's theta replaces (e, s or one executed before s).
+    proposal : Proposal
+        The sampler's proposal (theta, GP prediction, candidates).
+    sampler : str
+    keyframe : int
+        Index of the keyframe the pair ends at (e's), where the assessment that opened
+        the sub-goal found it failing: the rollout's window ends there.
+    """
 
     episode: int
     rollout_index: int
@@ -151,6 +167,7 @@ class RolloutContext:
     state: int
     proposal: Proposal
     sampler: str
+    keyframe: int
 
 
 @dataclass(frozen=True)
@@ -162,7 +179,8 @@ class MeanExecution:
     assessment : Assessment
         Sub-goal assessment (paper Alg. 1) of the executed keyframes.
     segment_returns : dict
-        Normalised return of each segment (s, e) of the skill, keyed by pair.
+        Normalised return of each failed segment (s, e) of the skill, and of the focus
+        pair, at the keyframe the pair ends at; keyed by pair.
     skill_return : float
         Normalised return of the whole execution.
     """
@@ -174,15 +192,16 @@ class MeanExecution:
 
 @dataclass(frozen=True)
 class Focus:
-    """The sub-goal an episode works on and the state it updates.
+    """The sub-goal an episode works on, the state it updates and where the pair ends.
 
     Given to :meth:`SegmentRunner.execute_mean`, so the runner reports the pair's return
-    over the window that state's rollouts cover, and logs the mean execution with them.
+    at the keyframe its rollouts end at, and logs the mean execution with them.
     """
 
     pair: Pair
     state: int
     sampler: str
+    keyframe: int
 
 
 class SegmentRunner(Protocol):
@@ -203,8 +222,9 @@ class SegmentRunner(Protocol):
         ``focus`` None)."""
         ...
 
-    def upstream(self, pair: Pair) -> tuple[int, ...]:
-        """The action states executed before ``pair[0]``, nearest first.
+    def upstream(self, pair: Pair, keyframe: int) -> tuple[int, ...]:
+        """The action states executed before ``pair[0]``, nearest first, for the pair
+        ending at keyframe index ``keyframe`` (an action-state pair may occur twice).
 
         Returning ``()`` gives the paper's s <-> e switch. With states, a rollout of the
         k-th of them starts k + 1 keyframes before s and commands [theta, ..., mu_s,
@@ -300,12 +320,15 @@ class _PairState:
     states: the segment does not respond to them, so the switch rule skips them until
     the mean return improves. ``reserve`` holds the states further upstream (nearest
     first); the next one joins the cycle when every state of the cycle is flat.
+    ``keyframe`` is the index of the keyframe the pair ends at, from the assessment that
+    opened it.
     """
 
     pair: Pair
     state: int
     last_return: float
     cycle: tuple[int, ...] = ()
+    keyframe: int = 0
     stalled: int = 0
     reserve: tuple[int, ...] = ()
     flat_runs: dict[int, int] = field(default_factory=dict)
@@ -420,7 +443,8 @@ class _Search:
         for k in range(self.config.rollouts_per_episode):
             pos = np.asarray(xs).reshape(-1, 3)
             prop = self.sampler.propose(dist, pos, np.asarray(ys, dtype=float), self.rng)
-            ctx = RolloutContext(self.episode, k, ps.pair, ps.state, prop, self.sampler.name)
+            ctx = RolloutContext(self.episode, k, ps.pair, ps.state, prop, self.sampler.name,
+                                 ps.keyframe)
             ret = float(self.runner.rollout(ctx, self.means, prop.theta))
             xs.append(prop.theta[:3].copy())
             ys.append(ret)  # paper Alg. 2 line 9: update GP
@@ -446,7 +470,7 @@ class _Search:
                 self.observer.on_update(
                     UpdateRecord(self.episode, ps.pair, ps.state, old, new, weights, returns,
                                  cfg.h, cfg.cov_floor, self.initial_cov), self.means.copy())
-        focus = Focus(ps.pair, ps.state, self.sampler.name)
+        focus = Focus(ps.pair, ps.state, self.sampler.name, ps.keyframe)
         result = self.runner.execute_mean(self.episode, self.means.copy(), focus)
         self.latest = result
         mean_ret = float(result.segment_returns.get(ps.pair, result.skill_return))
@@ -465,11 +489,11 @@ class _Search:
         return rec
 
 
-def _cycle(runner: SegmentRunner, pair: Pair,
+def _cycle(runner: SegmentRunner, pair: Pair, keyframe: int,
            config: SearchConfig) -> tuple[tuple[int, ...], tuple[int, ...]]:
     """The switch cycle of a pair and the upstream states in reserve."""
     s, e = pair
-    found = runner.upstream(pair) if config.rules.upstream else ()
+    found = runner.upstream(pair, keyframe) if config.rules.upstream else ()
     before = [int(p) for p in found if p not in (s, e)]
     before = list(dict.fromkeys(before))  # a state executed twice counts once
     return (e, s, *before[:1]), tuple(before[1:])
@@ -515,9 +539,10 @@ def run_search(
         # the reference return of a new pair is its window in the latest mean execution
         # (earlier pairs' repairs have changed it since the initial one)
         now = search.latest
-        cycle, reserve = _cycle(runner, pair, cfg)
+        keyframe = now.assessment.keyframe_of(pair)
+        cycle, reserve = _cycle(runner, pair, keyframe, cfg)
         ps = _PairState(pair, pair[1], now.segment_returns.get(pair, now.skill_return),
-                        cycle, reserve=reserve)
+                        cycle, reserve=reserve, keyframe=keyframe)
         for _ in range(cfg.max_episodes):
             rec = search.episode_step(ps, initial)
             records.append(rec)

@@ -160,7 +160,7 @@ def log_keyframes(
             clock.log_at(rec, f"{base}/{kf.index}", t, frame, axes, keyframe=kf.index)
             acc.append(kf)
             xyz = np.asarray([k.pose.position for k in acc])
-            labels = [f"kf {k.index}" + (f" {k.label}" if k.label else "") for k in acc]
+            labels = [f"kf {k.index + 1}" + (f" {k.label}" if k.label else "") for k in acc]
             points = rr.Points3D(
                 xyz, colors=color, radii=0.006, labels=labels, class_ids=[k.index for k in acc]
             )

@@ -32,11 +32,11 @@ def describe(msg: KflogMessage) -> tuple[str, str] | None:
             f"(teacher '{msg.teacher}', seed {msg.seed}, kflog {msg.software_version})"
         )
     if isinstance(msg, Keyframe):
-        return "DEBUG", f"keyframe {msg.index} {msg.label}: pose {_fmt(msg.pose.position)}"
+        return "DEBUG", f"keyframe {msg.index + 1} {msg.label}: pose {_fmt(msg.pose.position)}"
     if isinstance(msg, SubgoalFailure):
         return "WARN", (
             f"episode {msg.episode}: sub-goal a{msg.subgoal.start_state} -> "
-            f"a{msg.subgoal.end_state} FAILED at keyframe {msg.keyframe_index}: expected "
+            f"a{msg.subgoal.end_state} FAILED at keyframe {msg.keyframe_index + 1}: expected "
             f"goal state g{msg.expected_goal_state}, observed g{msg.observed_goal_state}"
             + (f", progress {msg.observed_progress:.2f} below the floor {msg.progress_floor:.2f}"
                if msg.short_of_floor else "")

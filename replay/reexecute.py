@@ -279,7 +279,7 @@ def _prefix(reader: LogReader, start_ns: int, start_pose: np.ndarray) -> tuple[n
             f"starting state not rebuilt: no keyframe of {src} is within {PREFIX_TOL_M} m of "
             f"the rollout's start (nearest {dist[j]:.3f} m)"
         ]
-    return poses[: j + 1], [f"starting state rebuilt by executing keyframes 0..{j} of {src}"]
+    return poses[: j + 1], [f"starting state rebuilt by executing keyframes 1..{j + 1} of {src}"]
 
 
 def path_distance(points: np.ndarray, path: np.ndarray) -> np.ndarray:

@@ -5,7 +5,7 @@ import pytest
 from scipy.stats import multivariate_normal, spearmanr
 
 from learners import reward as rw
-from learners.dbn import full_covars, log_density
+from learners.dbn import log_density
 
 
 def test_state_values_match_hand_solution():
@@ -64,21 +64,14 @@ def test_gaussian_loglik_matches_scipy():
         np.testing.assert_allclose(got[:, j], multivariate_normal(means[j], covars[j]).logpdf(y))
 
 
-
-def test_gaussian_loglik_is_the_dbn_log_density():
+def test_gaussian_loglik_with_diagonal_variances_matches_the_diagonal_formula():
     rng = np.random.default_rng(2)
     means = rng.normal(size=(3, 4))
-    a = rng.normal(size=(3, 4, 4))
-    covars = a @ a.transpose(0, 2, 1) + np.eye(4)
     y = rng.normal(size=(6, 4))
-    assert np.array_equal(rw.gaussian_loglik(y, means, covars),
-                          log_density(y, means, covars, "full"))
-    # diagonal variances: expanded to full matrices, equal to the diagonal formula
     var = rng.uniform(0.5, 2.0, size=(3, 4))
-    assert np.array_equal(rw.gaussian_loglik(y, means, var),
-                          log_density(y, means, full_covars(var, "diag"), "full"))
     np.testing.assert_allclose(rw.gaussian_loglik(y, means, var),
                                log_density(y, means, var, "diag"), rtol=1e-12)
+
 
 def test_forward_filter_equals_explicit_recursion():
     rng = np.random.default_rng(1)

@@ -53,5 +53,5 @@ def test_perturb_offsets_positions_only_and_checks_indices():
     diff = out - poses
     np.testing.assert_allclose(diff[2, :3], PAPER_PERTURBATIONS["open-drawer"][0][1])
     assert np.count_nonzero(np.delete(diff, 2, axis=0)) == 0 and np.all(diff[:, 3:] == 0)
-    with pytest.raises(IndexError, match="index 9"):
+    with pytest.raises(IndexError, match="keyframe 10"):
         perturb(poses, [(9, np.zeros(3))])

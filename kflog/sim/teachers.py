@@ -91,14 +91,18 @@ def naive_keyframes(task: str | TaskSpec,
 
 
 def perturb(poses: np.ndarray, perturbations: list[tuple[int, np.ndarray]]) -> np.ndarray:
-    """Return a copy of ``poses`` (m, 7) with position offsets added at 0-based indices.
+    """Return a copy of a demonstration's ``poses`` (m, 7) with position offsets added.
 
-    Raises ``IndexError`` naming the index when a perturbation is out of range.
+    For teachers' keyframe poses (the simulation benchmarks and tests); a learned skill is
+    perturbed through its action-state means by :func:`kflog.execution.perturb_skill`.
+    ``perturbations`` holds (0-based index, offset (3,)) pairs, as :data:`PAPER_PERTURBATIONS`.
+    Raises ``IndexError`` naming the keyframe (counted from 1) when one is out of range.
     """
     out = np.array(poses, dtype=float)
     for i, off in perturbations:
         if not 0 <= i < len(out):
-            raise IndexError(f"perturbation index {i} out of range for {len(out)} keyframes")
+            raise IndexError(f"perturbation of keyframe {i + 1} (counted from 1) is out of "
+                             f"range for {len(out)} keyframes")
         out[i, :3] += np.asarray(off, dtype=float)
     return out
 

@@ -9,9 +9,10 @@ from pathlib import Path
 from kflog.errors import InputError
 
 EXAMPLE = """examples:
-  kflog replay demos/demo_000.mcap --in-sim
-  kflog replay runs/bo_pi2.mcap --in-sim --episode 2 --rollout 1 --save replay.rrd
-  kflog replay demos/demo_000.mcap --in-sim --check   # exit 3 if the outcome differs
+  kflog record --task close-box-1 --demos 1 --seed 0 --out demos/
+  kflog replay demos/close-box-1_expert_s0_d00.mcap --in-sim
+  kflog replay demos/close-box-1_expert_s0_d00.mcap --in-sim --check   # exit 3 if it differs
+  kflog replay bo.mcap --in-sim --episode 2 --rollout 1 --save replay.rrd   # an improve log
 """
 
 #: Exit code of ``--check`` when the replayed outcome differs from the logged one.

@@ -20,7 +20,6 @@ import numpy as np
 
 from kflog import __version__
 from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH
-from kflog.errors import InputError
 from kflog.execution import prepare
 from kflog.skill import Skill
 from learners.subgoals import Assessment
@@ -64,7 +63,8 @@ class ExecuteResult:
     def to_json(self) -> dict:
         """The result as a JSON-able dict, named as ``kflog improve --json``'s initial
         fields (``task_success``, ``progress``, ``pairs`` = ``initial_pairs``, ``return``
-        = ``initial_return``); keyframes are numbered from 1."""
+        = ``initial_return``); ``assessed_success``: Alg. 1 finds no failure (improve's
+        ``success`` also counts the goal-return stop); keyframes are numbered from 1."""
         failed = set(self.assessment.failed_keyframes)
         rows = []
         for k in range(len(self.expected_goal)):
@@ -77,7 +77,8 @@ class ExecuteResult:
                 row["progress_floor"] = float(self.progress_floor[k])
             rows.append(row)
         return {"task": self.task, "seed": self.seed, "task_success": bool(self.success),
-                "progress": float(self.progress), "success": bool(self.assessment.success),
+                "progress": float(self.progress),
+                "assessed_success": bool(self.assessment.success),
                 "pairs": [list(p) for p in self.assessment.pairs],
                 "return": float(self.skill_return), "keyframes": rows,
                 "log": None if self.log is None else str(self.log)}
@@ -115,9 +116,7 @@ def execute_skill(
     from kflog.sim import CameraConfig, PandaTaskEnv
 
     task = task or skill.task
-    if task != skill.task:
-        raise InputError(f"the skill was learned for {skill.task!r}, not {task!r}")
-    ready = prepare(skill, perturbations)
+    ready = prepare(skill, perturbations, task=task)
     executor = ready.executor
     with PandaTaskEnv(task, camera=CameraConfig(width=width, height=height)) as env:
         env.reset(seed=seed)

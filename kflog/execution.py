@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -30,6 +31,9 @@ from kflog.robot import Execution, Robot
 from learners.progress import assess_with_progress
 from learners.reward import POMRPReward, fit_pomrp_reward, normalised_return
 from learners.subgoals import Assessment
+
+if TYPE_CHECKING:
+    from kflog.skill import Skill
 
 #: ``--perturb`` help, shared by every command that takes it.
 PERTURB_HELP = ("'none', 'paper' (the task's failure-inducing offsets), or 'K:dx,dy,dz;...' "
@@ -72,11 +76,14 @@ def parse_perturbations(text: str, paper: dict[int, np.ndarray] | None = None) -
                 f"number, offsets in m), e.g. '3:0,0,0.09;4:0,0,0.06'") from None
         if offset.shape != (3,) or k < 1 or not np.all(np.isfinite(offset)):
             raise InputError(f"--perturb item {item!r}: need K >= 1 and three finite offsets")
+        if k - 1 in out:
+            raise InputError(f"--perturb gives keyframe {k} twice ({text!r}); give each "
+                             "keyframe once with its total offset")
         out[k - 1] = offset
     return out
 
 
-def perturb_skill(skill, perturbations: dict[int, np.ndarray] | None) -> np.ndarray:
+def perturb_skill(skill: Skill, perturbations: dict[int, np.ndarray] | None) -> np.ndarray:
     """Add each perturbation to the mean of its keyframe's action state, in place.
 
     Parameters
@@ -172,7 +179,7 @@ def expected_samples_per_keyframe(poses: np.ndarray) -> float:
     return float(max(1.0, n.mean())) if n.size else 1.0
 
 
-def skill_reward(skill, samples_per_keyframe: float | None = None) -> POMRPReward:
+def skill_reward(skill: Skill, samples_per_keyframe: float | None = None) -> POMRPReward:
     """The POMRP reward (docs/algorithms.md §4) of a skill's DBN goal chain.
 
     ``samples_per_keyframe`` defaults to :func:`expected_samples_per_keyframe` of the
@@ -301,7 +308,7 @@ class SkillExecutor:
         Default :func:`skill_reward` of ``skill``.
     """
 
-    def __init__(self, skill, reward: POMRPReward | None = None) -> None:
+    def __init__(self, skill: Skill, reward: POMRPReward | None = None) -> None:
         self.skill = skill
         self.trajectory = skill.trajectory()
         self.axis = skill.progress_axis()
@@ -385,20 +392,38 @@ class Prepared:
         The perturbed action means.
     """
 
-    skill: object
+    skill: Skill
     executor: SkillExecutor
     means: np.ndarray
 
 
-def prepare(skill, perturbations: dict[int, np.ndarray] | None = None) -> Prepared:
+def prepare(skill: Skill, perturbations: dict[int, np.ndarray] | None = None, *,
+            task: str | None = None) -> Prepared:
     """Copy a skill, fit its reward, then perturb it (:func:`perturb_skill`).
 
     The reward is fitted before the perturbation: it belongs to the skill as learned
     (its timing law comes from the unperturbed trajectory). ``kflog execute`` and the
     repair both start here, so the same skill, perturbation and seed give the same first
     execution.
+
+    Parameters
+    ----------
+    skill : Skill
+        Copied, never modified.
+    perturbations : dict of int to array of shape (3,), optional
+        0-based keyframe index -> offset (m), as :func:`parse_perturbations` returns.
+    task : str, optional
+        The task it will run on; a skill is task-specific, so another task than the
+        skill's raises :class:`InputError`.
+
+    Returns
+    -------
+    Prepared
     """
     from kflog.skill import skill_from_json, skill_to_json
+
+    if task is not None and task != skill.task:
+        raise InputError(f"the skill was learned for {skill.task!r}, not {task!r}")
 
     copy = skill_from_json(skill_to_json(skill))
     reward = skill_reward(copy)

@@ -28,6 +28,7 @@ from kflog._improve_log import ImproveLog
 from kflog.execution import Judgement, Run, SkillExecutor, prepare
 from learners import quaternion as quat
 from learners.policy_search import (
+    DEFAULT_RULES,
     EpisodeRecord,
     Focus,
     MeanExecution,
@@ -81,7 +82,7 @@ class ImproveResult:
     method: str
     task: str
     seed: int
-    rules: str = "kflog"
+    rules: str = DEFAULT_RULES
 
     def to_json(self) -> dict:
         """JSON-serialisable dict of the result."""
@@ -318,7 +319,7 @@ def improve(
     cfg = config or SearchConfig()
     sampler = make_sampler(method, n_candidates=n_candidates or N_CANDIDATES,
                            alpha=ALPHA if alpha is None else alpha)
-    ready = prepare(skill, perturbations)
+    ready = prepare(skill, perturbations, task=task)
     skill = ready.skill  # the perturbed copy; model snapshots follow its updates
     env = PandaTaskEnv(task, camera=camera or learning_camera())
     info = s.SessionInfo(kind="improve", task=task, object_name=env.task.object_name, seed=seed,

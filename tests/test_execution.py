@@ -87,3 +87,30 @@ def test_perturbation_keyframes_are_numbered_from_one():
         parse_perturbations("three:0,0,0.09")
     with pytest.raises(InputError, match="K >= 1"):
         parse_perturbations("0:0,0,0.09")
+
+
+def test_a_keyframe_given_twice_is_refused():
+    with pytest.raises(InputError, match="keyframe 3 twice"):
+        parse_perturbations("3:0,0,0.09;3:0,0,0.01")
+
+
+def test_prepare_perturbs_a_copy_and_refuses_another_task():
+    import json
+    from pathlib import Path
+
+    from kflog.execution import prepare
+    from kflog.skill import skill_from_json
+
+    data = json.loads((Path(__file__).parent / "data" / "repair_558b771.json").read_text())
+    skill = skill_from_json(data["skill"])
+    before = skill.dbn.means_action_.copy()
+    ready = prepare(skill, {1: np.array([0.0, 0.0, 0.05])}, task=skill.task)
+    np.testing.assert_array_equal(skill.dbn.means_action_, before)  # the caller's skill
+    state = int(skill.trajectory().action_states[1])
+    assert ready.means[state, 2] == pytest.approx(before[state, 2] + 0.05)
+    moved = np.flatnonzero(np.any(ready.means != before, axis=1))
+    assert list(moved) == [state]
+    with pytest.raises(InputError, match="learned for 'open-box-2', not 'close-box-1'"):
+        prepare(skill, None, task="close-box-1")
+    with pytest.raises(InputError, match="keyframe 99 is outside"):
+        prepare(skill, {98: np.zeros(3)})

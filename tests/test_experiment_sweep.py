@@ -78,3 +78,12 @@ def test_the_default_budget_is_the_search_config_one():
     assert ExperimentConfig().max_episodes == SearchConfig().max_episodes
     saved = json.loads(ExperimentConfig().to_json())
     assert saved["max_episodes"] == SearchConfig().max_episodes  # the number is recorded
+
+
+def test_the_rule_presets_of_the_cli_are_the_learners():
+    from kflog.app.experiment.config import RULE_PRESETS
+    from learners.policy_search import DEFAULT_RULES, RULES
+
+    assert set(RULE_PRESETS) == set(RULES) and RULE_PRESETS[0] == DEFAULT_RULES
+    with pytest.raises(ValueError, match="rules"):
+        ExperimentConfig(rules="fast")

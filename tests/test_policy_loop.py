@@ -274,6 +274,8 @@ def test_flat_means_no_rollout_beats_the_mean_by_the_threshold():
     assert not _flat(lagging, 227.0, cfg)
     with pytest.raises(ValueError, match="widen"):
         Rules(widen=3.0, max_widen=2.25)
+    with pytest.raises(ValueError, match="needs hold_flat"):
+        Rules(hold_flat=False)  # widening 1.5 without holding: nothing would widen
 
 
 class FlatRunner(ToyRunner):

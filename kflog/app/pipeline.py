@@ -67,13 +67,14 @@ def check_skill(skill_path: str | Path, *, task: str, seed: int, width: int = CA
 def repair_skill(
     *, skill_path: str | Path, task: str, method: str, seed: int, perturb: str = "paper",
     out: str | Path | None = None, width: int = CAMERA_WIDTH, height: int = CAMERA_HEIGHT,
-    max_episodes: int | None = None, rules: str = "kflog", progress: bool = False,
+    max_episodes: int | None = None, rules: str | None = None, progress: bool = False,
 ) -> dict:
     """Perturb and repair a skill with one method; return the result as a JSON-able dict.
 
     The dict has the fields documented in :data:`kflog.app.experiment.report.RESULT_FIELDS`.
     ``max_episodes`` (the episode budget per sub-goal) defaults to ``SearchConfig``'s;
-    ``rules`` names the loop's rule preset (``learners.policy_search.RULES``).
+    ``rules`` names the loop's rule preset (``learners.policy_search.RULES``; default
+    ``DEFAULT_RULES``).
     """
     import dataclasses
 
@@ -84,10 +85,10 @@ def repair_skill(
     from kflog.sim import CameraConfig
     from kflog.sim.teachers import PAPER_PERTURBATIONS
     from kflog.skill import load_skill
-    from learners.policy_search import SearchConfig, rules_preset
+    from learners.policy_search import DEFAULT_RULES, SearchConfig, rules_preset
 
     perturbations = parse_perturbations(perturb, dict(PAPER_PERTURBATIONS.get(task, [])))
-    config = SearchConfig(rules=rules_preset(rules))
+    config = SearchConfig(rules=rules_preset(rules or DEFAULT_RULES))
     if max_episodes is not None:
         config = dataclasses.replace(config, max_episodes=max_episodes)
     r = improve(load_skill(skill_path), task, perturbations, method, seed,

@@ -13,6 +13,7 @@ from learners.policy_search.distribution import (
     initial_covariance,
 )
 from learners.policy_search.loop import (
+    DEFAULT_RULES,
     RULES,
     EpisodeRecord,
     Focus,
@@ -50,6 +51,7 @@ from learners.policy_search.update import (
 __all__ = [
     "ALPHA",
     "COVARIANCE_FLOOR",
+    "DEFAULT_RULES",
     "H",
     "N_CANDIDATES",
     "POSITION_STD",

@@ -72,6 +72,9 @@ class Rules:
         if not 1.0 <= self.widen <= self.max_widen:
             raise ValueError(f"Rules need 1 <= widen <= max_widen (got widen "
                              f"{self.widen!r}, max_widen {self.max_widen!r})")
+        if self.widen != 1.0 and not self.hold_flat:
+            raise ValueError(f"Rules.widen {self.widen!r} needs hold_flat (only held flat "
+                             "episodes widen); set widen=1.0 without it")
 
     @property
     def name(self) -> str:
@@ -85,6 +88,10 @@ RULES: dict[str, Rules] = {
     "paper": Rules(upstream=False, hold_flat=False, skip_flat=False, widen=1.0, max_widen=1.0,
                    give_up_flat=False, goal_return=None),
 }
+
+
+#: The preset of ``--rules`` when none is given.
+DEFAULT_RULES = "kflog"
 
 
 def rules_preset(name: str) -> Rules:

@@ -20,7 +20,7 @@ Re-running the same command resumes: finished runs are not redone.
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``experiment`` subcommand."""
-    from kflog.app.experiment.config import ALL_TASKS, JOBS, N_SEEDS
+    from kflog.app.experiment.config import ALL_TASKS, JOBS, N_SEEDS, RULE_PRESETS
     from kflog.constants import N_DEMOS
 
     p = sub.add_parser(
@@ -46,9 +46,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--redo-failed-demos", type=int, default=0, metavar="N",
                    help="repeat a demonstration that fails the physical test up to N times, as "
                    "a teacher who sees the result would (default 0: keep every one)")
-    p.add_argument("--rules", choices=["kflog", "paper"], default="kflog",
+    p.add_argument("--rules", choices=RULE_PRESETS, default=RULE_PRESETS[0],
                    help="the repair loop's rules for both methods: 'kflog' or the paper's "
-                        "(docs/algorithms.md §9.3; default kflog)")
+                        f"(docs/algorithms.md §9.3; default {RULE_PRESETS[0]})")
     p.add_argument("--out", type=Path, required=True, help="results directory")
     p.add_argument("--no-rrd", action="store_true", help="skip the combined .rrd")
     p.set_defaults(func=run)

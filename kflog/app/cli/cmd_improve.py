@@ -10,7 +10,7 @@ import sys
 from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH
 from kflog.errors import InputError
 from kflog.execution import PERTURB_HELP
-from learners.policy_search import ALPHA, N_CANDIDATES, RULES, SearchConfig
+from learners.policy_search import ALPHA, DEFAULT_RULES, N_CANDIDATES, RULES, SearchConfig
 
 _DEFAULTS = SearchConfig()
 
@@ -33,10 +33,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--perturb", default="paper", help=PERTURB_HELP + " (default: paper)")
     p.add_argument("--method", choices=["bo-pi2", "pi2-es-cov"], default="bo-pi2",
                    help="policy search method (default bo-pi2)")
-    p.add_argument("--rules", choices=sorted(RULES), default="kflog",
+    p.add_argument("--rules", choices=sorted(RULES), default=DEFAULT_RULES,
                    help="the loop's rules: 'kflog' (upstream states, flat-episode holding, "
                         "widening, leaving a flat sub-goal, the goal-return stop) or 'paper' "
-                        "(s <-> e switching only); docs/algorithms.md §9 (default kflog)")
+                        "(s <-> e switching only); docs/algorithms.md §9 "
+                        f"(default {DEFAULT_RULES})")
     p.add_argument("--seed", type=int, default=0, help="seed of the environment and sampler "
                    "(default 0)")
     p.add_argument("--out", required=True, help="MCAP log to write")

@@ -18,6 +18,9 @@ METHODS: tuple[str, ...] = ("bo-pi2", "pi2-es-cov")
 N_SEEDS = 10
 #: Parallel worker processes of a sweep by default.
 JOBS = 2
+#: The repair loop's rule presets (``learners.policy_search.RULES``), the default first;
+#: written out so that ``kflog --help`` need not import the learners (a test checks them).
+RULE_PRESETS: tuple[str, ...] = ("kflog", "paper")
 #: Fields of configs saved by earlier versions, read and ignored (``extra``: never used).
 _RETIRED_FIELDS = ("extra",)
 
@@ -70,7 +73,12 @@ class ExperimentConfig:
     camera_height: int = CAMERA_HEIGHT
     max_episodes: int = field(default_factory=_search_max_episodes)
     redo_failed_demos: int = 0
-    rules: str = "kflog"
+    rules: str = RULE_PRESETS[0]
+
+    def __post_init__(self) -> None:
+        if self.rules not in RULE_PRESETS:
+            raise ValueError(f"ExperimentConfig.rules must be one of {RULE_PRESETS} "
+                             f"(got {self.rules!r})")
 
     def to_json(self) -> str:
         """Serialise (for the results directory, so a resumed sweep can check it)."""

@@ -65,11 +65,24 @@ def test_a_results_directory_saved_with_the_retired_extra_field_resumes(tmp_path
 
     config = ExperimentConfig(**TINY)
     old = {**json.loads(config.to_json()), "extra": {}}  # as saved before `extra` went
-    del old["rules"]  # and before the rule presets: those runs used kflog's rules
     (tmp_path / "config.json").write_text(json.dumps(old))
     assert ExperimentConfig.from_json(json.dumps(old)) == config
     prepare_output(config, tmp_path)  # the same settings: no "other settings" refusal
     assert "extra" not in json.loads((tmp_path / "config.json").read_text())
+
+
+def test_a_sweep_from_before_the_shared_executor_is_not_resumed(tmp_path):
+    from kflog.app.experiment.runner import prepare_output
+    from kflog.errors import InputError
+
+    config = ExperimentConfig(**TINY)
+    old = json.loads(config.to_json())
+    del old["rules"], old["execution"]  # as saved at 2f70b55
+    (tmp_path / "config.json").write_text(json.dumps(old))
+    loaded = ExperimentConfig.from_json(json.dumps(old))
+    assert loaded.rules == "kflog" and loaded.execution == 1
+    with pytest.raises(InputError, match="other settings"):
+        prepare_output(config, tmp_path)  # its skill checks ran the trajectory as one call
 
 
 def test_the_default_budget_is_the_search_config_one():

@@ -21,6 +21,11 @@ JOBS = 2
 #: The repair loop's rule presets (``learners.policy_search.RULES``), the default first;
 #: written out so that ``kflog --help`` need not import the learners (a test checks them).
 RULE_PRESETS: tuple[str, ...] = ("kflog", "paper")
+#: How skills are executed (docs/algorithms.md §10.1): 2 = one keyframe per chunk for
+#: the skill check as for the repair (the shared executor); 1 = the check sent the
+#: whole trajectory as one call. Configs saved before the field existed are version 1,
+#: so a sweep started then is not resumed with the other check.
+EXECUTION_VERSION = 2
 #: Fields of configs saved by earlier versions, read and ignored (``extra``: never used).
 _RETIRED_FIELDS = ("extra",)
 
@@ -62,6 +67,9 @@ class ExperimentConfig:
     rules : {"kflog", "paper"}
         The repair loop's rule preset (``learners.policy_search.RULES``), the same for
         every method. Configs saved before it existed load as "kflog", which they ran.
+    execution : int
+        :data:`EXECUTION_VERSION` of the code that ran the sweep (only the current one
+        runs; an older value makes a resume refuse).
     """
 
     suite: Suite = "expert"
@@ -74,6 +82,7 @@ class ExperimentConfig:
     max_episodes: int = field(default_factory=_search_max_episodes)
     redo_failed_demos: int = 0
     rules: str = RULE_PRESETS[0]
+    execution: int = EXECUTION_VERSION
 
     def __post_init__(self) -> None:
         if self.rules not in RULE_PRESETS:
@@ -90,6 +99,7 @@ class ExperimentConfig:
         d = json.loads(text)
         for k in _RETIRED_FIELDS:
             d.pop(k, None)
+        d.setdefault("execution", 1)  # saved before the shared executor
         for k in ("tasks", "seeds", "methods"):
             d[k] = tuple(d[k])
         return cls(**d)

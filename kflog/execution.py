@@ -321,33 +321,70 @@ class SkillExecutor:
 
     def observe(self, clouds: Sequence[np.ndarray], prior: np.ndarray | None = None) -> tuple[
             np.ndarray, np.ndarray, np.ndarray]:
-        """Goal features (n, k), beliefs (n, l_G) and rewards (n,) of a cloud sequence.
+        """Goal features, beliefs and rewards of a cloud sequence.
 
-        ``prior`` is the goal belief (l_G,) just before the first cloud (None: the
-        goal chain's start distribution).
+        Parameters
+        ----------
+        clouds : sequence of n arrays of shape (n_i, 3), float32
+            Object clouds in the object frame, one per 10 Hz sample.
+        prior : array of shape (l_G,), optional
+            The goal belief just before the first cloud (None: the goal chain's start
+            distribution).
+
+        Returns
+        -------
+        features : array of shape (n, k)
+        beliefs : array of shape (n, l_G)
+        rewards : array of shape (n,)
         """
         enc, gm = self.skill.encoder, self.skill.goal_model
         feats = gm.transform(np.stack([enc.encode(c) for c in clouds]))
         beliefs = self.reward.beliefs(feats, prior)
         return feats, beliefs, self.reward.rewards(beliefs, feats)
 
-    def run(self, robot: Robot, poses: np.ndarray, *, prior: np.ndarray | None = None,
+    def run(self, robot: Robot, poses: Sequence[np.ndarray] | np.ndarray, *,
+            prior: np.ndarray | None = None,
             after_chunk: Callable[[], None] | None = None) -> Run:
-        """Execute ``poses`` (K, 7), one chunk per pose, and observe every sample."""
+        """Execute poses one chunk per pose from the robot's current state and observe.
+
+        Parameters
+        ----------
+        robot : Robot
+        poses : array of shape (K, 7), or a sequence of K arrays of shape (7,)
+            Commanded poses (object frame).
+        prior : array of shape (l_G,), optional
+            Goal belief before the first sample (:meth:`observe`).
+        after_chunk : callable, optional
+            Called after each pose (:func:`run_chunks`).
+
+        Returns
+        -------
+        Run
+        """
         ex = run_chunks(robot, [np.asarray([p]) for p in poses], after_chunk=after_chunk)
         feats, beliefs, rewards = self.observe(ex.clouds, prior)
         return Run(ex, feats, beliefs, rewards)
 
-    def commanded(self, means: np.ndarray) -> np.ndarray:
-        """The trajectory's commanded poses (m, 7) for action means (l_A, 7)."""
-        return np.asarray(means)[self.action_states]
-
     def run_means(self, robot: Robot, means: np.ndarray, *,
                   after_chunk: Callable[[], None] | None = None) -> tuple[Run, Judgement]:
-        """Execute the whole skill with action means (l_A, 7) from the robot's current state.
+        """Execute the whole skill with the given action means and judge it.
 
-        The DBN's action means are set to ``means`` first, so decoding sees the skill
-        that ran.
+        The DBN's action means are set to ``means`` first (so decoding sees the skill
+        that ran); the trajectory's poses are then commanded one chunk each from the
+        robot's current state (reset it first).
+
+        Parameters
+        ----------
+        robot : Robot
+        means : array of shape (l_A, 7)
+            Action-state means (position, unit quaternion).
+        after_chunk : callable, optional
+            Called after each keyframe (e.g. to save a simulator snapshot).
+
+        Returns
+        -------
+        run : Run
+        judgement : Judgement
         """
         dbn = self.skill.dbn
         for a in range(len(means)):
@@ -357,12 +394,23 @@ class SkillExecutor:
         return run, self.judge(run, poses)
 
     def judge(self, run: Run, poses: np.ndarray) -> Judgement:
-        """Decode and assess a run of the whole trajectory commanded as ``poses`` (m, 7).
+        """Decode and assess a run of the whole trajectory commanded as ``poses``.
 
         Action observations are the commanded keyframe poses: where contact stops the arm
         short of a pose, that is the goal failing, not another action state. The executed
         keyframe i *is* action state traj[i] (its mean was commanded); Viterbi agrees
         unless two means coincide, and Alg. 1 gets the executed states.
+
+        Parameters
+        ----------
+        run : Run
+            A run of the whole trajectory (m keyframes).
+        poses : array of shape (m, 7)
+            The commanded keyframe poses.
+
+        Returns
+        -------
+        Judgement
         """
         y = run.keyframe_features
         ll, obs_a, obs_g = self.skill.dbn.decode(poses, y)

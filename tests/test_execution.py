@@ -114,3 +114,23 @@ def test_prepare_perturbs_a_copy_and_refuses_another_task():
         prepare(skill, None, task="close-box-1")
     with pytest.raises(InputError, match="keyframe 99 is outside"):
         prepare(skill, {98: np.zeros(3)})
+
+
+def test_a_skill_runs_and_is_judged_on_a_robot_that_is_not_the_simulator():
+    import json
+    from pathlib import Path
+
+    from kflog.execution import prepare
+
+    data = json.loads((Path(__file__).parent / "data" / "repair_558b771.json").read_text())
+    from kflog.skill import skill_from_json
+
+    ready = prepare(skill_from_json(data["skill"]))
+    run, judged = ready.executor.run_means(LineRobot(), ready.means)
+    m = len(ready.executor.action_states)
+    assert len(run.kf_sample) == m and run.features.shape[0] == len(run.t_ns)
+    assert run.rewards.shape == (len(run.t_ns),) and np.all(np.isfinite(run.rewards))
+    assert not run.success and run.progress == 0.0  # no ground truth on this robot
+    assert judged.decoded_goal.shape == (m,) and judged.poses.shape == (m, 7)
+    # the object never moves (its cloud is constant): Alg. 1 must see failed sub-goals
+    assert not judged.assessment.success and judged.assessment.pairs

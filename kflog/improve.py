@@ -1,7 +1,7 @@
 """``improve``: repair a perturbed skill in simulation with BO-PI2 or PI2-ES-Cov, logging all.
 
 The learning happens in :mod:`learners.policy_search` (:func:`run_search`); this module
-is the world side: a :class:`SimRunner` that executes the mean skill and segment
+is the world side: a :class:`RobotRunner` that executes the mean skill and segment
 rollouts in :class:`kflog.sim.PandaTaskEnv` through the shared executor
 (:class:`kflog.execution.SkillExecutor`: clouds -> goal features -> beliefs -> rewards,
 Viterbi and the sub-goal assessment), and an :class:`ImproveLog` that writes every
@@ -19,13 +19,20 @@ for the result's ``task_success`` / ``progress``; it never feeds the learner.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 import schemas as s
 from kflog._improve_log import ImproveLog
-from kflog.execution import Judgement, Run, SkillExecutor, prepare
+from kflog.errors import InputError
+from kflog.execution import Judgement, Run, SkillExecutor, prepare, run_chunks
+from kflog.robot import (
+    RESET_MODES,
+    SIM_ROBOT,
+    ResettableRobot,
+    SnapshotRobot,
+    robot_name,
+)
 from learners import quaternion as quat
 from learners.policy_search import (
     DEFAULT_RULES,
@@ -36,9 +43,6 @@ from learners.policy_search import (
     UpdateRecord,
 )
 from learners.reward import normalised_return
-
-if TYPE_CHECKING:
-    from kflog.sim.env import PandaTaskEnv
 
 
 @dataclass
@@ -68,6 +72,10 @@ class ImproveResult:
     seed : int
     rules : str
         The loop's rule preset ("kflog", "paper" or "custom").
+    reset : str
+        How rollouts reached their window ("snapshot" or "replay").
+    robot : str
+        What ran the skill (``SessionInfo.robot``).
     """
 
     success: bool
@@ -83,44 +91,59 @@ class ImproveResult:
     task: str
     seed: int
     rules: str = DEFAULT_RULES
+    reset: str = "snapshot"
+    robot: str = SIM_ROBOT
 
     def to_json(self) -> dict:
         """JSON-serialisable dict of the result."""
         return asdict(self)
 
 
-class SimRunner:
-    """:class:`learners.policy_search.SegmentRunner` on :class:`kflog.sim.env.PandaTaskEnv`.
+class RobotRunner:
+    """:class:`learners.policy_search.SegmentRunner` on a :class:`kflog.robot.ResettableRobot`.
 
-    Rollouts of sub-goal (s, e), whose e is keyframe j of the trajectory, restore the
-    snapshot taken at keyframe j - 1 during the latest mean-skill execution and command
-    ``[theta]`` when e is updated, or restore at keyframe j - 2 and command ``[theta,
-    mu_e]`` when s is updated (so the motion into s is part of the rollout), or, for a
-    state p executed before s (:meth:`upstream`), restore at the keyframe before p and
-    command ``[theta, ..., mu_s, mu_e]``. Each commanded pose is its own chunk, as in the
-    mean execution (docs/algorithms.md §10.5).
+    Rollouts of sub-goal (s, e), whose e is keyframe j of the trajectory, start at
+    keyframe j - 1 and command ``[theta]`` when e is updated, or start at keyframe j - 2
+    and command ``[theta, mu_e]`` when s is updated (so the motion into s is part of the
+    rollout), or, for a state p executed before s (:meth:`upstream`), start at the
+    keyframe before p and command ``[theta, ..., mu_s, mu_e]``. Each commanded pose is
+    its own chunk, as in the mean execution (docs/algorithms.md §10.5).
+
+    How a rollout gets to its start keyframe is ``reset``: "snapshot" restores the
+    simulator state saved there during the latest mean execution (needs a
+    :class:`kflog.robot.SnapshotRobot`); "replay" resets the scene and executes the
+    latest mean skill's keyframes up to it, one chunk each, as a real robot must. Either
+    way the rollout's beliefs resume from the mean execution's belief at that keyframe.
 
     What a call needs comes in its arguments (the pair, the state, the keyframe j); the
-    runner keeps only what the world holds: the simulator states saved during the latest
-    mean execution and that execution (``mean_run``), whose beliefs a rollout resumes.
+    runner keeps only what the world holds: the latest mean execution (``mean_run``),
+    its commanded poses and, in snapshot mode, the states saved during it.
 
     Parameters
     ----------
     executor : SkillExecutor
-    env : PandaTaskEnv
-        Needs ``reset(seed=...)``, ``snapshot()`` and ``restore(state)`` besides the
-        :class:`kflog.robot.Robot` protocol.
+    env : ResettableRobot
+        ``reset(seed=...)`` plus the :class:`kflog.robot.Robot` protocol; in snapshot
+        mode also ``snapshot()`` and ``restore(state)``.
     log : ImproveLog
     seed : int
         Seed of every reset.
     rollouts_per_episode : int
         K, the rollout index the mean execution is logged with.
+    reset : {"snapshot", "replay"}
     """
 
-    def __init__(self, executor: SkillExecutor, env: PandaTaskEnv, log: ImproveLog, *,
-                 seed: int, rollouts_per_episode: int) -> None:
+    def __init__(self, executor: SkillExecutor, env: ResettableRobot, log: ImproveLog, *,
+                 seed: int, rollouts_per_episode: int, reset: str = "snapshot") -> None:
+        if reset not in RESET_MODES:
+            raise InputError(f"--reset must be one of {', '.join(RESET_MODES)} (got {reset!r})")
+        if reset == "snapshot" and not isinstance(env, SnapshotRobot):
+            raise InputError(f"--reset snapshot needs a robot that can save and restore its "
+                             f"state (kflog.robot.SnapshotRobot); {type(env).__name__} cannot: "
+                             "use --reset replay")
         self.executor, self.env, self.log = executor, env, log
-        self.seed, self.k = seed, rollouts_per_episode
+        self.seed, self.k, self.reset = seed, rollouts_per_episode, reset
+        self.mean_poses: np.ndarray | None = None
         self.traj = executor.trajectory
         self.snapshots: list = []
         self.mean_run: Run | None = None
@@ -153,9 +176,9 @@ class SimRunner:
         """Execute the whole mean skill, assess it and log it (episode -1: initial)."""
         self.env.reset(seed=self.seed)
         snaps: list = []
-        run, judged = self.executor.run_means(
-            self.env, means, after_chunk=lambda: snaps.append(self.env.snapshot()))
-        self.snapshots, self.mean_run = snaps, run
+        save = (lambda: snaps.append(self.env.snapshot())) if self.reset == "snapshot" else None
+        run, judged = self.executor.run_means(self.env, means, after_chunk=save)
+        self.snapshots, self.mean_run, self.mean_poses = snaps, run, judged.poses
         assessment = judged.assessment
         seg = {pair: self._return_at(run, j)
                for pair, j in zip(assessment.pairs, assessment.pair_keyframes, strict=True)}
@@ -198,9 +221,14 @@ class SimRunner:
         j_start = self._start(context.pair, j_e, context.state)
         run0 = self.mean_run
         if j_start >= 0:
-            self.env.restore(self.snapshots[j_start])
-            # the rollout's first sample is the restored state: filter it again from the
-            # belief just before it, as the mean execution did
+            if self.reset == "snapshot":
+                self.env.restore(self.snapshots[j_start])
+            else:  # as on a real robot: reset the scene, re-execute up to the window
+                self.env.reset(seed=self.seed)
+                run_chunks(self.env, [p[None] for p in self.mean_poses[: j_start + 1]],
+                           capture_clouds=False, capture_keyframe_clouds=False)
+            # the rollout's first sample is the state at keyframe j_start: filter it again
+            # from the belief just before it, as the mean execution did
             i0 = int(run0.kf_sample[j_start])
             prior = run0.beliefs[i0 - 1] if i0 > 0 else None
         else:
@@ -269,8 +297,10 @@ def improve(
     n_candidates: int | None = None,
     alpha: float | None = None,
     progress: bool = True,
+    reset: str = "snapshot",
+    robot: ResettableRobot | None = None,
 ) -> ImproveResult:
-    """Repair a skill in simulation with BO-PI2 or PI2-ES-Cov (paper Alg. 2).
+    """Repair a skill with BO-PI2 or PI2-ES-Cov (paper Alg. 2), in simulation or on a robot.
 
     Parameters
     ----------
@@ -295,6 +325,12 @@ def improve(
         BO-PI2's candidates and UCB weight (defaults of ``learners.policy_search``).
     progress : bool
         Show a tqdm bar (one step per episode) on stderr.
+    reset : {"snapshot", "replay"}
+        How a rollout gets to the start of its window (:class:`RobotRunner`): restore a
+        simulator snapshot, or reset the scene and re-execute the mean skill up to it.
+    robot : ResettableRobot, optional
+        The robot to run on (``--robot``; the caller closes it). Default: the built-in
+        simulation of ``task`` (:class:`kflog.sim.PandaTaskEnv`, closed at the end).
 
     Returns
     -------
@@ -321,26 +357,33 @@ def improve(
                            alpha=ALPHA if alpha is None else alpha)
     ready = prepare(skill, perturbations, task=task)
     skill = ready.skill  # the perturbed copy; model snapshots follow its updates
-    env = PandaTaskEnv(task, camera=camera or learning_camera())
-    info = s.SessionInfo(kind="improve", task=task, object_name=env.task.object_name, seed=seed,
-                         software_version=__version__,
-                         notes=f"method={method} rules={cfg.rules.name} config={cfg!r}")
-    writer = LogWriter(out, session=info) if out else None
-    bar = tqdm(total=None, desc=f"{method} {task} s{seed}", unit="episode", disable=not progress,
-               leave=False)
+    env = robot if robot is not None else PandaTaskEnv(task, camera=camera or learning_camera())
     try:
-        log = ImproveLog(writer)
-        log.snapshot(-1, skill_to_json(skill))
-        runner = SimRunner(ready.executor, env, log, seed=seed,
-                           rollouts_per_episode=cfg.rollouts_per_episode)
-        result = run_search(runner, sampler, ready.means, config=cfg,
-                            observer=_Observer(log, skill, cfg.rollouts_per_episode, bar),
-                            seed=seed)
+        log = ImproveLog(None)
+        runner = RobotRunner(ready.executor, env, log, seed=seed,
+                             rollouts_per_episode=cfg.rollouts_per_episode, reset=reset)
+        name = robot_name(env)
+        info = s.SessionInfo(
+            kind="improve", task=task, seed=seed, software_version=__version__, robot=name,
+            object_name=getattr(getattr(env, "task", None), "object_name", None) or task,
+            notes=f"method={method} rules={cfg.rules.name} reset={reset} "
+                  f"runner=kflog.improve.RobotRunner robot={name} config={cfg!r}")
+        writer = LogWriter(out, session=info) if out else None
+        bar = tqdm(total=None, desc=f"{method} {task} s{seed}", unit="episode",
+                   disable=not progress, leave=False)
+        try:
+            log.writer = writer
+            log.snapshot(-1, skill_to_json(skill))
+            result = run_search(runner, sampler, ready.means, config=cfg,
+                                observer=_Observer(log, skill, cfg.rollouts_per_episode, bar),
+                                seed=seed)
+        finally:
+            bar.close()
+            if writer is not None:
+                writer.close()
     finally:
-        bar.close()
-        env.close()
-        if writer is not None:
-            writer.close()
+        if robot is None:
+            env.close()
     final = runner.mean_run
     return ImproveResult(
         success=result.success, task_success=final.success, progress=final.progress,
@@ -349,4 +392,5 @@ def improve(
         euclidean_displacement=result.euclidean_displacement,
         angular_displacement=result.angular_displacement,
         initial_pairs=[list(p) for p in result.initial_assessment.pairs],
-        method=method, task=task, seed=seed, rules=cfg.rules.name)
+        method=method, task=task, seed=seed, rules=cfg.rules.name, reset=reset,
+        robot=name)

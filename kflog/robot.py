@@ -88,3 +88,95 @@ class Robot(Protocol):
     def object_cloud(self) -> np.ndarray:
         """Segmented object cloud (n, 3) float32 in the object frame, now."""
         ...
+
+
+@runtime_checkable
+class ResettableRobot(Robot, Protocol):
+    """A :class:`Robot` whose scene can be put back in the task's start state.
+
+    That is all the repair needs with ``--reset replay``: before each rollout the
+    scene is reset and the mean skill re-executed up to the rollout's window
+    (:class:`kflog.improve.RobotRunner`). On a real arm ``reset`` asks the person to
+    reset the scene (object in its start state, arm at home) and waits; the simulator
+    (:class:`kflog.sim.PandaTaskEnv`) puts the arm at home and the object at its start
+    joint position, drawn from ``seed``.
+    """
+
+    def reset(self, *, seed: int | None = None) -> object:
+        """Put the scene in the task's start state; block until it is."""
+        ...
+
+
+@runtime_checkable
+class SnapshotRobot(ResettableRobot, Protocol):
+    """A robot that can also save and restore its whole state (a simulator).
+
+    With ``--reset snapshot`` (the default in simulation) a rollout restores the state
+    saved at a keyframe of the latest mean execution instead of re-executing it.
+    """
+
+    def snapshot(self) -> object:
+        """Save the whole state (robot, object, controller)."""
+        ...
+
+    def restore(self, state: object) -> None:
+        """Restore a state saved by :meth:`snapshot`."""
+        ...
+
+
+#: ``SessionInfo.robot`` of the built-in simulation.
+SIM_ROBOT = "franka_panda_sim"
+
+
+def robot_name(robot: object) -> str:
+    """The name a log records for ``robot``: its ``name`` attribute, else MODULE:CLASS."""
+    name = getattr(robot, "name", None)
+    if isinstance(name, str) and name:
+        return name
+    cls = type(robot)
+    return f"{cls.__module__}:{cls.__qualname__}"
+
+
+#: How a rollout gets to the start of its window: "snapshot" restores the simulator
+#: state saved during the mean execution; "replay" resets the scene and re-executes the
+#: mean skill up to the window, as on a real robot.
+RESET_MODES: tuple[str, ...] = ("snapshot", "replay")
+
+
+def load_robot(spec: str, task: str) -> ResettableRobot:
+    """Build the robot named ``MODULE:CLASS`` for ``task`` (``--robot``).
+
+    ``CLASS`` is called as ``CLASS(task=task)`` and must implement
+    :class:`ResettableRobot`; an optional ``close()`` is called when the run ends and
+    an optional ``name`` attribute is recorded in the log (default ``MODULE:CLASS``).
+
+    Parameters
+    ----------
+    spec : str
+        e.g. ``"mylab.panda:RealPanda"``; the module must be importable.
+    task : str
+        The task name, e.g. ``"close-box-1"``.
+    """
+    import importlib
+
+    from kflog.errors import InputError
+
+    module_name, sep, class_name = spec.partition(":")
+    if not sep or not module_name or not class_name:
+        raise InputError(f"--robot {spec!r} must look like MODULE:CLASS, e.g. "
+                         "'mylab.panda:RealPanda'")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise InputError(f"--robot {spec!r}: cannot import module {module_name!r} "
+                         f"({exc})") from None
+    cls = getattr(module, class_name, None)
+    if cls is None:
+        raise InputError(f"--robot {spec!r}: module {module_name!r} has no {class_name!r}")
+    robot = cls(task=task)
+    if not isinstance(robot, ResettableRobot):
+        missing = [m for m in ("execute", "ee_pose", "object_cloud", "reset")
+                   if not callable(getattr(robot, m, None))]
+        raise InputError(f"--robot {spec!r}: {class_name} does not implement "
+                         f"kflog.robot.ResettableRobot (missing {', '.join(missing)})")
+    return robot

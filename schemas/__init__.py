@@ -25,6 +25,7 @@ from schemas.session import (
     ObjectGroundTruth,
     PointCloud,
     SessionInfo,
+    SourceInfo,
 )
 
 #: Every message type, by MCAP schema name.
@@ -68,6 +69,7 @@ __all__ = [
     "Pose",
     "Rollout",
     "SessionInfo",
+    "SourceInfo",
     "StepReward",
     "SubgoalFailure",
     "SubgoalPair",

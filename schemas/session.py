@@ -2,7 +2,9 @@
 
 Units: positions in metres, orientations as unit quaternions (x, y, z, w), joint
 positions in radians (revolute) or metres (prismatic), times in integer nanoseconds
-of simulated (or robot) time since the session started.
+of simulated (or robot) time since the session started. A session whose clock has an
+epoch (a log imported from a rosbag2 recording) says which instant its time 0 is in
+``SessionInfo.time_origin_ns``.
 """
 
 from __future__ import annotations
@@ -28,10 +30,47 @@ class FrameNames(BaseModel):
     camera: str = "camera"
 
 
+class SourceInfo(BaseModel):
+    """Where an imported session came from: the recording and how it was read.
+
+    Written by ``kflog import ros2``; the names are the recording's own (topics, tf
+    frames), while the log's messages use kflog's frame names (``FrameNames``).
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    format: Literal["rosbag2"] = "rosbag2"
+    path: str = Field(description="the bag as given: a rosbag2 folder, .mcap or .db3 file")
+    storage: str = Field(description="storage plugin: 'mcap' or 'sqlite3'")
+    cloud_topic: str
+    keyframe_topic: str
+    keyframe_type: str = Field("", description="message type on keyframe_topic")
+    keyframe_button: NonNegInt | None = Field(None, description="Joy button index, if any")
+    keyframe_time: Literal["header", "receive"] = Field(
+        "header", description="keyframe instants from header stamps or receive times")
+    keyframe_pose: Literal["ee", "message"] = Field(
+        "ee", description="keyframe poses: the end effector's at that instant, or the "
+        "PoseStamped keyframe message's own pose")
+    ee_topic: str = Field("", description="PoseStamped topic of the end effector; '' = tf")
+    base_frame: str = Field(description="the tf frame written as kflog's 'world'")
+    object_frame: str = Field(description="the tf frame written as kflog's 'object'")
+    ee_frame: str = Field("", description="the tf frame written as kflog's end effector")
+    cloud_frame: str = Field("", description="frame_id of the point clouds (the camera)")
+    object_pose: Literal["tf", "config"] = Field(
+        "tf", description="object frame from /tf, or a fixed pose in the config")
+    config: str = Field("", description="the import config file, '' if none")
+
+
 class SessionInfo(KflogMessage):
-    """Who and what a log is about. Also stored in the MCAP metadata record ``kflog.session``."""
+    """Who and what a log is about. Also stored in the MCAP metadata record ``kflog.session``.
+
+    Version 2 appended ``time_origin_ns`` (Unix-epoch ns of log time 0; 0 = a clock
+    without an epoch, e.g. simulated time) and ``source`` (provenance of an imported
+    session, None otherwise).
+    """
 
     schema_name = "kflog.SessionInfo"
+    schema_version = 2
 
     kind: SessionKind = "demonstration"
     task: str
@@ -43,6 +82,8 @@ class SessionInfo(KflogMessage):
     frames: FrameNames = FrameNames()
     demo_index: NonNegInt | None = None
     notes: str = ""
+    time_origin_ns: NonNegInt = 0
+    source: SourceInfo | None = None
 
 
 class Keyframe(KflogMessage):
@@ -184,5 +225,6 @@ __all__ = [
     "PointCloud",
     "SessionInfo",
     "SessionKind",
+    "SourceInfo",
     "Vec3",
 ]

@@ -11,7 +11,7 @@ up to 215 of 250 (close-box-2).
 import pytest
 
 from kflog.execution import prepare
-from kflog.improve import ImproveLog, SimRunner
+from kflog.improve import ImproveLog, RobotRunner
 from kflog.record import learn_sim_skill
 from kflog.sim.camera import learning_camera
 from kflog.sim.env import PandaTaskEnv
@@ -20,14 +20,15 @@ from learners.policy_search import Focus, RolloutContext
 from learners.policy_search.samplers import Proposal
 
 
-@pytest.fixture(scope="module")
-def runner():
+@pytest.fixture(scope="module", params=["snapshot", "replay"])
+def runner(request):
     cam = learning_camera()
     task = "close-box-2"
     skill = learn_sim_skill(task, seed=1, camera=cam)
     ready = prepare(skill, dict(get_task(task).perturbations))
     env = PandaTaskEnv(task, camera=cam)
-    r = SimRunner(ready.executor, env, ImproveLog(None), seed=1, rollouts_per_episode=6)
+    r = RobotRunner(ready.executor, env, ImproveLog(None), seed=1, rollouts_per_episode=6,
+                    reset=request.param)
     yield r, ready.means
     env.close()
 

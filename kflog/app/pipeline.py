@@ -67,14 +67,15 @@ def check_skill(skill_path: str | Path, *, task: str, seed: int, width: int = CA
 def repair_skill(
     *, skill_path: str | Path, task: str, method: str, seed: int, perturb: str = "paper",
     out: str | Path | None = None, width: int = CAMERA_WIDTH, height: int = CAMERA_HEIGHT,
-    max_episodes: int | None = None, rules: str | None = None, progress: bool = False,
+    max_episodes: int | None = None, rules: str | None = None, reset: str = "snapshot",
+    progress: bool = False,
 ) -> dict:
     """Perturb and repair a skill with one method; return the result as a JSON-able dict.
 
     The dict has the fields documented in :data:`kflog.app.experiment.report.RESULT_FIELDS`.
     ``max_episodes`` (the episode budget per sub-goal) defaults to ``SearchConfig``'s;
     ``rules`` names the loop's rule preset (``learners.policy_search.RULES``; default
-    ``DEFAULT_RULES``).
+    ``DEFAULT_RULES``); ``reset`` how rollouts reach their window (``--reset``).
     """
     import dataclasses
 
@@ -94,7 +95,7 @@ def repair_skill(
     r = improve(load_skill(skill_path), task, perturbations, method, seed,
                 out=None if out is None else str(out),
                 camera=CameraConfig(width=width, height=height), config=config,
-                progress=progress)
+                progress=progress, reset=reset)
     d = r.to_json()
     d.update(
         success=bool(r.task_success), subgoal_success=bool(r.success),

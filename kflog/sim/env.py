@@ -64,6 +64,8 @@ class PandaTaskEnv:
     """
 
     metadata = {"render_modes": []}
+    #: ``SessionInfo.robot`` of logs made on this robot (:func:`kflog.robot.robot_name`).
+    name = "franka_panda_sim"
 
     def __init__(self, task: str | TaskSpec, *, camera: CameraConfig | None = None,
                  gui: bool = False, segmentation: SegmentationConfig | None = None) -> None:

@@ -22,6 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``experiment`` subcommand."""
     from kflog.app.experiment.config import ALL_TASKS, JOBS, N_SEEDS, RULE_PRESETS
     from kflog.constants import N_DEMOS
+    from kflog.robot import RESET_MODES
 
     p = sub.add_parser(
         "experiment", help="run the paper's experiments (demos, learn, perturb, repair)",
@@ -49,6 +50,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rules", choices=RULE_PRESETS, default=RULE_PRESETS[0],
                    help="the repair loop's rules for both methods: 'kflog' or the paper's "
                         f"(docs/algorithms.md §9.3; default {RULE_PRESETS[0]})")
+    p.add_argument("--reset", choices=RESET_MODES, default=RESET_MODES[0],
+                   help="how rollouts reach their window: restore a simulator 'snapshot' or "
+                        "'replay' the mean skill after a reset, as on a real robot "
+                        f"(default {RESET_MODES[0]})")
     p.add_argument("--out", type=Path, required=True, help="results directory")
     p.add_argument("--no-rrd", action="store_true", help="skip the combined .rrd")
     p.set_defaults(func=run)
@@ -68,6 +73,7 @@ def run(args: argparse.Namespace) -> int:
         suite=args.suite, tasks=tuple(args.tasks),
         seeds=tuple(range(args.first_seed, args.first_seed + args.seeds)),
         n_demos=args.demos, redo_failed_demos=args.redo_failed_demos, rules=args.rules,
+        reset=args.reset,
     )
     if args.max_episodes is not None:  # else SearchConfig's budget
         config = dataclasses.replace(config, max_episodes=args.max_episodes)

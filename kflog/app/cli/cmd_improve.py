@@ -10,6 +10,7 @@ import sys
 from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH
 from kflog.errors import InputError
 from kflog.execution import PERTURB_HELP
+from kflog.robot import RESET_MODES
 from learners.policy_search import ALPHA, DEFAULT_RULES, N_CANDIDATES, RULES, SearchConfig
 
 _DEFAULTS = SearchConfig()
@@ -38,6 +39,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "widening, leaving a flat sub-goal, the goal-return stop) or 'paper' "
                         "(s <-> e switching only); docs/algorithms.md §9 "
                         f"(default {DEFAULT_RULES})")
+    p.add_argument("--reset", choices=RESET_MODES, default=RESET_MODES[0],
+                   help="how a rollout reaches the start of its window: 'snapshot' restores "
+                        "the simulator state saved during the mean execution; 'replay' resets "
+                        "the scene and re-executes the mean skill up to it, as a real robot "
+                        f"must (default {RESET_MODES[0]})")
+    p.add_argument("--robot", default=None, metavar="MODULE:CLASS",
+                   help="run on this robot instead of the built-in simulation: a class "
+                        "implementing kflog.robot.ResettableRobot, built as CLASS(task=TASK); "
+                        "needs --reset replay unless it can snapshot")
     p.add_argument("--seed", type=int, default=0, help="seed of the environment and sampler "
                    "(default 0)")
     p.add_argument("--out", required=True, help="MCAP log to write")
@@ -85,10 +95,21 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--candidates must be >= 1 (got {args.candidates})")
     if args.alpha is not None and not (math.isfinite(args.alpha) and args.alpha >= 0):
         raise InputError(f"--alpha must be a finite number >= 0 (got {args.alpha})")
-    result = improve(args.skill, args.task, perturbations, args.method, args.seed, out=args.out,
-                     camera=CameraConfig(width=args.width, height=args.height), config=cfg,
-                     n_candidates=args.candidates, alpha=args.alpha,
-                     progress=not args.no_progress and sys.stderr.isatty())
+    robot = None
+    if args.robot is not None:
+        from kflog.robot import load_robot
+
+        robot = load_robot(args.robot, args.task)
+    try:
+        result = improve(args.skill, args.task, perturbations, args.method, args.seed,
+                         out=args.out, camera=CameraConfig(width=args.width, height=args.height),
+                         config=cfg, n_candidates=args.candidates, alpha=args.alpha,
+                         progress=not args.no_progress and sys.stderr.isatty(),
+                         reset=args.reset, robot=robot)
+    finally:
+        close = getattr(robot, "close", None)
+        if callable(close):
+            close()
     if args.json:
         print(json.dumps(result.to_json()))
     else:

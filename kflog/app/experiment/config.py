@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Literal
 
 from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH, N_DEMOS
+from kflog.robot import RESET_MODES
 
 Suite = Literal["expert", "naive"]
 Backend = Literal["local", "ray"]
@@ -70,6 +71,9 @@ class ExperimentConfig:
     execution : int
         :data:`EXECUTION_VERSION` of the code that ran the sweep (only the current one
         runs; an older value makes a resume refuse).
+    reset : {"snapshot", "replay"}
+        How rollouts reach their window (``kflog.robot.RESET_MODES``): restore a
+        simulator snapshot, or reset the scene and re-execute the mean skill.
     """
 
     suite: Suite = "expert"
@@ -83,11 +87,15 @@ class ExperimentConfig:
     redo_failed_demos: int = 0
     rules: str = RULE_PRESETS[0]
     execution: int = EXECUTION_VERSION
+    reset: str = RESET_MODES[0]
 
     def __post_init__(self) -> None:
         if self.rules not in RULE_PRESETS:
             raise ValueError(f"ExperimentConfig.rules must be one of {RULE_PRESETS} "
                              f"(got {self.rules!r})")
+        if self.reset not in RESET_MODES:
+            raise ValueError(f"ExperimentConfig.reset must be one of {RESET_MODES} "
+                             f"(got {self.reset!r})")
 
     def to_json(self) -> str:
         """Serialise (for the results directory, so a resumed sweep can check it)."""

@@ -27,6 +27,8 @@ RESULT_FIELDS = {
     "angular_displacement_deg": "angle between the updated and initial orientations (deg)",
     "wall_seconds": "wall time of the run (s)",
     "rules": "the repair loop's rule preset, 'kflog' or 'paper' (docs/algorithms.md §9.3)",
+    "reset": "how rollouts reached their window: 'snapshot' or 'replay' (kflog.robot)",
+    "robot": "what ran the skill (SessionInfo.robot)",
 }
 
 
@@ -166,8 +168,8 @@ def write_report(out: Path, config: ExperimentConfig, command: str, wall_seconds
         plot_returns(runs, tasks, out / f"returns_{config.suite}.png")
     excluded = [c for c in cases if c.get("excluded")]
     md = [f"# kflog results: {config.suite} suite\n\n",
-          f"Command: `{command}`  \nRules: {config.rules}; episode budget per sub-goal: "
-          f"{config.max_episodes}  \nWall time: {wall_seconds:.0f} s  \n"
+          f"Command: `{command}`  \nRules: {config.rules}; reset: {config.reset}; episode "
+          f"budget per sub-goal: {config.max_episodes}  \nWall time: {wall_seconds:.0f} s  \n"
           f"Runs: {len(runs)}; cases excluded: {len(excluded)}; crashed: {len(crashed)}\n\n",
           "Ours: simulation, 95% confidence intervals in brackets; success is the simulator's "
           "physical test, assessed is the method's own test (the sub-goal assessment). "
@@ -183,7 +185,8 @@ def write_report(out: Path, config: ExperimentConfig, command: str, wall_seconds
                   + "".join(f"- {c}\n" for c in crashed))
     (out / "results.md").write_text("".join(md))
     summary = {
-        "suite": config.suite, "rules": config.rules, "max_episodes": config.max_episodes,
+        "suite": config.suite, "rules": config.rules, "reset": config.reset,
+        "max_episodes": config.max_episodes,
         "command": command, "wall_seconds": wall_seconds,
         "fields": RESULT_FIELDS, "runs": runs, "cases": cases, "crashed": crashed,
     }

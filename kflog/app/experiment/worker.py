@@ -77,7 +77,7 @@ def run_case(out: str | Path, suite: str, task: str, seed: int) -> None:
             skill_path=d / "skill.json", task=task, method=method, seed=case.seed,
             perturb="paper" if suite == "expert" else "none", out=d / f"{method}.mcap",
             width=config.camera_width, height=config.camera_height,
-            max_episodes=config.max_episodes, rules=config.rules,
+            max_episodes=config.max_episodes, rules=config.rules, reset=config.reset,
         )
         result.update(case=case.name, suite=suite, task=task, seed=case.seed, method=method,
                       wall_seconds=time.perf_counter() - t0, log=f"{method}.mcap")

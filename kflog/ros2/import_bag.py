@@ -1,0 +1,524 @@
+"""A rosbag2 recording of one keyframe demonstration -> one kflog demonstration log.
+
+What the importer reads (topic names and frames come from the caller, see
+:class:`ImportOptions`):
+
+- ``/tf`` and ``/tf_static`` (``tf2_msgs/msg/TFMessage``) into a :class:`TfBuffer`;
+- the end effector's pose: from tf (``ee_frame``) or a ``geometry_msgs/msg/PoseStamped``
+  topic (``ee_topic``, added to the buffer as one more edge), always in the object frame;
+- keyframe instants from the keyframe topic (:mod:`kflog.ros2.keyframes`);
+- ``sensor_msgs/msg/PointCloud2`` clouds (:mod:`kflog.ros2.pointcloud2`), moved into the
+  object frame at their stamp and segmented by the simulation's open3d pipeline
+  (``kflog.sim.segmentation``: crop box, table plane, clustering).
+
+What the log holds, on kflog's topics (``kflog.constants.Topic``) and with kflog's frame
+names (``world`` = the base frame, ``object``, ``camera`` = the clouds' frame):
+
+- ``SESSION``: SessionInfo with ``time_origin_ns`` and ``source`` (bag, storage, topics,
+  frames, config), and a one-line summary in ``notes``;
+- ``TF`` at t = 0: world -> object (the object's pose at the first keyframe) and
+  world -> camera, so Foxglove and Rerun place everything in 3D;
+- ``KEYFRAME`` and ``KEYFRAME_CLOUD`` at each keyframe instant: the pose (object frame)
+  and the segmented object cloud nearest in time (what ``kflog learn`` reads);
+- ``EE_POSE`` at 10 Hz and at every keyframe instant, and ``OBJECT_CLOUD`` at
+  ``object_cloud_hz``.
+
+**Times.** kflog's log times count from the start of the session. An imported log's time
+0 is the bag's first message (or an earlier stamp, if a sender's clock ran a little
+ahead), and ``SessionInfo.time_origin_ns`` is that instant in ns since the Unix epoch,
+so ``time_origin_ns + log_time_ns`` is the source's own time. Instants are header stamps
+wherever a message has one; receive times only for messages without (or with a zero
+stamp).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from kflog import __version__
+from kflog.constants import STREAM_PERIOD_NS, Frame, Topic
+from kflog.errors import InputError, KflogError
+from kflog.ros2.bag import Bag, header_stamp_ns
+from kflog.ros2.config import ImportConfig
+from kflog.ros2.keyframes import POSE_STAMPED, Marks, find_marks
+from kflog.ros2.pointcloud2 import Cloud, decode, stamp_ns
+from kflog.ros2.tf_buffer import TfBuffer, matrices, strip_frame
+from schemas import (
+    EndEffectorPose,
+    FrameNames,
+    FrameTransform,
+    Keyframe,
+    PointCloud,
+    Pose,
+    SessionInfo,
+    SourceInfo,
+)
+
+TF_TYPE = "tf2_msgs/msg/TFMessage"
+CLOUD_TYPE = "sensor_msgs/msg/PointCloud2"
+
+
+@dataclass(frozen=True)
+class ImportOptions:
+    """How to read a lab's bags: the flags of ``kflog import ros2``.
+
+    Attributes
+    ----------
+    task : str
+        The task name written to the log (``kflog learn`` groups demonstrations by it); a
+        kflog task (``kflog.sim.tasks``) also gives the crop box and object name.
+    cloud_topic, keyframe_topic : str
+    object_frame : str
+        The tf frame of the object; poses and clouds are written in it.
+    ee_frame : str, optional
+        The end effector's tf frame (e.g. ``fr3_hand_tcp``); needed unless ``ee_topic``.
+    ee_topic : str, optional
+        A ``geometry_msgs/msg/PoseStamped`` topic of the end effector, used instead of tf.
+    base_frame : str, optional
+        The frame written as kflog's ``world``; default the root of the object's tf tree.
+    keyframe_button : int, optional
+        Joy button marking keyframes.
+    config : ImportConfig
+    config_path : str
+        Recorded in the log's provenance.
+    """
+
+    task: str
+    cloud_topic: str
+    keyframe_topic: str
+    object_frame: str
+    ee_frame: str | None = None
+    ee_topic: str | None = None
+    base_frame: str | None = None
+    keyframe_button: int | None = None
+    config: ImportConfig = field(default_factory=ImportConfig)
+    config_path: str = ""
+
+
+@dataclass(frozen=True)
+class ImportResult:
+    """One imported bag.
+
+    Attributes
+    ----------
+    bag, log : Path
+    poses : array of shape (m, 7)
+        Keyframe poses in the object frame (x, y, z, qx, qy, qz, qw), as written.
+    times_ns : array of shape (m,)
+        Keyframe instants (ns since the epoch, the bag's clock).
+    cloud_points : list of int
+        Object points in each keyframe cloud after segmentation.
+    time_origin_ns : int
+        The epoch instant of log time 0.
+    n_ee_samples, n_stream_clouds : int
+    """
+
+    bag: Path
+    log: Path
+    poses: np.ndarray
+    times_ns: np.ndarray
+    cloud_points: list[int]
+    time_origin_ns: int
+    n_ee_samples: int
+    n_stream_clouds: int
+
+
+def log_name(bag: str | Path) -> str:
+    """File name of a bag's imported log: ``<bag folder or file stem>.mcap``."""
+    p = Path(bag)
+    return f"{p.name if p.is_dir() else p.stem}.mcap"
+
+
+def _pose7(m: np.ndarray) -> np.ndarray:
+    """Poses (n, 7) from matrices (n, 4, 4), quaternions continuous along the sequence."""
+    q = Rotation.from_matrix(m[:, :3, :3]).as_quat()
+    if len(q):
+        if q[0, np.argmax(np.abs(q[0]))] < 0:
+            q[0] = -q[0]
+        for i in range(1, len(q)):
+            if q[i] @ q[i - 1] < 0:
+                q[i] = -q[i]
+    return np.concatenate([m[:, :3, 3], q], axis=1)
+
+
+class _Importer:
+    """One bag's import; :meth:`run` does it all."""
+
+    def __init__(self, bag: Bag, opts: ImportOptions) -> None:
+        self.bag, self.opts, self.cfg = bag, opts, opts.config
+        self.where = str(bag.path)
+        self.tf = TfBuffer(self.where, int(self.cfg.tf_tolerance_s * 1e9))
+        self.ee_source = strip_frame(opts.ee_frame or "")
+        self.object = strip_frame(opts.object_frame)
+        self.crop_min, self.crop_max, self.object_name = _crop_and_name(opts)
+        self.seg_config = _segmentation(self.cfg)
+        self.cloud_frame = ""
+
+    def at(self, t: int) -> str:
+        """``t = ... ns (x.xxx s into the bag)`` for errors."""
+        return f"t = {t} ns ({(t - self.bag.start_ns) / 1e9:.3f} s into the bag)"
+
+    # ------------------------------------------------------------------ pass 1
+    def read_small_topics(self) -> Marks:
+        """Fill the tf buffer (tf, tf_static, ee topic) and find the keyframe marks."""
+        o = self.opts
+        bag = self.bag
+        bag.require(o.cloud_topic, "--cloud-topic", (CLOUD_TYPE,))
+        kf_type = bag.require(o.keyframe_topic, "--keyframe-topic")
+        topics = [t for t in ("/tf", "/tf_static") if bag.topics.get(t) == TF_TYPE]
+        if o.ee_topic:
+            bag.require(o.ee_topic, "--ee-topic", (POSE_STAMPED,))
+            self.ee_source = f"{o.ee_topic} (PoseStamped)"
+            topics.append(o.ee_topic)
+        kf_msgs: list[tuple[int, Any]] = []
+        for topic, received, msg in bag.messages([*topics, o.keyframe_topic]):
+            if topic == o.keyframe_topic:
+                kf_msgs.append((received, msg))
+            elif topic in ("/tf", "/tf_static"):
+                for ts in msg.transforms:
+                    tr, r = ts.transform.translation, ts.transform.rotation
+                    self.tf.add(ts.header.frame_id, ts.child_frame_id,
+                                stamp_ns(ts.header.stamp) or received, np.array([tr.x, tr.y, tr.z]),
+                                np.array([r.x, r.y, r.z, r.w]), static=topic == "/tf_static",
+                                topic=topic)
+            elif topic == o.ee_topic:
+                p, q = msg.pose.position, msg.pose.orientation
+                self.tf.add(msg.header.frame_id, self.ee_source,
+                            stamp_ns(msg.header.stamp) or received, np.array([p.x, p.y, p.z]),
+                            np.array([q.x, q.y, q.z, q.w]), static=False, topic=o.ee_topic)
+        self._add_config_object_pose()
+        marks = find_marks(kf_msgs, kf_type, button=o.keyframe_button,
+                           where=f"{self.where}: {o.keyframe_topic}")
+        if not len(marks.times_ns):
+            what = (f"button {o.keyframe_button} never goes from 0 to 1"
+                    if o.keyframe_button is not None else "none marks a keyframe")
+            raise InputError(f"{self.where}: no keyframes on {o.keyframe_topic} ({kf_type}): "
+                             f"{marks.n_messages} message(s), {what}")
+        return marks
+
+    def _add_config_object_pose(self) -> None:
+        op = self.cfg.object_pose
+        if op is None:
+            return
+        if self.tf.has_frame(self.object) and self.tf.parent(self.object) is not None:
+            raise InputError(f"{self.where}: the config gives {self.object!r} a fixed pose but "
+                             f"/tf also has it (parent {self.tf.parent(self.object)!r}); drop one")
+        parent = op.frame or self.opts.base_frame
+        if parent is None:
+            raise InputError(f"{self.where}: config object_pose needs a frame (object_pose.frame "
+                             "or --base-frame)")
+        self.tf.add(parent, self.object, 0, np.asarray(op.position),
+                    np.asarray(op.orientation), static=True, topic="config object_pose")
+
+    def check_frames(self) -> str:
+        """Check the object and end-effector frames; return the base frame."""
+        if not self.tf.has_frame(self.object):
+            self.tf.ancestors(self.object)  # raises listing the known frames
+        if not self.opts.ee_topic:
+            if not self.ee_source:
+                raise InputError("give --ee-frame (the end effector's tf frame) or --ee-topic")
+            self.tf.ancestors(self.ee_source)
+        self.tf.chain(self.object, self.ee_source)
+        base = strip_frame(self.opts.base_frame) if self.opts.base_frame else self.tf.root(
+            self.object)
+        self.tf.chain(base, self.object)
+        return base
+
+    # ------------------------------------------------------------------ poses
+    def ee(self, times: np.ndarray) -> np.ndarray:
+        """End-effector poses (n, 4, 4) in the object frame."""
+        return self.tf.lookup(self.object, self.ee_source, times)
+
+    def keyframe_poses(self, marks: Marks) -> tuple[np.ndarray, str]:
+        """Keyframe poses (m, 7) in the object frame and which source they came from."""
+        mode = self.cfg.keyframe_pose
+        if mode == "auto":
+            mode = "message" if marks.poses is not None else "ee"
+        if mode == "message" and marks.poses is None:
+            raise InputError(f"{self.where}: config keyframe_pose 'message' needs a "
+                             f"{POSE_STAMPED} keyframe topic ({self.opts.keyframe_topic} is "
+                             f"{self.bag.topics[self.opts.keyframe_topic]})")
+        out = []
+        for k, t in enumerate(marks.times_ns):
+            try:
+                if mode == "message":
+                    frame, p = marks.poses[k]
+                    m = self.tf.lookup(self.object, frame, int(t)) @ matrices(p[None, :3],
+                                                                              p[None, 3:])[0]
+                else:
+                    m = self.ee(np.array([t]))[0]
+            except InputError as exc:
+                raise InputError(f"keyframe {k + 1} at {self.at(int(t))}: {exc}") from None
+            out.append(m)
+        return _pose7(np.asarray(out)), mode
+
+    def ee_stream(self, marks: Marks) -> tuple[np.ndarray, np.ndarray]:
+        """Stream times (n,) and EE poses (n, 7): 10 Hz over the EE's span, plus keyframes."""
+        span = self.tf.span(self.object, self.ee_source) or (self.bag.start_ns, self.bag.end_ns)
+        lo = max(span[0], self.bag.start_ns - self.tf.tolerance_ns)
+        hi = min(span[1], self.bag.end_ns + self.tf.tolerance_ns)
+        grid = np.arange(lo, hi + 1, STREAM_PERIOD_NS, dtype=np.int64)
+        kf = marks.times_ns[(marks.times_ns >= span[0]) & (marks.times_ns <= span[1])]
+        times = np.union1d(grid, kf)
+        if not len(times):
+            return times, np.zeros((0, 7))
+        return times, _pose7(self.ee(times))
+
+    # ------------------------------------------------------------------ clouds
+    def segment(self, cloud: Cloud) -> tuple[np.ndarray, np.ndarray | None, int]:
+        """Object points (n, 3) float32 and colours of a cloud; also points in the crop box."""
+        from kflog.sim.segmentation import LinkBox, segment_object
+
+        t = cloud.stamp_ns
+        if not cloud.frame_id:
+            raise InputError(f"{self.where}: {self.opts.cloud_topic}: the cloud at {self.at(t)} "
+                             "has no header.frame_id")
+        try:
+            m = self.tf.lookup(self.object, cloud.frame_id, t)
+            boxes = [LinkBox(self.tf.lookup(self.object, b.frame, t), np.asarray(b.lower),
+                             np.asarray(b.upper)) for b in self.cfg.self_filter]
+        except InputError as exc:
+            raise InputError(f"{self.opts.cloud_topic}: cloud at {self.at(t)}: {exc}") from None
+        pts = cloud.points @ m[:3, :3].T + m[:3, 3]
+        inside = int(np.all((pts >= self.crop_min) & (pts <= self.crop_max), axis=1).sum())
+        mask = segment_object(pts, self.crop_min, self.crop_max, boxes, self.seg_config)
+        colors = None if cloud.colors is None else cloud.colors[mask]
+        return pts[mask].astype(np.float32), colors, inside
+
+    def read_clouds(self, marks: Marks) -> tuple[list[tuple[int, PointCloud]],
+                                                 list[tuple[int, PointCloud]], list[int], int]:
+        """Pass 2 over the cloud topic: the keyframe clouds and the object-cloud stream.
+
+        Returns
+        -------
+        keyframe clouds : list of (stamp ns, PointCloud), one per keyframe
+        stream : list of (stamp ns, PointCloud)
+        inside : list of int, points of each keyframe cloud inside the crop box
+        camera_stamp : int, stamp of the first keyframe cloud
+        """
+        topic, kf = self.opts.cloud_topic, marks.times_ns
+        best: list[tuple[int, int, bytes, str] | None] = [None] * len(kf)
+        period = int(1e9 / self.cfg.object_cloud_hz) if self.cfg.object_cloud_hz > 0 else 0
+        stream, next_t, n = [], None, 0
+        for _, received, raw, msgtype in self.bag.raw([topic]):
+            n += 1
+            t = header_stamp_ns(raw) or received
+            gaps = np.abs(kf - t)
+            for k in np.flatnonzero(gaps <= int(self.cfg.max_cloud_gap_s * 1e9)):
+                if best[k] is None or gaps[k] < best[k][0]:
+                    best[k] = (int(gaps[k]), t, bytes(raw), msgtype)
+            if period and (next_t is None or t >= next_t):
+                next_t = t + period
+                try:
+                    cloud = self._decode(raw, msgtype, t)
+                    pts, colors, _ = self.segment(cloud)
+                except InputError:
+                    continue  # a stream cloud without tf is left out; keyframes are checked
+                if len(pts):
+                    stream.append((t, PointCloud(frame_id=Frame.OBJECT.value, points=pts,
+                                                 colors=colors)))
+        out, inside = [], []
+        for k, b in enumerate(best):
+            t_k = int(kf[k])
+            if b is None:
+                raise InputError(
+                    f"{self.where}: {topic}: no cloud within {self.cfg.max_cloud_gap_s} s of "
+                    f"keyframe {k + 1} at {self.at(t_k)} ({n} clouds on the topic; config "
+                    "max_cloud_gap_s)")
+            cloud = self._decode(b[2], b[3], b[1])
+            self.cloud_frame = self.cloud_frame or strip_frame(cloud.frame_id)
+            pts, colors, n_in = self.segment(cloud)
+            if not len(pts):
+                raise InputError(
+                    f"{self.where}: {topic}: the cloud at {self.at(b[1])} (keyframe {k + 1}) is "
+                    f"empty after segmentation: {len(cloud.points)} finite points, {n_in} in "
+                    f"the crop box {self.crop_min.tolist()} .. {self.crop_max.tolist()} "
+                    f"(object frame {self.object!r})")
+            out.append((b[1], PointCloud(frame_id=Frame.OBJECT.value, points=pts,
+                                         colors=colors)))
+            inside.append(n_in)
+        return out, stream, inside, out[0][0]
+
+    def _decode(self, raw: bytes, msgtype: str, t: int) -> Cloud:
+        msg = self.bag.deserialize(raw, msgtype, self.opts.cloud_topic)
+        return decode(msg, f"{self.where}: {self.opts.cloud_topic}: cloud at {self.at(t)}")
+
+
+def _crop_and_name(opts: ImportOptions) -> tuple[np.ndarray, np.ndarray, str]:
+    """The crop box (object frame) and object name, from the task or the config."""
+    from kflog.sim.tasks import TASKS
+
+    cfg, spec = opts.config, TASKS.get(opts.task)
+    lo = cfg.crop_min or (spec.crop_min if spec else None)
+    hi = cfg.crop_max or (spec.crop_max if spec else None)
+    if lo is None or hi is None:
+        raise InputError(
+            f"task {opts.task!r} is not one of kflog's ({', '.join(TASKS)}), so the config must "
+            "give the crop box: crop_min and crop_max (object frame, m)")
+    lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    if np.any(lo >= hi):
+        raise InputError(f"crop box: crop_min {lo.tolist()} must be below crop_max "
+                         f"{hi.tolist()} on every axis")
+    name = cfg.object_name or (spec.object_name if spec else strip_frame(opts.object_frame))
+    return lo, hi, name
+
+
+def _segmentation(cfg: ImportConfig) -> Any:
+    """The ``kflog.sim.segmentation.SegmentationConfig`` of the config (no box padding)."""
+    from kflog.sim.segmentation import SegmentationConfig
+
+    s = cfg.segmentation
+    return SegmentationConfig(voxel_size=s.voxel_size, plane_threshold=s.plane_threshold,
+                              ransac_iterations=s.ransac_iterations,
+                              support_band=s.support_band, cluster_eps=s.cluster_eps,
+                              cluster_min_points=s.cluster_min_points, self_filter_padding=0.0,
+                              seed=s.seed)
+
+
+def _transform(parent: str, child: str, m: np.ndarray) -> FrameTransform:
+    p = _pose7(m[None])[0]
+    return FrameTransform(parent_frame_id=parent, child_frame_id=child,
+                          translation=p[:3].tolist(), rotation=p[3:].tolist())
+
+
+def import_bag(bag: str | Path, out: str | Path, opts: ImportOptions, *,
+               demo_index: int = 0) -> ImportResult:
+    """Import one bag (one demonstration) into the kflog log ``out``.
+
+    Parameters
+    ----------
+    bag : str or Path
+        A rosbag2 folder, or a ``.mcap`` or ``.db3`` file.
+    out : str or Path
+        The log to write (``.mcap``). Nothing is written when the import fails.
+    opts : ImportOptions
+    demo_index : int
+        Written to the SessionInfo.
+
+    Raises
+    ------
+    InputError
+        Naming the bag, the topic or frame, and the value or time that is wrong.
+    """
+    with Bag(bag) as b:
+        imp = _Importer(b, opts)
+        marks = imp.read_small_topics()
+        base = imp.check_frames()
+        poses, pose_mode = imp.keyframe_poses(marks)
+        ee_t, ee_poses = imp.ee_stream(marks)
+        kf_clouds, stream, inside, cam_t = imp.read_clouds(marks)
+        world_object = imp.tf.lookup(base, imp.object, int(marks.times_ns[0]))
+        camera_frame = imp.cloud_frame
+        world_camera = imp.tf.lookup(base, camera_frame, cam_t)
+        start, end = b.start_ns, b.end_ns
+    origin = int(min([start, int(marks.times_ns.min()), *ee_t[:1].tolist(),
+                      *[t for t, _ in stream[:1]]]))
+    source = SourceInfo(
+        path=str(bag), storage=b.storage, cloud_topic=opts.cloud_topic,
+        keyframe_topic=opts.keyframe_topic, keyframe_type=b.topics[opts.keyframe_topic],
+        keyframe_button=opts.keyframe_button, keyframe_time=marks.clock,
+        keyframe_pose=pose_mode, ee_topic=opts.ee_topic or "", base_frame=base,
+        object_frame=imp.object, ee_frame=strip_frame(opts.ee_frame or ""),
+        cloud_frame=camera_frame, object_pose="config" if opts.config.object_pose else "tf",
+        config=opts.config_path)
+    when = datetime.fromtimestamp(origin / 1e9, tz=UTC).isoformat(timespec="milliseconds")
+    session = SessionInfo(
+        kind="demonstration", task=opts.task, object_name=imp.object_name,
+        teacher=opts.config.teacher, robot=opts.config.robot, software_version=__version__,
+        frames=FrameNames(end_effector=source.ee_frame or opts.ee_topic or "end_effector"),
+        demo_index=demo_index, time_origin_ns=origin, source=source,
+        notes=(f"imported from rosbag2 {bag} ({b.storage}, {(end - start) / 1e9:.1f} s): "
+               f"keyframes {opts.keyframe_topic}, clouds {opts.cloud_topic} in {camera_frame}, "
+               f"end effector {opts.ee_topic or source.ee_frame} in {imp.object}; "
+               f"log time 0 = {when}"))
+    rows: list[tuple[int, int, str, Any]] = [
+        (0, 0, Topic.TF, _transform(Frame.WORLD.value, Frame.OBJECT.value, world_object)),
+        (0, 1, Topic.TF, _transform(Frame.WORLD.value, Frame.CAMERA.value, world_camera))]
+    rows += [(int(t) - origin, 2, Topic.EE_POSE, EndEffectorPose(
+        frame_id=Frame.OBJECT.value, pose=Pose.from_array(p))) for t, p in zip(ee_t, ee_poses,
+                                                                               strict=True)]
+    rows += [(t - origin, 3, Topic.OBJECT_CLOUD, c) for t, c in stream]
+    for k, (t, pose) in enumerate(zip(marks.times_ns, poses, strict=True)):
+        rows.append((int(t) - origin, 4, Topic.KEYFRAME, Keyframe(
+            index=k, pose=Pose.from_array(pose), frame_id=Frame.OBJECT.value)))
+        rows.append((int(t) - origin, 5, Topic.KEYFRAME_CLOUD, kf_clouds[k][1]))
+    _write(Path(out), session, rows)
+    return ImportResult(bag=Path(bag), log=Path(out), poses=poses, times_ns=marks.times_ns,
+                        cloud_points=[len(c.points) for _, c in kf_clouds],
+                        time_origin_ns=origin, n_ee_samples=len(ee_t),
+                        n_stream_clouds=len(stream))
+
+
+def _write(path: Path, session: SessionInfo, rows: list[tuple[int, int, str, Any]]) -> None:
+    from kflog.log import LogWriter
+
+    rows.sort(key=lambda r: (r[0], r[1]))
+    tmp = path.with_name(path.name + ".part")
+    try:
+        with LogWriter(tmp, session=session) as w:
+            for t, _, topic, msg in rows:
+                w.write(topic, msg, t)
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def import_bags(bags: Sequence[str | Path], out_dir: str | Path, opts: ImportOptions, *,
+                on_result: Callable[[Path, ImportResult | KflogError], None] | None = None,
+                ) -> list[ImportResult | KflogError]:
+    """Import several bags (one demonstration each) into ``out_dir``; one bad bag stops none.
+
+    Parameters
+    ----------
+    bags : sequence of str or Path
+    out_dir : str or Path
+        Created if missing; each log is named by :func:`log_name`.
+    opts : ImportOptions
+    on_result : callable, optional
+        Called with each bag and its ImportResult or error, as it finishes.
+
+    Returns
+    -------
+    list of ImportResult or KflogError, in the order of ``bags``.
+
+    Raises
+    ------
+    InputError
+        Before any import: no bags, two bags with the same log name, or an output folder
+        that cannot be created.
+    """
+    if not bags:
+        raise InputError("no bags given")
+    names: dict[str, str] = {}
+    for bag in bags:
+        n = log_name(bag)
+        if n in names:
+            raise InputError(f"bags {names[n]} and {bag} would both be imported as {n}; rename "
+                             "one")
+        names[n] = str(bag)
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot create output directory {out}: {exc}") from exc
+    results: list[ImportResult | KflogError] = []
+    for i, bag in enumerate(bags):
+        try:
+            r: ImportResult | KflogError = import_bag(bag, out / log_name(bag), opts,
+                                                      demo_index=i)
+        except KflogError as exc:
+            r = exc
+        results.append(r)
+        if on_result is not None:
+            on_result(Path(bag), r)
+    return results
+
+
+__all__ = ["ImportOptions", "ImportResult", "import_bag", "import_bags", "log_name"]

@@ -8,6 +8,7 @@ them is read with the standard ROS 2 Jazzy definitions.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -23,8 +24,9 @@ from kflog.errors import InputError
 STORE = Stores.ROS2_JAZZY
 
 
+@functools.cache
 def typestore() -> Any:
-    """The rosbags Typestore of the standard ROS 2 messages."""
+    """The rosbags Typestore of the standard ROS 2 messages (one, shared)."""
     return get_typestore(STORE)
 
 

@@ -109,8 +109,16 @@ def find_marks(messages: Iterable[tuple[int, Any]], msgtype: str, *, button: int
         t = _stamp(msg, msgtype)
         if t <= 0:
             t, clock = received, "receive"
-        marks[t] = ("", np.zeros(7)) if msgtype != POSE_STAMPED else (
-            str(msg.header.frame_id), _pose7(msg))
+        if msgtype == POSE_STAMPED:
+            pose = _pose7(msg)
+            n_q = float(np.linalg.norm(pose[3:]))
+            if not np.isfinite(pose).all() or n_q < 1e-9:
+                raise InputError(f"{where}: the PoseStamped at {t} ns is not a pose "
+                                 f"(position {pose[:3].tolist()}, quaternion {pose[3:].tolist()})")
+            pose[3:] /= n_q
+            marks[t] = (str(msg.header.frame_id), pose)
+        else:
+            marks[t] = ("", np.zeros(7))
     times = np.array(sorted(marks), dtype=np.int64)
     poses = [marks[int(t)] for t in times] if msgtype == POSE_STAMPED else None
     return Marks(times_ns=times, clock=clock, poses=poses, n_messages=n)

@@ -17,6 +17,7 @@ that maps points in ``source`` coordinates to ``target`` coordinates.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -216,7 +217,8 @@ class TfBuffer:
         return [*t_side, common, *reversed(s_side)]
 
     def span(self, target: str, source: str) -> tuple[int, int] | None:
-        """The time range (ns) where the chain can be looked up; None if it is all static."""
+        """The time range (ns) every dynamic edge of the chain covers, without the
+        tolerance; None if the chain is all static."""
         t_side, s_side = self._path(target, source)
         lo, hi = None, None
         for child in [*t_side, *s_side]:
@@ -224,7 +226,7 @@ class TfBuffer:
             if e.static:
                 continue
             times = e.arrays()[0]
-            a, b = int(times[0]) - self.tolerance_ns, int(times[-1]) + self.tolerance_ns
+            a, b = int(times[0]), int(times[-1])
             lo, hi = (a, b) if lo is None else (max(lo, a), min(hi, b))
         return None if lo is None else (lo, hi)
 
@@ -286,4 +288,30 @@ class TfBuffer:
         return out[0] if scalar else out
 
 
-__all__ = ["TfBuffer", "matrices", "slerp", "strip_frame"]
+def add_tf_message(buffer: TfBuffer, msg: Any, topic: str, received_ns: int) -> None:
+    """Add every transform of a ``tf2_msgs/msg/TFMessage`` (``/tf`` or ``/tf_static``).
+
+    A transform with a zero stamp gets the message's receive time.
+    """
+    for ts in msg.transforms:
+        tr, r = ts.transform.translation, ts.transform.rotation
+        stamp = int(ts.header.stamp.sec) * 1_000_000_000 + int(ts.header.stamp.nanosec)
+        buffer.add(ts.header.frame_id, ts.child_frame_id, stamp or received_ns,
+                   np.array([tr.x, tr.y, tr.z]), np.array([r.x, r.y, r.z, r.w]),
+                   static=topic == "/tf_static", topic=topic)
+
+
+def read_tf(bag: Any, tolerance_ns: int = 0) -> TfBuffer:
+    """Every ``/tf`` and ``/tf_static`` transform of an open :class:`kflog.ros2.bag.Bag`.
+
+    For looking at a bag's frames (``read_tf(bag).frames``, ``.chain(a, b)``); the
+    importer fills its buffer in the same pass as its other small topics.
+    """
+    buffer = TfBuffer(str(bag.path), tolerance_ns)
+    topics = [t for t in ("/tf", "/tf_static") if bag.topics.get(t) == "tf2_msgs/msg/TFMessage"]
+    for topic, received, msg in bag.messages(topics):
+        add_tf_message(buffer, msg, topic, received)
+    return buffer
+
+
+__all__ = ["TfBuffer", "add_tf_message", "matrices", "read_tf", "slerp", "strip_frame"]

@@ -45,17 +45,17 @@ from scipy.spatial.transform import Rotation
 from kflog import __version__
 from kflog.constants import STREAM_PERIOD_NS, Frame, Topic
 from kflog.errors import InputError, KflogError
-from kflog.ros2.bag import Bag, header_stamp_ns
+from kflog.ros2.bag import Bag
+from kflog.ros2.clouds import CloudSegmenter, read_clouds
 from kflog.ros2.config import ImportConfig
 from kflog.ros2.keyframes import POSE_STAMPED, Marks, find_marks
-from kflog.ros2.pointcloud2 import Cloud, decode, stamp_ns
-from kflog.ros2.tf_buffer import TfBuffer, matrices, strip_frame
+from kflog.ros2.pointcloud2 import stamp_ns
+from kflog.ros2.tf_buffer import TfBuffer, add_tf_message, matrices, strip_frame
 from schemas import (
     EndEffectorPose,
     FrameNames,
     FrameTransform,
     Keyframe,
-    PointCloud,
     Pose,
     SessionInfo,
     SourceInfo,
@@ -157,9 +157,7 @@ class _Importer:
         self.tf = TfBuffer(self.where, int(self.cfg.tf_tolerance_s * 1e9))
         self.ee_source = strip_frame(opts.ee_frame or "")
         self.object = strip_frame(opts.object_frame)
-        self.crop_min, self.crop_max, self.object_name = _crop_and_name(opts)
-        self.seg_config = _segmentation(self.cfg)
-        self.cloud_frame = ""
+        self.crop_min, self.crop_max, self.object_name = check_options(opts)
 
     def at(self, t: int) -> str:
         """``t = ... ns (x.xxx s into the bag)`` for errors."""
@@ -182,12 +180,7 @@ class _Importer:
             if topic == o.keyframe_topic:
                 kf_msgs.append((received, msg))
             elif topic in ("/tf", "/tf_static"):
-                for ts in msg.transforms:
-                    tr, r = ts.transform.translation, ts.transform.rotation
-                    self.tf.add(ts.header.frame_id, ts.child_frame_id,
-                                stamp_ns(ts.header.stamp) or received, np.array([tr.x, tr.y, tr.z]),
-                                np.array([r.x, r.y, r.z, r.w]), static=topic == "/tf_static",
-                                topic=topic)
+                add_tf_message(self.tf, msg, topic, received)
             elif topic == o.ee_topic:
                 p, q = msg.pose.position, msg.pose.orientation
                 self.tf.add(msg.header.frame_id, self.ee_source,
@@ -222,8 +215,6 @@ class _Importer:
         if not self.tf.has_frame(self.object):
             self.tf.ancestors(self.object)  # raises listing the known frames
         if not self.opts.ee_topic:
-            if not self.ee_source:
-                raise InputError("give --ee-frame (the end effector's tf frame) or --ee-topic")
             self.tf.ancestors(self.ee_source)
         self.tf.chain(self.object, self.ee_source)
         base = strip_frame(self.opts.base_frame) if self.opts.base_frame else self.tf.root(
@@ -255,106 +246,40 @@ class _Importer:
                 else:
                     m = self.ee(np.array([t]))[0]
             except InputError as exc:
-                raise InputError(f"keyframe {k + 1} at {self.at(int(t))}: {exc}") from None
+                raise InputError(f"{exc} (keyframe {k + 1} at {self.at(int(t))})") from None
             out.append(m)
         return _pose7(np.asarray(out)), mode
 
     def ee_stream(self, marks: Marks) -> tuple[np.ndarray, np.ndarray]:
         """Stream times (n,) and EE poses (n, 7): 10 Hz over the EE's span, plus keyframes."""
         span = self.tf.span(self.object, self.ee_source) or (self.bag.start_ns, self.bag.end_ns)
-        lo = max(span[0], self.bag.start_ns - self.tf.tolerance_ns)
-        hi = min(span[1], self.bag.end_ns + self.tf.tolerance_ns)
-        grid = np.arange(lo, hi + 1, STREAM_PERIOD_NS, dtype=np.int64)
+        grid = np.arange(span[0], span[1] + 1, STREAM_PERIOD_NS, dtype=np.int64)
         kf = marks.times_ns[(marks.times_ns >= span[0]) & (marks.times_ns <= span[1])]
         times = np.union1d(grid, kf)
         if not len(times):
             return times, np.zeros((0, 7))
         return times, _pose7(self.ee(times))
 
-    # ------------------------------------------------------------------ clouds
-    def segment(self, cloud: Cloud) -> tuple[np.ndarray, np.ndarray | None, int]:
-        """Object points (n, 3) float32 and colours of a cloud; also points in the crop box."""
-        from kflog.sim.segmentation import LinkBox, segment_object
+def check_options(opts: ImportOptions) -> tuple[np.ndarray, np.ndarray, str]:
+    """Check what does not depend on a bag; return the crop box and the object's name.
 
-        t = cloud.stamp_ns
-        if not cloud.frame_id:
-            raise InputError(f"{self.where}: {self.opts.cloud_topic}: the cloud at {self.at(t)} "
-                             "has no header.frame_id")
-        try:
-            m = self.tf.lookup(self.object, cloud.frame_id, t)
-            boxes = [LinkBox(self.tf.lookup(self.object, b.frame, t), np.asarray(b.lower),
-                             np.asarray(b.upper)) for b in self.cfg.self_filter]
-        except InputError as exc:
-            raise InputError(f"{self.opts.cloud_topic}: cloud at {self.at(t)}: {exc}") from None
-        pts = cloud.points @ m[:3, :3].T + m[:3, 3]
-        inside = int(np.all((pts >= self.crop_min) & (pts <= self.crop_max), axis=1).sum())
-        mask = segment_object(pts, self.crop_min, self.crop_max, boxes, self.seg_config)
-        colors = None if cloud.colors is None else cloud.colors[mask]
-        return pts[mask].astype(np.float32), colors, inside
+    Returns
+    -------
+    crop_min, crop_max : arrays of shape (3,)
+        The segmentation crop box (object frame), from the config or the task.
+    object_name : str
 
-    def read_clouds(self, marks: Marks) -> tuple[list[tuple[int, PointCloud]],
-                                                 list[tuple[int, PointCloud]], list[int], int]:
-        """Pass 2 over the cloud topic: the keyframe clouds and the object-cloud stream.
-
-        Returns
-        -------
-        keyframe clouds : list of (stamp ns, PointCloud), one per keyframe
-        stream : list of (stamp ns, PointCloud)
-        inside : list of int, points of each keyframe cloud inside the crop box
-        camera_stamp : int, stamp of the first keyframe cloud
-        """
-        topic, kf = self.opts.cloud_topic, marks.times_ns
-        best: list[tuple[int, int, bytes, str] | None] = [None] * len(kf)
-        period = int(1e9 / self.cfg.object_cloud_hz) if self.cfg.object_cloud_hz > 0 else 0
-        stream, next_t, n = [], None, 0
-        for _, received, raw, msgtype in self.bag.raw([topic]):
-            n += 1
-            t = header_stamp_ns(raw) or received
-            gaps = np.abs(kf - t)
-            for k in np.flatnonzero(gaps <= int(self.cfg.max_cloud_gap_s * 1e9)):
-                if best[k] is None or gaps[k] < best[k][0]:
-                    best[k] = (int(gaps[k]), t, bytes(raw), msgtype)
-            if period and (next_t is None or t >= next_t):
-                next_t = t + period
-                try:
-                    cloud = self._decode(raw, msgtype, t)
-                    pts, colors, _ = self.segment(cloud)
-                except InputError:
-                    continue  # a stream cloud without tf is left out; keyframes are checked
-                if len(pts):
-                    stream.append((t, PointCloud(frame_id=Frame.OBJECT.value, points=pts,
-                                                 colors=colors)))
-        out, inside = [], []
-        for k, b in enumerate(best):
-            t_k = int(kf[k])
-            if b is None:
-                raise InputError(
-                    f"{self.where}: {topic}: no cloud within {self.cfg.max_cloud_gap_s} s of "
-                    f"keyframe {k + 1} at {self.at(t_k)} ({n} clouds on the topic; config "
-                    "max_cloud_gap_s)")
-            cloud = self._decode(b[2], b[3], b[1])
-            self.cloud_frame = self.cloud_frame or strip_frame(cloud.frame_id)
-            pts, colors, n_in = self.segment(cloud)
-            if not len(pts):
-                raise InputError(
-                    f"{self.where}: {topic}: the cloud at {self.at(b[1])} (keyframe {k + 1}) is "
-                    f"empty after segmentation: {len(cloud.points)} finite points, {n_in} in "
-                    f"the crop box {self.crop_min.tolist()} .. {self.crop_max.tolist()} "
-                    f"(object frame {self.object!r})")
-            out.append((b[1], PointCloud(frame_id=Frame.OBJECT.value, points=pts,
-                                         colors=colors)))
-            inside.append(n_in)
-        return out, stream, inside, out[0][0]
-
-    def _decode(self, raw: bytes, msgtype: str, t: int) -> Cloud:
-        msg = self.bag.deserialize(raw, msgtype, self.opts.cloud_topic)
-        return decode(msg, f"{self.where}: {self.opts.cloud_topic}: cloud at {self.at(t)}")
-
-
-def _crop_and_name(opts: ImportOptions) -> tuple[np.ndarray, np.ndarray, str]:
-    """The crop box (object frame) and object name, from the task or the config."""
+    Raises
+    ------
+    InputError
+        Neither --ee-frame nor --ee-topic, a negative button, or no crop box.
+    """
     from kflog.sim.tasks import TASKS
 
+    if not opts.ee_frame and not opts.ee_topic:
+        raise InputError("give --ee-frame (the end effector's tf frame) or --ee-topic")
+    if opts.keyframe_button is not None and opts.keyframe_button < 0:
+        raise InputError(f"--keyframe-button must be >= 0 (got {opts.keyframe_button})")
     cfg, spec = opts.config, TASKS.get(opts.task)
     lo = cfg.crop_min or (spec.crop_min if spec else None)
     hi = cfg.crop_max or (spec.crop_max if spec else None)
@@ -368,18 +293,6 @@ def _crop_and_name(opts: ImportOptions) -> tuple[np.ndarray, np.ndarray, str]:
                          f"{hi.tolist()} on every axis")
     name = cfg.object_name or (spec.object_name if spec else strip_frame(opts.object_frame))
     return lo, hi, name
-
-
-def _segmentation(cfg: ImportConfig) -> Any:
-    """The ``kflog.sim.segmentation.SegmentationConfig`` of the config (no box padding)."""
-    from kflog.sim.segmentation import SegmentationConfig
-
-    s = cfg.segmentation
-    return SegmentationConfig(voxel_size=s.voxel_size, plane_threshold=s.plane_threshold,
-                              ransac_iterations=s.ransac_iterations,
-                              support_band=s.support_band, cluster_eps=s.cluster_eps,
-                              cluster_min_points=s.cluster_min_points, self_filter_padding=0.0,
-                              seed=s.seed)
 
 
 def _transform(parent: str, child: str, m: np.ndarray) -> FrameTransform:
@@ -407,53 +320,62 @@ def import_bag(bag: str | Path, out: str | Path, opts: ImportOptions, *,
     InputError
         Naming the bag, the topic or frame, and the value or time that is wrong.
     """
+    check_options(opts)
     with Bag(bag) as b:
         imp = _Importer(b, opts)
         marks = imp.read_small_topics()
         base = imp.check_frames()
         poses, pose_mode = imp.keyframe_poses(marks)
         ee_t, ee_poses = imp.ee_stream(marks)
-        kf_clouds, stream, inside, cam_t = imp.read_clouds(marks)
+        clouds = read_clouds(CloudSegmenter(imp.tf, imp.object, imp.crop_min, imp.crop_max,
+                                            opts.config, b, opts.cloud_topic, imp.at),
+                             marks.times_ns)
         world_object = imp.tf.lookup(base, imp.object, int(marks.times_ns[0]))
-        camera_frame = imp.cloud_frame
-        world_camera = imp.tf.lookup(base, camera_frame, cam_t)
-        start, end = b.start_ns, b.end_ns
-    origin = int(min([start, int(marks.times_ns.min()), *ee_t[:1].tolist(),
-                      *[t for t, _ in stream[:1]]]))
+        world_camera = imp.tf.lookup(base, clouds.frame, clouds.keyframes[0][0])
+    origin = int(min([b.start_ns, int(marks.times_ns.min()), *ee_t[:1].tolist(),
+                      *[t for t, _ in clouds.stream[:1]]]))
     source = SourceInfo(
         path=str(bag), storage=b.storage, cloud_topic=opts.cloud_topic,
         keyframe_topic=opts.keyframe_topic, keyframe_type=b.topics[opts.keyframe_topic],
         keyframe_button=opts.keyframe_button, keyframe_time=marks.clock,
         keyframe_pose=pose_mode, ee_topic=opts.ee_topic or "", base_frame=base,
         object_frame=imp.object, ee_frame=strip_frame(opts.ee_frame or ""),
-        cloud_frame=camera_frame, object_pose="config" if opts.config.object_pose else "tf",
+        cloud_frame=clouds.frame, object_pose="config" if opts.config.object_pose else "tf",
         config=opts.config_path)
-    when = datetime.fromtimestamp(origin / 1e9, tz=UTC).isoformat(timespec="milliseconds")
-    session = SessionInfo(
-        kind="demonstration", task=opts.task, object_name=imp.object_name,
-        teacher=opts.config.teacher, robot=opts.config.robot, software_version=__version__,
-        frames=FrameNames(end_effector=source.ee_frame or opts.ee_topic or "end_effector"),
-        demo_index=demo_index, time_origin_ns=origin, source=source,
-        notes=(f"imported from rosbag2 {bag} ({b.storage}, {(end - start) / 1e9:.1f} s): "
-               f"keyframes {opts.keyframe_topic}, clouds {opts.cloud_topic} in {camera_frame}, "
-               f"end effector {opts.ee_topic or source.ee_frame} in {imp.object}; "
-               f"log time 0 = {when}"))
+    session = _session(opts, source, imp.object_name, demo_index, origin,
+                       (b.end_ns - b.start_ns) / 1e9)
     rows: list[tuple[int, int, str, Any]] = [
         (0, 0, Topic.TF, _transform(Frame.WORLD.value, Frame.OBJECT.value, world_object)),
         (0, 1, Topic.TF, _transform(Frame.WORLD.value, Frame.CAMERA.value, world_camera))]
     rows += [(int(t) - origin, 2, Topic.EE_POSE, EndEffectorPose(
-        frame_id=Frame.OBJECT.value, pose=Pose.from_array(p))) for t, p in zip(ee_t, ee_poses,
-                                                                               strict=True)]
-    rows += [(t - origin, 3, Topic.OBJECT_CLOUD, c) for t, c in stream]
+        frame_id=Frame.OBJECT.value, pose=Pose.from_array(p)))
+        for t, p in zip(ee_t, ee_poses, strict=True)]
+    rows += [(t - origin, 3, Topic.OBJECT_CLOUD, c) for t, c in clouds.stream]
     for k, (t, pose) in enumerate(zip(marks.times_ns, poses, strict=True)):
         rows.append((int(t) - origin, 4, Topic.KEYFRAME, Keyframe(
             index=k, pose=Pose.from_array(pose), frame_id=Frame.OBJECT.value)))
-        rows.append((int(t) - origin, 5, Topic.KEYFRAME_CLOUD, kf_clouds[k][1]))
+        rows.append((int(t) - origin, 5, Topic.KEYFRAME_CLOUD, clouds.keyframes[k][1]))
     _write(Path(out), session, rows)
     return ImportResult(bag=Path(bag), log=Path(out), poses=poses, times_ns=marks.times_ns,
-                        cloud_points=[len(c.points) for _, c in kf_clouds],
+                        cloud_points=[len(c.points) for _, c in clouds.keyframes],
                         time_origin_ns=origin, n_ee_samples=len(ee_t),
-                        n_stream_clouds=len(stream))
+                        n_stream_clouds=len(clouds.stream))
+
+
+def _session(opts: ImportOptions, source: SourceInfo, object_name: str, demo_index: int,
+             origin: int, duration_s: float) -> SessionInfo:
+    """The imported log's SessionInfo, with a one-line summary in ``notes``."""
+    when = datetime.fromtimestamp(origin / 1e9, tz=UTC).isoformat(timespec="milliseconds")
+    ee = opts.ee_topic or source.ee_frame
+    return SessionInfo(
+        kind="demonstration", task=opts.task, object_name=object_name,
+        teacher=opts.config.teacher, robot=opts.config.robot, software_version=__version__,
+        frames=FrameNames(end_effector=ee), demo_index=demo_index, time_origin_ns=origin,
+        source=source,
+        notes=(f"imported from rosbag2 {source.path} ({source.storage}, {duration_s:.1f} s): "
+               f"keyframes {opts.keyframe_topic}, clouds {opts.cloud_topic} in "
+               f"{source.cloud_frame}, end effector {ee} in {source.object_frame}; log time 0 "
+               f"= {when}"))
 
 
 def _write(path: Path, session: SessionInfo, rows: list[tuple[int, int, str, Any]]) -> None:
@@ -496,6 +418,7 @@ def import_bags(bags: Sequence[str | Path], out_dir: str | Path, opts: ImportOpt
     """
     if not bags:
         raise InputError("no bags given")
+    check_options(opts)
     names: dict[str, str] = {}
     for bag in bags:
         n = log_name(bag)
@@ -521,4 +444,5 @@ def import_bags(bags: Sequence[str | Path], out_dir: str | Path, opts: ImportOpt
     return results
 
 
-__all__ = ["ImportOptions", "ImportResult", "import_bag", "import_bags", "log_name"]
+__all__ = ["ImportOptions", "ImportResult", "check_options", "import_bag", "import_bags",
+           "log_name"]

@@ -60,7 +60,8 @@ def parse_perturbations(text: str, paper: dict[int, np.ndarray] | None = None) -
     text = text.strip()
     if text == "paper":
         if paper is None:
-            raise InputError("--perturb paper needs a task with paper perturbations")
+            raise InputError("--perturb paper needs one of the simulation tasks, whose "
+                             "perturbations the paper gives; use --perturb none or K:dx,dy,dz")
         return {int(k): np.asarray(v, dtype=float) for k, v in paper.items()}
     if text in ("", "none"):
         return {}

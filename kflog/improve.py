@@ -144,10 +144,22 @@ class RobotRunner:
         self.executor, self.env, self.log = executor, env, log
         self.seed, self.k, self.reset = seed, rollouts_per_episode, reset
         self.mean_poses: np.ndarray | None = None
+        self.resets = 0  # resets so far (the first one is seeded)
         self.traj = executor.trajectory
         self.snapshots: list = []
         self.mean_run: Run | None = None
         self.last_rollout: Run | None = None  # for inspection; nothing reads it
+
+    def _reset_scene(self) -> None:
+        """Put the scene in its start state. A snapshot run resets to the same start state
+        each time (bit for bit the runs before --reset existed); under replay only the
+        first reset gets the seed, so later ones draw new start states from the robot's
+        generator, as a person resetting the scene would not reproduce the last one."""
+        if self.reset == "snapshot" or self.resets == 0:
+            self.env.reset(seed=self.seed)
+        else:
+            self.env.reset(seed=None)
+        self.resets += 1
 
     # ------------------------------------------------------------ mean skill
     def upstream(self, pair: tuple[int, int], keyframe: int) -> tuple[int, ...]:
@@ -174,7 +186,7 @@ class RobotRunner:
     def execute_mean(self, episode: int, means: np.ndarray,
                      focus: Focus | None = None) -> MeanExecution:
         """Execute the whole mean skill, assess it and log it (episode -1: initial)."""
-        self.env.reset(seed=self.seed)
+        self._reset_scene()
         snaps: list = []
         save = (lambda: snaps.append(self.env.snapshot())) if self.reset == "snapshot" else None
         run, judged = self.executor.run_means(self.env, means, after_chunk=save)
@@ -224,7 +236,7 @@ class RobotRunner:
             if self.reset == "snapshot":
                 self.env.restore(self.snapshots[j_start])
             else:  # as on a real robot: reset the scene, re-execute up to the window
-                self.env.reset(seed=self.seed)
+                self._reset_scene()
                 run_chunks(self.env, [p[None] for p in self.mean_poses[: j_start + 1]],
                            capture_clouds=False, capture_keyframe_clouds=False)
             # the rollout's first sample is the state at keyframe j_start: filter it again
@@ -232,7 +244,7 @@ class RobotRunner:
             i0 = int(run0.kf_sample[j_start])
             prior = run0.beliefs[i0 - 1] if i0 > 0 else None
         else:
-            self.env.reset(seed=self.seed)
+            self._reset_scene()
             prior = None
         states = self.traj.action_states[j_start + 2: j_e + 1]  # those after theta's
         commanded = [theta, *(means[int(a)] for a in states)]

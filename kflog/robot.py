@@ -103,7 +103,12 @@ class ResettableRobot(Robot, Protocol):
     """
 
     def reset(self, *, seed: int | None = None) -> object:
-        """Put the scene in the task's start state; block until it is."""
+        """Put the scene in the task's start state; block until it is.
+
+        ``seed`` comes with the first reset of a run only (a simulator seeds the
+        variation of its start state from it); later resets get None and, like a
+        person's, need not reproduce the same start state exactly.
+        """
         ...
 
 
@@ -174,6 +179,18 @@ def load_robot(spec: str, task: str) -> ResettableRobot:
     if cls is None:
         raise InputError(f"--robot {spec!r}: module {module_name!r} has no {class_name!r}")
     robot = cls(task=task)
+    reset = getattr(robot, "reset", None)
+    if callable(reset):
+        import inspect
+
+        try:
+            inspect.signature(reset).bind(seed=None)
+        except TypeError:
+            raise InputError(f"--robot {spec!r}: {class_name}.reset must accept the keyword "
+                             "seed (def reset(self, *, seed=None)); a real robot may ignore "
+                             "it") from None
+        except ValueError:  # no signature to inspect (a builtin): trust it
+            pass
     if not isinstance(robot, ResettableRobot):
         missing = [m for m in ("execute", "ee_pose", "object_cloud", "reset")
                    if not callable(getattr(robot, m, None))]

@@ -54,10 +54,10 @@ def test_a_plugged_in_robot_without_snapshots_repairs_with_replay(tmp_path, caps
     args = ["improve", "--skill", str(tmp_path / "skill.json"), "--task", GOLDEN["task"],
             "--robot", "scene_reset_robot:ResetOnlyPanda", "--max-episodes", "1",
             "--method", "pi2-es-cov", "--seed", str(GOLDEN["seed"]), "--json"]
-    assert main([*args, "--out", str(tmp_path / "snap.mcap")]) == 1
+    assert main([*args, "--reset", "snapshot", "--out", str(tmp_path / "snap.mcap")]) == 1
     assert "use --reset replay" in capsys.readouterr().err
     assert not (tmp_path / "snap.mcap").exists()  # refused before anything was written
-    assert main([*args, "--reset", "replay", "--out", str(tmp_path / "r.mcap")]) == 0
+    assert main([*args, "--out", str(tmp_path / "r.mcap")]) == 0  # replay: the default
     result = json.loads(capsys.readouterr().out)
     assert result["robot"] == "reset_only_panda" and result["reset"] == "replay"
     session = LogReader(tmp_path / "r.mcap").session

@@ -20,17 +20,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``improve`` subcommand."""
     p = subparsers.add_parser(
         "improve",
-        help="repair a (perturbed) skill in simulation by policy search",
+        help="repair a (perturbed) skill by policy search, in simulation or on a robot",
         description=(
             "Perturb a learned skill, find its failed sub-goals (paper Alg. 1) and repair "
-            "them with BO-PI2 or PI2-ES-Cov in simulation, logging every rollout, reward, "
-            "belief, update, failure, episode summary and model snapshot to an MCAP file."
+            "them with BO-PI2 or PI2-ES-Cov, in the built-in simulation or on a robot "
+            "(--robot), logging every rollout, reward, belief, update, failure, episode "
+            "summary and model snapshot to an MCAP file."
         ),
         epilog=("Example: kflog improve --skill skill.json --task close-box-1 --perturb paper "
-                "--method bo-pi2 --seed 0 --out run.mcap --json"),
+                "--method bo-pi2 --seed 0 --out run.mcap --json\n"
+                "On a robot: kflog improve --skill skill.json --task my-task --perturb none "
+                "--robot mylab.panda:RealPanda --reset replay --out real.mcap"),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--skill", required=True, help="skill file (JSON) from kflog learn")
-    p.add_argument("--task", required=True, help="simulation task, e.g. close-box-1")
+    p.add_argument("--task", required=True,
+                   help="the skill's task: a simulation task (e.g. close-box-1), or with "
+                        "--robot any task the skill was learned for")
     p.add_argument("--perturb", default="paper", help=PERTURB_HELP + " (default: paper)")
     p.add_argument("--method", choices=["bo-pi2", "pi2-es-cov"], default="bo-pi2",
                    help="policy search method (default bo-pi2)")
@@ -39,15 +45,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "widening, leaving a flat sub-goal, the goal-return stop) or 'paper' "
                         "(s <-> e switching only); docs/algorithms.md §9 "
                         f"(default {DEFAULT_RULES})")
-    p.add_argument("--reset", choices=RESET_MODES, default=RESET_MODES[0],
+    p.add_argument("--reset", choices=RESET_MODES, default=None,
                    help="how a rollout reaches the start of its window: 'snapshot' restores "
                         "the simulator state saved during the mean execution; 'replay' resets "
                         "the scene and re-executes the mean skill up to it, as a real robot "
-                        f"must (default {RESET_MODES[0]})")
+                        "must (default: snapshot in simulation, replay with --robot)")
     p.add_argument("--robot", default=None, metavar="MODULE:CLASS",
                    help="run on this robot instead of the built-in simulation: a class "
-                        "implementing kflog.robot.ResettableRobot, built as CLASS(task=TASK); "
-                        "needs --reset replay unless it can snapshot")
+                        "implementing kflog.robot.ResettableRobot, built as CLASS(task=TASK) "
+                        "(--width and --height are the simulation's and do not apply)")
     p.add_argument("--seed", type=int, default=0, help="seed of the environment and sampler "
                    "(default 0)")
     p.add_argument("--out", required=True, help="MCAP log to write")
@@ -75,12 +81,17 @@ def run(args: argparse.Namespace) -> int:
 
     from kflog.execution import parse_perturbations
     from kflog.improve import improve
+    from kflog.robot import SnapshotRobot
     from kflog.sim.camera import CameraConfig
-    from kflog.sim.tasks import get_task
+    from kflog.sim.tasks import TASKS
     from learners.policy_search import rules_preset
 
-    spec = get_task(args.task)
-    perturbations = parse_perturbations(args.perturb, dict(spec.perturbations))
+    if args.robot is None and args.task not in TASKS:
+        raise InputError(f"--task {args.task!r} is not a simulation task ({', '.join(TASKS)}); "
+                         "to repair on your own robot give --robot MODULE:CLASS")
+    paper = dict(TASKS[args.task].perturbations) if args.task in TASKS else None
+    perturbations = parse_perturbations(args.perturb, paper)
+    reset = args.reset or ("replay" if args.robot is not None else RESET_MODES[0])
     cfg = SearchConfig(rules=rules_preset(args.rules))
     if args.rollouts is not None:
         if args.rollouts < 1:
@@ -100,12 +111,18 @@ def run(args: argparse.Namespace) -> int:
         from kflog.robot import load_robot
 
         robot = load_robot(args.robot, args.task)
+        if reset == "snapshot" and not isinstance(robot, SnapshotRobot):
+            close = getattr(robot, "close", None)
+            if callable(close):
+                close()
+            raise InputError(f"--reset snapshot needs a robot that can save and restore its "
+                             f"state; {args.robot} cannot: use --reset replay")
     try:
         result = improve(args.skill, args.task, perturbations, args.method, args.seed,
                          out=args.out, camera=CameraConfig(width=args.width, height=args.height),
                          config=cfg, n_candidates=args.candidates, alpha=args.alpha,
                          progress=not args.no_progress and sys.stderr.isatty(),
-                         reset=args.reset, robot=robot)
+                         reset=reset, robot=robot)
     finally:
         close = getattr(robot, "close", None)
         if callable(close):
@@ -114,7 +131,8 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(result.to_json()))
     else:
         verdict = "repaired" if result.success else "NOT repaired"
-        print(f"{args.method} ({args.rules} rules) on {args.task} (seed {args.seed}): "
+        print(f"{args.method} ({args.rules} rules, {reset} resets) on {args.task} "
+              f"(seed {args.seed}): "
               f"{verdict} after "
               f"{result.episodes} episodes; return {result.initial_return:.1f} -> "
               f"{result.final_return:.1f} / 250; task success (ground truth) "

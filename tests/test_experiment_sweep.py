@@ -100,3 +100,13 @@ def test_the_rule_presets_of_the_cli_are_the_learners():
     assert set(RULE_PRESETS) == set(RULES) and RULE_PRESETS[0] == DEFAULT_RULES
     with pytest.raises(ValueError, match="rules"):
         ExperimentConfig(rules="fast")
+
+
+def test_a_sweep_with_replay_resets_records_them(tmp_path):
+    config = ExperimentConfig(**{**TINY, "reset": "replay"})
+    assert [o.status for o in run_sweep(config, tmp_path, jobs=1, progress=False)] == ["done"]
+    d = Case("expert", "close-box-1", 0).directory(tmp_path)
+    result = json.loads((d / "bo-pi2.json").read_text())
+    assert result["reset"] == "replay" and result["robot"] == "franka_panda_sim"
+    with pytest.raises(Exception, match="other settings"):  # resumed with other resets
+        run_sweep(ExperimentConfig(**TINY), tmp_path, progress=False)

@@ -41,8 +41,8 @@ def test_replay_resets_reach_the_rollout_windows_that_snapshots_restore(tmp_path
     assert [x[:2] for x in rs[:7]] == [x[:2] for x in rr[:7]]
     # episode 1 draws the same thetas around the same mean in both modes; its rollouts
     # start from a re-executed prefix instead of a restored snapshot, which reaches the
-    # same state up to the simulator's contact and controller state: the returns agree
-    # to within 0.6 of 250 here (later episodes follow different updates and diverge)
+    # same state up to the simulator's contact and controller state and a new start
+    # jitter: the returns agree to within 2 of 250 (later episodes diverge)
     first = [(a[2], b[2]) for a, b in zip(rs, rr, strict=False) if a[0] == 1]
     assert len(first) == 7 and max(abs(a - b) for a, b in first) < 2.0
 
@@ -75,3 +75,20 @@ def test_load_robot_explains_what_is_wrong():
         load_robot("scene_reset_robot:Missing", "close-box-1")
     with pytest.raises(InputError, match="missing ee_pose, object_cloud, reset"):
         load_robot("scene_reset_robot:NotARobot", "close-box-1")
+
+
+@pytest.mark.slow
+def test_every_execution_on_a_resettable_robot_starts_with_a_reset():
+    from scene_reset_robot import ResetOnlyPanda
+
+    skill = skill_from_json(GOLDEN["skill"])
+    robot = ResetOnlyPanda(task=GOLDEN["task"])
+    try:
+        r = improve(skill, GOLDEN["task"], dict(get_task(GOLDEN["task"]).perturbations),
+                    "pi2-es-cov", GOLDEN["seed"], config=SearchConfig(max_episodes=1),
+                    progress=False, reset="replay", robot=robot)
+        k = SearchConfig().rollouts_per_episode
+        assert robot.resets == 1 + r.episodes * (k + 1)  # the first, then K rollouts + mean
+        assert r.robot == "reset_only_panda" and r.reset == "replay"
+    finally:
+        robot.close()

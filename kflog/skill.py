@@ -19,7 +19,7 @@ import numpy as np
 import pydantic
 
 from kflog import __version__
-from kflog.errors import InputError
+from kflog.errors import InputError, describe_validation_error
 from learners.dbn import KeyframeDBN, Trajectory
 from learners.features import GoalFeatureModel, PointCloudEncoder, make_encoder
 from learners.progress import ProgressAxis, fit_progress_axis
@@ -182,17 +182,6 @@ def skill_to_json(skill: Skill) -> str:
     return dump_json(skill_to_model(skill))
 
 
-def _describe(err: pydantic.ValidationError, source: str) -> str:
-    lines = []
-    for e in err.errors()[:5]:
-        loc = ".".join(str(p) for p in e["loc"]) or "(top level)"
-        value = e.get("input")
-        got = "" if isinstance(value, dict | list) else f" (got {value!r:.80})"
-        lines.append(f"{source}: field {loc}: {e['msg']}{got}")
-    more = len(err.errors()) - 5
-    return "\n".join(lines + ([f"... and {more} more error(s)"] if more > 0 else []))
-
-
 def skill_from_json(text: str, source: str = "<string>") -> Skill:
     """Parse and validate skill JSON; ``source`` names it in errors.
 
@@ -217,7 +206,7 @@ def skill_from_json(text: str, source: str = "<string>") -> Skill:
     try:
         model = SkillFile.model_validate(raw)
     except pydantic.ValidationError as e:
-        raise InputError(_describe(e, source)) from None
+        raise InputError(describe_validation_error(e, source)) from None
     try:
         return skill_from_model(model)
     except ValueError as e:

@@ -36,13 +36,15 @@ from kflog.ros2 import (
 from kflog.ros2.bag import Bag
 from kflog.ros2.exporter import DEFAULT_EPOCH_NS
 from kflog.ros2.pointcloud2 import decode
-from kflog.ros2.tf_buffer import read_tf
+from kflog.ros2.tf_buffer import TfBuffer, read_tf
 from kflog.sim import PandaTaskEnv, learning_camera
 from kflog.skill import load_skill
+from replay.rrd_read import read_rrd
 
 pytestmark = pytest.mark.slow
 
 TASK = "close-box-1"
+S = 1_000_000_000
 #: A second rig: older Panda names, a Kinect-style optical frame and another tag.
 PANDA = BagLayout(base_frame="panda_link0", hand_frame="panda_hand", ee_frame="panda_hand_tcp",
                   camera_frame="camera_link", optical_frame="camera_depth_optical_frame",
@@ -130,7 +132,7 @@ def test_imported_log_keeps_provenance_tf_and_streams(demos, tmp_path):
     assert s.kind == "demonstration" and s.task == TASK and s.object_name == "box1"
     assert s.demo_index == 3 and s.frames.end_effector == "fr3_hand_tcp"
     assert (src.path, src.storage, src.cloud_topic, src.keyframe_topic) == (
-        str(bag), "mcap", layout.cloud_topic, "/keyframe")
+        str(bag.resolve()), "mcap", layout.cloud_topic, "/keyframe")
     assert (src.base_frame, src.object_frame, src.ee_frame, src.cloud_frame) == (
         "fr3_link0", "tag36h11:0", "fr3_hand_tcp", "camera_color_optical_frame")
     assert (src.keyframe_type, src.keyframe_time, src.keyframe_pose, src.object_pose) == (
@@ -151,6 +153,73 @@ def test_imported_log_keeps_provenance_tf_and_streams(demos, tmp_path):
     assert pos_mm < 1e-6 and ang_deg < 1e-6
     assert counts[Topic.OBJECT_CLOUD] >= 10  # 2 Hz over ~6 s
     assert read_demonstration(r.log).clouds[0].shape[0] > 100
+
+
+def _log_tf(log: Path) -> tuple[TfBuffer, dict[tuple[str, str], list[int]]]:
+    """The imported log's /tf as a buffer (edges written once at t = 0 are static), and
+    the log times of each (parent, child)."""
+    times: dict[tuple[str, str], list[int]] = {}
+    rows = []
+    for m in LogReader(log).messages(Topic.TF):
+        tf = m.message
+        times.setdefault((tf.parent_frame_id, tf.child_frame_id), []).append(m.log_time_ns)
+        rows.append((m.log_time_ns, tf))
+    buf = TfBuffer(str(log))
+    for t, tf in rows:
+        static = times[(tf.parent_frame_id, tf.child_frame_id)] == [0]
+        buf.add(tf.parent_frame_id, tf.child_frame_id, t, np.asarray(tf.translation),
+                np.asarray(tf.rotation), static=static)
+    return buf, times
+
+
+def test_imported_log_keeps_the_bags_tf_and_views_and_learns(demos, tmp_path, capsys):
+    layout = BagLayout()
+    bag = export_log(demos[0], tmp_path / "bag", layout=layout).bag
+    with Bag(bag) as b:
+        n_tf = sum(1 for _ in b.messages(["/tf"]))
+    r = import_bag(bag, tmp_path / "demo.mcap", _opts(layout))
+    tf, times = _log_tf(r.log)
+    # kflog's own two transforms, the bag's five edges with their names, and the link
+    # world -> fr3_link0 (kflog's world is the base frame)
+    assert set(times) == {
+        ("world", "object"), ("world", "camera"), ("world", "fr3_link0"),
+        ("fr3_hand", "fr3_hand_tcp"), ("fr3_link0", "camera_link"),
+        ("camera_link", "camera_color_optical_frame"), ("fr3_link0", "fr3_hand"),
+        ("camera_color_optical_frame", "tag36h11:0")}
+    for static in [("world", "object"), ("world", "camera"), ("world", "fr3_link0"),
+                   ("fr3_hand", "fr3_hand_tcp"), ("fr3_link0", "camera_link")]:
+        assert times[static] == [0]
+    # the bag publishes /tf at 10 Hz, so every dynamic sample is kept, at its stamp
+    origin = LogReader(r.log).session.time_origin_ns
+    with Bag(bag) as b:
+        stamps = [int(ts.header.stamp.sec) * S + ts.header.stamp.nanosec
+                  for _, _, msg in b.messages(["/tf"]) for ts in msg.transforms
+                  if ts.child_frame_id == "fr3_hand"]
+    assert times[("fr3_link0", "fr3_hand")] == [s - origin for s in stamps]
+    assert len(stamps) == n_tf
+    # the bag's chain in the log gives the EE poses at the keyframes, and world -> object
+    demo = read_demonstration(r.log)
+    ee = tf.lookup("tag36h11:0", "fr3_hand_tcp", demo.times_ns)
+    got = np.concatenate([ee[:, :3, 3], Rotation.from_matrix(ee[:, :3, :3]).as_quat()], 1)
+    assert max(_errors(_measured(r.log, demo.times_ns), got)) < 1e-6
+    np.testing.assert_allclose(tf.lookup("world", "tag36h11:0", int(demo.times_ns[0])),
+                               tf.lookup("world", "object", 0), atol=1e-9)
+    # kflog view shows the bag's frames nested in 3D; kflog learn reads the log
+    rrd_path = tmp_path / "view.rrd"
+    assert main(["view", str(r.log), "--save", str(rrd_path)]) == 0
+    rrd = read_rrd(rrd_path)
+    hand = rrd["/demo/world/fr3_link0/fr3_hand"]
+    assert len(hand.series("Transform3D:translation", "sim_time")) == len(stamps)
+    assert "/demo/world/fr3_link0/camera_link/camera_color_optical_frame/tag36h11_0" in rrd
+    assert "/demo/world/object/demo_keyframe_cloud" in rrd
+    assert main(["learn", str(r.log), "--out", str(tmp_path / "skill.json")]) == 0
+    capsys.readouterr()
+
+
+def test_provenance_records_the_absolute_bag_path(bag, tmp_path, monkeypatch):
+    monkeypatch.chdir(bag.parent)
+    r = import_bag(Path(bag.name), tmp_path / "demo.mcap", _opts(BagLayout()))
+    assert LogReader(r.log).session.source.path == str(bag.resolve())
 
 
 def test_sqlite3_bags_and_single_storage_files(demos, tmp_path):
@@ -243,6 +312,34 @@ def test_missing_topic_lists_the_bags_topics(bag, tmp_path):
            "/tf (tf2_msgs/msg/TFMessage)", cloud_topic="/points2")
     _fails(bag, tmp_path, "--ee-topic '/tf' is tf2_msgs/msg/TFMessage; expected "
            "geometry_msgs/msg/PoseStamped", ee_topic="/tf")
+
+
+def test_tf_as_keyframe_topic_is_refused_naming_the_flag(bag, tmp_path):
+    for topic in ("/tf", "/tf_static"):
+        _fails(bag, tmp_path, f"--keyframe-topic {topic!r}: {topic} carries transforms",
+               keyframe_topic=topic)
+
+
+def test_truncated_bag_and_kflog_log_say_what_is_wrong(demos, bag, tmp_path):
+    whole = (bag / f"{bag.name}.mcap").read_bytes()
+    cut = tmp_path / "killed.mcap"
+    cut.write_bytes(whole[:len(whole) // 2])
+    _fails(cut, tmp_path, f"{cut} looks truncated (the recording was not closed",
+           f"mcap recover {cut} -o recovered.mcap")
+    # a bag folder whose storage file was cut: the error names the file
+    folder = tmp_path / "killed_folder"
+    folder.mkdir()
+    (folder / "metadata.yaml").write_bytes((bag / "metadata.yaml").read_bytes())
+    (folder / f"{bag.name}.mcap").write_bytes(whole[:len(whole) // 2])
+    _fails(folder, tmp_path, f"{folder / bag.name}.mcap looks truncated")
+    # a killed recording whose metadata.yaml was never written
+    (folder / "metadata.yaml").unlink()
+    _fails(folder, tmp_path, f"{folder}: the bag folder has {bag.name}.mcap but no "
+           f"metadata.yaml", f"ros2 bag reindex {folder}")
+    _fails(demos[0], tmp_path, f"{demos[0]} is a kflog log, not a ROS 2 bag")
+    other = tmp_path / "other.mcap"
+    other.write_bytes(b"not an mcap file at all")
+    _fails(other, tmp_path, f"{other} is not an MCAP file")
 
 
 def test_unknown_frame_lists_the_known_frames(bag, tmp_path):
@@ -357,6 +454,37 @@ def test_cli_export_then_import(demos, tmp_path, capsys):
     assert "1/1 bags imported" in capsys.readouterr().out
     assert main(["export", "ros2", str(demos[0]), "--out", str(out)]) == 1
     assert "exists" in capsys.readouterr().err
+
+
+def test_cli_export_with_another_rigs_names_then_the_printed_import(demos, tmp_path, capsys):
+    out = tmp_path / "rig"
+    names = ["--ee-frame", "ur_tool0", "--object-frame", "box_marker", "--base-frame",
+             "ur_base_link", "--cloud-topic", "/zed/points", "--keyframe-topic", "/mark"]
+    assert main(["export", "ros2", str(demos[0]), "--out", str(out), *names]) == 0
+    text = capsys.readouterr().out
+    line = text.strip().splitlines()[-1].split()
+    for flag, value in zip(names[::2], names[1::2], strict=True):
+        assert line[line.index(flag) + 1] == value
+    with Bag(out) as b:
+        assert {"/zed/points", "/mark", "/tf", "/tf_static"} <= set(b.topics)
+        assert read_tf(b).chain("box_marker", "ur_tool0")[-1] == "ur_tool0"
+    line[line.index("--out") + 1] = str(tmp_path / "imp")
+    assert main(line[1:]) == 0
+    assert "1/1 bags imported" in capsys.readouterr().out
+    log = tmp_path / "imp" / "rig.mcap"
+    src = LogReader(log).session.source
+    assert (src.ee_frame, src.object_frame, src.base_frame, src.cloud_topic,
+            src.keyframe_topic) == ("ur_tool0", "box_marker", "ur_base_link", "/zed/points",
+                                    "/mark")
+    assert max(_errors(read_demonstration(demos[0]).poses,
+                       read_demonstration(log).poses)) < 1e-6
+    # names that cannot make one tf tree are refused
+    assert main(["export", "ros2", str(demos[0]), "--out", str(tmp_path / "bad"),
+                 "--ee-frame", "fr3_link0"]) == 1
+    assert "the base and ee frames are both 'fr3_link0'" in capsys.readouterr().err
+    assert main(["export", "ros2", str(demos[0]), "--out", str(tmp_path / "bad"),
+                 "--keyframe-topic", "/tf"]) == 1
+    assert "the keyframe and tf topics are both '/tf'" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("cmd", [["import", "ros2"], ["export", "ros2"]])

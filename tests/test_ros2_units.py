@@ -243,3 +243,72 @@ def test_export_camera_is_the_simulated_cameras_model():
     cam = CameraConfig()
     assert scene.FOV_V_DEG == cam.fov_v_deg
     assert scene.CAMERA_RANGE == (cam.min_range, cam.max_range)
+
+
+def test_subsample_keeps_slow_streams_and_thins_fast_ones_to_10_hz():
+    from kflog.ros2.importer import subsample
+
+    jittered = np.array([0, 99, 201, 299, 400]) * 1_000_000  # 10 Hz with jitter: all kept
+    np.testing.assert_array_equal(subsample(jittered), np.arange(5))
+    fast = np.arange(0, 2 * S + 1, S // 100)  # 100 Hz for 2 s
+    kept = fast[subsample(fast)]
+    assert len(kept) == 21 and kept[0] == 0 and kept[-1] == 2 * S
+    assert np.all(np.diff(kept) == S // 10)
+    assert len(subsample(np.array([5]))) == 1 and len(subsample(np.array([], int))) == 0
+
+
+def test_bag_transforms_keep_bag_names_static_at_0_and_link_world_to_the_base():
+    from kflog.ros2.importer import bag_transforms
+
+    tf = TfBuffer("test.bag")
+    tf.add("map", "base", 0, [1.0, 0.0, 0.0], _quat("z", 90), static=True, topic="/tf_static")
+    for k in range(101):  # 100 Hz for 1 s, the first stamp 0.2 s before the log's time 0
+        tf.add("base", "hand", 9 * S + 8 * S // 10 + k * S // 100, [0.01 * k, 0, 0.5],
+               _quat("z", k), static=False)
+    tf.add("base", "camera", 0, [0.0, 0.0, 1.0], _quat("y", 45), static=True,
+           topic="/tf_static")
+    tf.add("camera", "object", 10 * S, [0.0, 0.0, 0.7], _quat("x", 0), static=False)
+    tf.add("hand", "pose_topic (PoseStamped)", 10 * S, [0, 0, 0], _quat("x", 0),
+           static=False, topic="/ee_pose")
+    rows = bag_transforms(tf, "base", 10 * S, 10 * S)
+    edges: dict[tuple[str, str], list[int]] = {}
+    for t, m in rows:
+        edges.setdefault((m.parent_frame_id, m.child_frame_id), []).append(t)
+    # kflog's frame names (camera, object) get the prefix; the PoseStamped edge is left out
+    assert set(edges) == {("map", "base"), ("base", "hand"), ("base", "ros2/camera"),
+                          ("ros2/camera", "ros2/object"), ("world", "map")}
+    assert edges[("map", "base")] == [0] and edges[("base", "ros2/camera")] == [0]
+    hand = edges[("base", "hand")]
+    assert hand[0] == 0 and hand[-1] == 8 * S // 10 and np.all(np.diff(hand) == S // 10)
+    assert edges[("ros2/camera", "ros2/object")] == [0]
+    # world -> map places the base frame at kflog's world
+    link = next(m for _, m in rows if m.child_frame_id == "map")
+    want = np.linalg.inv(_m(np.array([1.0, 0.0, 0.0]), _quat("z", 90)))
+    np.testing.assert_allclose(_m(np.array(link.translation), np.array(link.rotation)), want,
+                               atol=1e-12)
+    # a bag whose base frame is its root called "world" is kflog's world: no link
+    tf2 = TfBuffer("test.bag")
+    tf2.add("world", "hand", 10 * S, [0, 0, 0.5], _quat("z", 0), static=False)
+    assert [(m.parent_frame_id, m.child_frame_id) for _, m in bag_transforms(
+        tf2, "world", 10 * S, 10 * S)] == [("world", "hand")]
+
+
+def test_validation_errors_are_described_once_for_skills_and_configs(tmp_path):
+    import pydantic
+
+    from kflog.errors import describe_validation_error
+    from kflog.ros2.config import ImportConfig, load_config
+
+    with pytest.raises(pydantic.ValidationError) as info:
+        ImportConfig.model_validate({"crop_min": [0, 1], "max_cloud_gap_s": -1})
+    text = describe_validation_error(info.value, "rig.yaml")
+    assert text.splitlines() == [
+        "rig.yaml: field crop_min: List should have at least 3 items after validation, not 2",
+        "rig.yaml: field max_cloud_gap_s: Input should be greater than 0 (got -1)"]
+    bad = tmp_path / "many.json"
+    bad.write_text('{"a": 1, "b": 2, "c": 3, "d": 4, "e": 5, "f": 6, "g": 7}')
+    with pytest.raises(InputError) as info:
+        load_config(bad)
+    lines = str(info.value).splitlines()
+    assert len(lines) == 6 and lines[0] == f"{bad}: field a: Extra inputs are not permitted " \
+        "(got 1)" and lines[-1] == "... and 2 more error(s)"

@@ -41,6 +41,63 @@ def storage_of(path: Path) -> str:
     return "unknown"
 
 
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def _mcap_header(path: Path) -> tuple[bool, bool, str, str]:
+    """``(starts with the magic, ends with it, profile, library)`` of an MCAP file."""
+    with open(path, "rb") as fh:
+        head = fh.read(8 + 1 + 8 + 4096)
+        size = fh.seek(0, 2)
+        fh.seek(max(size - len(MCAP_MAGIC), 0))
+        tail = fh.read(len(MCAP_MAGIC))
+    if not head.startswith(MCAP_MAGIC):
+        return False, False, "", ""
+    profile = library = ""
+    body = head[17:]  # magic, Header opcode (0x01), record length (uint64)
+    if head[8:9] == b"\x01" and len(body) >= 4:
+        n = int.from_bytes(body[:4], "little")
+        profile = body[4:4 + n].decode("utf-8", "replace")
+        rest = body[4 + n:]
+        if len(rest) >= 4:
+            m = int.from_bytes(rest[:4], "little")
+            library = rest[4:4 + m].decode("utf-8", "replace")
+    return True, size >= 2 * len(MCAP_MAGIC) and tail == MCAP_MAGIC, profile, library
+
+
+def diagnose(path: Path) -> str | None:
+    """Why the MCAP bag ``path`` (a file or a folder of them) cannot be read, in words a
+    user acts on; None when none of its files shows a known problem.
+
+    Checks, in order: a kflog log given as a bag, a file that is no MCAP file, an MCAP
+    file of another tool (profile not ``ros2``), and a truncated file (no end magic: the
+    recorder was killed before it wrote the index).
+    """
+    files = [path] if path.is_file() else sorted(path.glob("*.mcap"))
+    for f in files:
+        if f.suffix != ".mcap":
+            continue
+        try:
+            magic, closed, profile, library = _mcap_header(f)
+        except OSError:
+            continue
+        if library.startswith("kflog/"):
+            return (f"{f} is a kflog log, not a ROS 2 bag: give it to `kflog learn` or "
+                    "`kflog view` as it is (`kflog export ros2` makes a bag of it)")
+        if not magic:
+            return f"{f} is not an MCAP file (it does not start with the MCAP magic bytes)"
+        if profile != "ros2" and closed:
+            return (f"{f} is an MCAP file of another tool (profile {profile!r}, library "
+                    f"{library!r}), not a ROS 2 bag (rosbag2 writes profile 'ros2')")
+        if not closed:
+            return (f"{f} looks truncated (the recording was not closed, e.g. `ros2 bag "
+                    "record` was killed, so the file has no index and end marker): repair it "
+                    f"with `mcap recover {f} -o recovered.mcap` (the mcap CLI, "
+                    "https://mcap.dev/guides/cli) and import the repaired file, or record "
+                    "the demonstration again")
+    return None
+
+
 class Bag:
     """An open rosbag2 recording; use as a context manager.
 
@@ -65,6 +122,12 @@ class Bag:
         if not self.path.exists():
             raise InputError(f"{self.path}: no such bag (a rosbag2 folder, .mcap or .db3 file)")
         if self.path.is_dir() and not (self.path / "metadata.yaml").is_file():
+            files = sorted(p.name for p in self.path.iterdir() if p.suffix in (".mcap", ".db3"))
+            if files:
+                raise InputError(
+                    f"{self.path}: the bag folder has {', '.join(files)} but no metadata.yaml "
+                    f"(the recording was not closed?): try `ros2 bag reindex {self.path}`, or "
+                    "give the storage file itself")
             raise InputError(f"{self.path}: a folder without metadata.yaml is no rosbag2 bag")
         if self.path.is_file() and self.path.suffix not in (".mcap", ".db3"):
             raise InputError(f"{self.path}: not a rosbag2 bag: give a folder with metadata.yaml, "
@@ -74,7 +137,8 @@ class Bag:
             self._reader = AnyReader([self.path], default_typestore=typestore())
             self._reader.open()
         except (AnyReaderError, ReaderError, SerdeError, OSError, ValueError, KeyError) as exc:
-            raise InputError(f"{self.path}: cannot read the bag: {exc}") from None
+            raise InputError(diagnose(self.path) or
+                             f"{self.path}: cannot read the bag: {exc}") from None
         self.topics = {name: info.msgtype or "?" for name, info in self._reader.topics.items()}
         self.start_ns = int(self._reader.start_time) if self._reader.message_count else 0
         self.end_ns = int(self._reader.end_time) if self._reader.message_count else 0
@@ -153,4 +217,4 @@ def header_stamp_ns(data: bytes | memoryview) -> int:
     return sec * 1_000_000_000 + nsec
 
 
-__all__ = ["STORE", "Bag", "header_stamp_ns", "storage_of", "typestore"]
+__all__ = ["STORE", "Bag", "diagnose", "header_stamp_ns", "storage_of", "typestore"]

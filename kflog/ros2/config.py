@@ -24,7 +24,7 @@ from typing import Annotated, Literal
 import pydantic
 from pydantic import BaseModel, ConfigDict, Field
 
-from kflog.errors import InputError
+from kflog.errors import InputError, describe_validation_error
 from schemas import Pose
 from schemas.session import Vec3
 
@@ -111,16 +111,6 @@ class ImportConfig(_Model):
     robot: str = "ros2"
 
 
-def _describe(err: pydantic.ValidationError, source: str) -> str:
-    lines = []
-    for e in err.errors()[:5]:
-        loc = ".".join(str(p) for p in e["loc"]) or "(top level)"
-        value = e.get("input")
-        got = "" if isinstance(value, dict | list) else f" (got {value!r:.80})"
-        lines.append(f"{source}: field {loc}: {e['msg']}{got}")
-    return "\n".join(lines)
-
-
 def load_config(path: str | Path | None) -> ImportConfig:
     """Read and validate an import config; None gives the defaults.
 
@@ -159,7 +149,7 @@ def load_config(path: str | Path | None) -> ImportConfig:
     try:
         return ImportConfig.model_validate(data)
     except pydantic.ValidationError as exc:
-        raise InputError(_describe(exc, str(path))) from None
+        raise InputError(describe_validation_error(exc, str(path))) from None
 
 
 __all__ = ["FilterBox", "ImportConfig", "ObjectPose", "Segmentation", "load_config"]

@@ -224,6 +224,24 @@ def _keyframe_messages(types: Any, layout: BagLayout, stamp: int,
     return out
 
 
+def _check_names(lay: BagLayout) -> None:
+    """Refuse frame and topic names that would not make one tf tree and separate topics."""
+    frames = {"base": lay.base_frame, "hand": lay.hand_frame, "ee": lay.ee_frame,
+              "camera": lay.camera_frame, "optical": lay.optical_frame,
+              "object": lay.object_frame}
+    topics = {"cloud": lay.cloud_topic, "ee": lay.ee_topic, "keyframe": lay.keyframe_topic,
+              "tf": "/tf", "tf_static": "/tf_static"}
+    for kind, names in (("frame", frames), ("topic", topics)):
+        seen: dict[str, str] = {}
+        for role, name in names.items():
+            if not name.strip():
+                raise InputError(f"the {role} {kind} name is empty")
+            if name in seen:
+                raise InputError(f"the {seen[name]} and {role} {kind}s are both {name!r}; "
+                                 f"each needs its own name")
+            seen[name] = role
+
+
 def export_log(log: str | Path, out: str | Path, *, storage: str = "mcap",
                layout: BagLayout | None = None, epoch_ns: int | None = None) -> ExportResult:
     """Write a kflog demonstration log as a rosbag2 bag.
@@ -244,7 +262,8 @@ def export_log(log: str | Path, out: str | Path, *, storage: str = "mcap",
     Raises
     ------
     InputError
-        On a log without keyframes or poses, an existing ``out``, or a bad layout.
+        On a log without keyframes or poses, an existing ``out``, or a bad layout (two
+        frames or topics of one name, /tf as the cloud or keyframe topic).
     """
     layout = layout or BagLayout()
     if storage not in ("mcap", "sqlite3"):
@@ -255,6 +274,7 @@ def export_log(log: str | Path, out: str | Path, *, storage: str = "mcap",
     if not 0 <= layout.joy_button < layout.joy_buttons:
         raise InputError(f"joy_button {layout.joy_button} is not one of the "
                          f"{layout.joy_buttons} buttons")
+    _check_names(layout)
     out = Path(out)
     if out.exists():
         raise InputError(f"{out} exists; rosbag2 bags are written into a new folder")

@@ -17,7 +17,10 @@ names (``world`` = the base frame, ``object``, ``camera`` = the clouds' frame):
 - ``SESSION``: SessionInfo with ``time_origin_ns`` and ``source`` (bag, storage, topics,
   frames, config), and a one-line summary in ``notes``;
 - ``TF`` at t = 0: world -> object (the object's pose at the first keyframe) and
-  world -> camera, so Foxglove and Rerun place everything in 3D;
+  world -> camera, so Foxglove and Rerun place everything in 3D; and the bag's own
+  ``/tf`` and ``/tf_static`` with the bag's frame names (:func:`bag_transforms`: static
+  ones once at t = 0, dynamic ones at their stamps, at most about 10 Hz a frame), hung
+  below ``world`` at the base frame;
 - ``KEYFRAME`` and ``KEYFRAME_CLOUD`` at each keyframe instant: the pose (object frame)
   and the segmented object cloud nearest in time (what ``kflog learn`` reads);
 - ``EE_POSE`` at 10 Hz and at every keyframe instant, and ``OBJECT_CLOUD`` at
@@ -63,6 +66,10 @@ from schemas import (
 
 TF_TYPE = "tf2_msgs/msg/TFMessage"
 CLOUD_TYPE = "sensor_msgs/msg/PointCloud2"
+TF_TOPICS = ("/tf", "/tf_static")
+#: kflog's frames in an imported log; a bag frame of the same name gets the prefix.
+KFLOG_FRAMES = frozenset({Frame.WORLD.value, Frame.OBJECT.value, Frame.CAMERA.value})
+BAG_FRAME_PREFIX = "ros2/"
 
 
 @dataclass(frozen=True)
@@ -272,12 +279,17 @@ def check_options(opts: ImportOptions) -> tuple[np.ndarray, np.ndarray, str]:
     Raises
     ------
     InputError
-        Neither --ee-frame nor --ee-topic, a negative button, or no crop box.
+        Neither --ee-frame nor --ee-topic, /tf or /tf_static as the keyframe topic, a
+        negative button, or no crop box.
     """
     from kflog.sim.tasks import TASKS
 
     if not opts.ee_frame and not opts.ee_topic:
         raise InputError("give --ee-frame (the end effector's tf frame) or --ee-topic")
+    if opts.keyframe_topic in TF_TOPICS:
+        raise InputError(f"--keyframe-topic {opts.keyframe_topic!r}: {opts.keyframe_topic} "
+                         "carries transforms, it marks no keyframes; give the topic your "
+                         "keyframe button or tool publishes on (e.g. /keyframe or /joy)")
     if opts.keyframe_button is not None and opts.keyframe_button < 0:
         raise InputError(f"--keyframe-button must be >= 0 (got {opts.keyframe_button})")
     cfg, spec = opts.config, TASKS.get(opts.task)
@@ -299,6 +311,72 @@ def _transform(parent: str, child: str, m: np.ndarray) -> FrameTransform:
     p = _pose7(m[None])[0]
     return FrameTransform(parent_frame_id=parent, child_frame_id=child,
                           translation=p[:3].tolist(), rotation=p[3:].tolist())
+
+
+def subsample(times: np.ndarray, period_ns: int = STREAM_PERIOD_NS) -> np.ndarray:
+    """Indices of sorted ``times`` kept at about one per ``period_ns``: of the samples
+    nearest each multiple of the period after the first stamp, the nearest one; and the
+    last sample.
+
+    A stream at or below the rate keeps every sample (jitter included); a faster one
+    keeps one sample a period.
+    """
+    if len(times) < 2:
+        return np.arange(len(times))
+    rel = np.asarray(times, dtype=np.int64) - int(times[0])
+    slot = (rel + period_ns // 2) // period_ns
+    order = np.lexsort((np.abs(rel - slot * period_ns), slot))
+    first = np.append(True, slot[order][1:] != slot[order][:-1])
+    return np.union1d(order[first], [len(times) - 1])
+
+
+def bag_frame_name(frame: str, merge_world: bool = False) -> str:
+    """The name a bag's tf frame gets in the imported log: its own, unless it is one of
+    kflog's frames (``world``, ``object``, ``camera``), which get :data:`BAG_FRAME_PREFIX`
+    (``merge_world``: the bag's ``world`` is kflog's, when it is the base frame and a root).
+    """
+    if frame in KFLOG_FRAMES and not (merge_world and frame == Frame.WORLD.value):
+        return BAG_FRAME_PREFIX + frame
+    return frame
+
+
+def bag_transforms(tf: TfBuffer, base: str, origin_ns: int,
+                   link_ns: int) -> list[tuple[int, FrameTransform]]:
+    """The bag's own ``/tf`` and ``/tf_static`` as ``(log time ns, FrameTransform)``.
+
+    Every frame keeps its bag name (see :func:`bag_frame_name`). A ``/tf_static`` edge is
+    written once at t = 0 (its latest value); a ``/tf`` edge at its stamps minus
+    ``origin_ns``, subsampled to about :data:`kflog.constants.STREAM_HZ` (10 Hz) when it is
+    published faster (:func:`subsample`); stamps before the log's time 0 are dropped. One
+    static ``world -> <root of the base frame's tree>`` at t = 0 hangs the bag's tree
+    below kflog's world (= the base frame, as at the first keyframe, ``link_ns``), so the
+    viewers show it with the keyframes and clouds. Edges from ``--ee-topic`` or the
+    config's object pose are not the bag's /tf and are left out.
+    """
+    edges = tf.edges()
+    if not edges:
+        return []
+    root = tf.root(base) if tf.has_frame(base) else base
+    merge = base == Frame.WORLD.value and root == base
+    out: list[tuple[int, FrameTransform]] = []
+    for e in edges:
+        parent, child = bag_frame_name(e.parent, merge), bag_frame_name(e.child, merge)
+        if e.static:
+            idx, times = np.array([len(e.times) - 1]), np.zeros(1, dtype=np.int64)
+        else:
+            late = e.times >= origin_ns
+            idx = np.flatnonzero(late)[subsample(e.times[late])]
+            times = e.times[idx] - origin_ns
+        out += [(int(t), FrameTransform(
+            parent_frame_id=parent, child_frame_id=child, translation=e.translations[i].tolist(),
+            rotation=e.quats[i].tolist())) for t, i in zip(times, idx, strict=True)]
+    if not merge and any(root in (e.parent, e.child) for e in edges):
+        try:
+            out.append((0, _transform(Frame.WORLD.value, bag_frame_name(root),
+                                      tf.lookup(base, root, link_ns))))
+        except InputError:
+            pass  # the base is not placed in its tree then: the bag's tree stands alone
+    return out
 
 
 def import_bag(bag: str | Path, out: str | Path, opts: ImportOptions, *,
@@ -334,8 +412,9 @@ def import_bag(bag: str | Path, out: str | Path, opts: ImportOptions, *,
         world_camera = imp.tf.lookup(base, clouds.frame, clouds.keyframes[0][0])
     origin = int(min([b.start_ns, int(marks.times_ns.min()), *ee_t[:1].tolist(),
                       *[t for t, _ in clouds.stream[:1]]]))
+    bag_tf = bag_transforms(imp.tf, base, origin, int(marks.times_ns[0]))
     source = SourceInfo(
-        path=str(bag), storage=b.storage, cloud_topic=opts.cloud_topic,
+        path=str(Path(bag).resolve()), storage=b.storage, cloud_topic=opts.cloud_topic,
         keyframe_topic=opts.keyframe_topic, keyframe_type=b.topics[opts.keyframe_topic],
         keyframe_button=opts.keyframe_button, keyframe_time=marks.clock,
         keyframe_pose=pose_mode, ee_topic=opts.ee_topic or "", base_frame=base,
@@ -355,6 +434,7 @@ def import_bag(bag: str | Path, out: str | Path, opts: ImportOptions, *,
         rows.append((int(t) - origin, 4, Topic.KEYFRAME, Keyframe(
             index=k, pose=Pose.from_array(pose), frame_id=Frame.OBJECT.value)))
         rows.append((int(t) - origin, 5, Topic.KEYFRAME_CLOUD, clouds.keyframes[k][1]))
+    rows += [(t, 6, Topic.TF, m) for t, m in bag_tf]
     _write(Path(out), session, rows)
     return ImportResult(bag=Path(bag), log=Path(out), poses=poses, times_ns=marks.times_ns,
                         cloud_points=[len(c.points) for _, c in clouds.keyframes],
@@ -444,5 +524,6 @@ def import_bags(bags: Sequence[str | Path], out_dir: str | Path, opts: ImportOpt
     return results
 
 
-__all__ = ["ImportOptions", "ImportResult", "check_options", "import_bag", "import_bags",
-           "log_name"]
+__all__ = ["BAG_FRAME_PREFIX", "ImportOptions", "ImportResult", "bag_frame_name",
+           "bag_transforms", "check_options", "import_bag", "import_bags", "log_name",
+           "subsample"]

@@ -17,7 +17,7 @@ that maps points in ``source`` coordinates to ``target`` coordinates.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -76,6 +76,7 @@ class _Edge:
 
     parent: str
     static: bool
+    topic: str = "/tf"
     times: list[int] = field(default_factory=list)
     translations: list[np.ndarray] = field(default_factory=list)
     quats: list[np.ndarray] = field(default_factory=list)
@@ -92,6 +93,21 @@ class _Edge:
             self._arrays = (t[last], np.asarray(self.translations)[idx],
                             np.asarray(self.quats)[idx])
         return self._arrays
+
+
+class EdgeSamples(NamedTuple):
+    """The samples of one edge: ``child``'s pose in ``parent`` at ``times`` (ns, sorted).
+
+    A static edge has one sample (the latest ``/tf_static`` value), valid at every time.
+    """
+
+    parent: str
+    child: str
+    static: bool
+    topic: str
+    times: np.ndarray
+    translations: np.ndarray
+    quats: np.ndarray
 
 
 class TfBuffer:
@@ -144,7 +160,7 @@ class TfBuffer:
                              f"{stamp_ns} ns is not finite or has a zero quaternion ({q})")
         edge = self._edges.get(child)
         if edge is None:
-            edge = self._edges[child] = _Edge(parent=parent, static=static)
+            edge = self._edges[child] = _Edge(parent=parent, static=static, topic=topic)
         elif edge.parent != parent:
             raise InputError(f"{self.source}: {topic}: frame {child!r} has two parents, "
                              f"{edge.parent!r} and {parent!r}; a tf tree gives each frame one")
@@ -159,6 +175,19 @@ class TfBuffer:
         edge._arrays = None
 
     # ------------------------------------------------------------------ queries
+    def edges(self, topics: tuple[str, ...] = ("/tf", "/tf_static")) -> list[EdgeSamples]:
+        """Every edge first added from one of ``topics``, its samples sorted by stamp.
+
+        The importer writes these to the log's ``/tf``; edges from a PoseStamped topic or
+        the config's fixed object pose are left out by the default ``topics``.
+        """
+        out = []
+        for child, e in sorted(self._edges.items()):
+            if e.topic in topics:
+                t, trans, quats = e.arrays()
+                out.append(EdgeSamples(e.parent, child, e.static, e.topic, t, trans, quats))
+        return out
+
     @property
     def frames(self) -> list[str]:
         """Every frame named in the buffer, sorted."""
@@ -314,4 +343,5 @@ def read_tf(bag: Any, tolerance_ns: int = 0) -> TfBuffer:
     return buffer
 
 
-__all__ = ["TfBuffer", "add_tf_message", "matrices", "read_tf", "slerp", "strip_frame"]
+__all__ = ["EdgeSamples", "TfBuffer", "add_tf_message", "matrices", "read_tf", "slerp",
+           "strip_frame"]

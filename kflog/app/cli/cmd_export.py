@@ -64,6 +64,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     r.add_argument("--camera", type=_size, default=(160, 120), metavar="WxH",
                    help="depth image size of organised clouds and of the table (default "
                    "160x120, kflog record's camera)")
+    # The defaults are BagLayout's (not imported here: `kflog --help` loads no rosbags).
+    names = r.add_argument_group(
+        "frame and topic names", "another rig's layout (the printed import command uses them)")
+    names.add_argument("--ee-frame", metavar="FRAME",
+                       help="the tool centre point's tf frame (default fr3_hand_tcp)")
+    names.add_argument("--object-frame", metavar="FRAME",
+                       help="the object's tf frame, an AprilTag's (default tag36h11:0)")
+    names.add_argument("--base-frame", metavar="FRAME",
+                       help="the robot base, kflog's world (default fr3_link0)")
+    names.add_argument("--cloud-topic", metavar="TOPIC",
+                       help="the PointCloud2 topic (default /camera/camera/depth/color/points)")
+    names.add_argument("--keyframe-topic", metavar="TOPIC",
+                       help="the keyframe topic (default /keyframe, /joy with --keyframes joy)")
     r.set_defaults(func=run)
 
 
@@ -71,10 +84,13 @@ def run(args: argparse.Namespace) -> int:
     """Export the log and print the import command that reads the bag."""
     from kflog.ros2 import BagLayout, export_log
 
+    names = {k: v for k in ("ee_frame", "object_frame", "base_frame", "cloud_topic")
+             if (v := getattr(args, k)) is not None}
     layout = BagLayout(keyframes=args.keyframes, joy_button=args.joy_button,
-                       keyframe_topic="/joy" if args.keyframes == "joy" else "/keyframe",
+                       keyframe_topic=args.keyframe_topic or (
+                           "/joy" if args.keyframes == "joy" else "/keyframe"),
                        cloud_layout=args.cloud_layout, organised=args.organised,
-                       camera_width=args.camera[0], camera_height=args.camera[1])
+                       camera_width=args.camera[0], camera_height=args.camera[1], **names)
     r = export_log(args.log, args.out, storage=args.storage, layout=layout)
     print(f"{args.log} -> {r.bag} ({args.storage}, {r.storage_file.name})")
     for topic, n in sorted(r.counts.items()):

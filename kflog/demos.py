@@ -32,6 +32,7 @@ class Demonstration:
     clouds : list of m arrays of shape (n_i, 3), object cloud at each keyframe
     labels : list of m str
     times_ns : array of shape (m,), log time of each keyframe
+    robot : str, the robot that recorded it (``SessionInfo.robot``)
     """
 
     path: Path
@@ -41,6 +42,7 @@ class Demonstration:
     clouds: list[np.ndarray]
     labels: list[str]
     times_ns: np.ndarray
+    robot: str = "franka_panda_sim"
 
 
 def _sequences(kfs: dict[int, Keyframe]) -> list[list[int]]:
@@ -111,6 +113,7 @@ def read_demonstration(path: str | Path) -> Demonstration:
         poses=np.stack([kfs[t].pose.to_array() for t in times]),
         clouds=[clouds[t].points[np.isfinite(clouds[t].points).all(1)] for t in times],
         labels=[kfs[t].label for t in times], times_ns=np.asarray(times, dtype=np.int64),
+        robot=session.robot,
     )
 
 

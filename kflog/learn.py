@@ -134,10 +134,12 @@ def write_learn_log(path: str | Path, skill: Skill, demos: Sequence[Demonstratio
     Each demonstration's keyframes are written again with their goal features, at the
     demonstration's own keyframe times offset so demos follow each other in time.
     """
+    robots = sorted({d.robot for d in demos})
     session = SessionInfo(kind="learn", task=skill.task, object_name=skill.task,
-                          teacher=demos[0].teacher, software_version=__version__,
-                          seed=skill.generation_seed,
-                          notes=f"learned from {len(demos)} demonstrations")
+                          teacher=demos[0].teacher, robot=",".join(robots),
+                          software_version=__version__, seed=skill.generation_seed,
+                          notes=f"learned from {len(demos)} demonstrations recorded on "
+                                f"{', '.join(robots)}")
     with LogWriter(path, session=session) as w:
         offset = 0
         for i, (d, y, (a, g)) in enumerate(zip(demos, summary.goal_features, summary.viterbi,

@@ -118,9 +118,14 @@ def test_round_trip_keeps_keyframes_clouds_times_and_learns_a_working_skill(
             np.testing.assert_allclose(np.sort(a, axis=0), np.sort(b, axis=0), atol=1e-5)
     assert pos_mm < 1e-6 and ang_deg < 1e-6  # measured: exact to float rounding
     skill_path = tmp_path / "skill.json"
-    learn_skill_from_logs([r.log for r in results], out=skill_path)
+    learn_skill_from_logs([r.log for r in results], out=skill_path,
+                          learn_log=tmp_path / "skill.learn.mcap")
     run = execute_skill(load_skill(skill_path), seed=0)
     assert run.success and run.progress > 0.95
+    # the learn log says which robot recorded the demonstrations
+    robot = LogReader(results[0].log).session.robot
+    assert robot != "franka_panda_sim"
+    assert LogReader(tmp_path / "skill.learn.mcap").session.robot == robot
 
 
 def test_imported_log_keeps_provenance_tf_and_streams(demos, tmp_path):

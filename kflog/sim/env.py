@@ -127,6 +127,12 @@ class PandaTaskEnv:
               options: dict[str, Any] | None = None) -> tuple[dict[str, np.ndarray], dict]:
         """Put robot and object in the task's start state.
 
+        What a person resetting the scene does, and no more: the arm goes back to its
+        home configuration and the object to its start joint position (plus the task's
+        start jitter), at rest; the world is the one built at construction, so no state
+        of an earlier execution (contacts, controller targets) carries over. Restoring a
+        mid-run state is :meth:`restore`'s job, which only a simulator can do.
+
         Parameters
         ----------
         seed : int, optional

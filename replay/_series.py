@@ -190,12 +190,13 @@ def log_estimates(
                 columns=rr.Scalars.columns(scalars=vals),
             )
             color = _paths.COLOR_EXPECTED if name == "expected" else _paths.COLOR_OBSERVED
-            # grouped bars: expected on the left, observed on the right of each keyframe
+            # grouped bars: expected on the left, observed on the right of each keyframe,
+            # keyframes numbered from 1 as in every table kflog prints
             shift = 0.0 if name == "expected" else 0.4
             bars = rr.BarChart(
                 np.asarray(vals, float),
                 color=color,
-                abscissa=np.arange(m, dtype=float) + shift,
+                abscissa=np.arange(1, m + 1, dtype=float) + shift,
                 widths=np.full(m, 0.4, dtype=np.float32),
             )
             clock.log_at(rec, f"{base}/goal_state_bars/{name}", t, bars)

@@ -50,6 +50,17 @@ class LineRobot:
         return np.zeros((4, 3), dtype=np.float32)
 
 
+def _recorded_skill():
+    """The open-box-2 skill of the run recorded at 558b771 (tests/data)."""
+    import json
+    from pathlib import Path
+
+    from kflog.skill import skill_from_json
+
+    data = json.loads((Path(__file__).parent / "data" / "repair_558b771.json").read_text())
+    return skill_from_json(data["skill"])
+
+
 def _poses(*zs):
     return np.array([[0.1 * i, 0.0, z, 0.0, 0.0, 0.0, 1.0] for i, z in enumerate(zs, 1)])
 
@@ -95,14 +106,9 @@ def test_a_keyframe_given_twice_is_refused():
 
 
 def test_prepare_perturbs_a_copy_and_refuses_another_task():
-    import json
-    from pathlib import Path
-
     from kflog.execution import prepare
-    from kflog.skill import skill_from_json
 
-    data = json.loads((Path(__file__).parent / "data" / "repair_558b771.json").read_text())
-    skill = skill_from_json(data["skill"])
+    skill = _recorded_skill()
     before = skill.dbn.means_action_.copy()
     ready = prepare(skill, {1: np.array([0.0, 0.0, 0.05])}, task=skill.task)
     np.testing.assert_array_equal(skill.dbn.means_action_, before)  # the caller's skill
@@ -117,15 +123,9 @@ def test_prepare_perturbs_a_copy_and_refuses_another_task():
 
 
 def test_a_skill_runs_and_is_judged_on_a_robot_that_is_not_the_simulator():
-    import json
-    from pathlib import Path
-
     from kflog.execution import prepare
 
-    data = json.loads((Path(__file__).parent / "data" / "repair_558b771.json").read_text())
-    from kflog.skill import skill_from_json
-
-    ready = prepare(skill_from_json(data["skill"]))
+    ready = prepare(_recorded_skill())
     run, judged = ready.executor.run_means(LineRobot(), ready.means)
     m = len(ready.executor.action_states)
     assert len(run.kf_sample) == m and run.features.shape[0] == len(run.t_ns)

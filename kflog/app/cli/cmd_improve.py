@@ -81,7 +81,6 @@ def run(args: argparse.Namespace) -> int:
 
     from kflog.execution import parse_perturbations
     from kflog.improve import improve
-    from kflog.robot import SnapshotRobot
     from kflog.sim.camera import CameraConfig
     from kflog.sim.tasks import TASKS
     from learners.policy_search import rules_preset
@@ -110,13 +109,8 @@ def run(args: argparse.Namespace) -> int:
     if args.robot is not None:
         from kflog.robot import load_robot
 
-        robot = load_robot(args.robot, args.task)
-        if reset == "snapshot" and not isinstance(robot, SnapshotRobot):
-            close = getattr(robot, "close", None)
-            if callable(close):
-                close()
-            raise InputError(f"--reset snapshot needs a robot that can save and restore its "
-                             f"state; {args.robot} cannot: use --reset replay")
+        robot = load_robot(args.robot, args.task)  # improve() refuses snapshot resets
+        # on a robot that cannot snapshot before it writes anything; closed below
     try:
         result = improve(args.skill, args.task, perturbations, args.method, args.seed,
                          out=args.out, camera=CameraConfig(width=args.width, height=args.height),

@@ -9,9 +9,11 @@ STAMP := $(VENV)/.kflog-installed
 
 $(STAMP): pyproject.toml scripts/sysdeps.sh
 	bash scripts/sysdeps.sh
+	@echo "kflog: installing into $(VENV) (about 80 s on a fresh machine; once)"
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e ".[test]"
+	@# pip's own progress bars on a terminal, quiet in CI logs
+	$(BIN)/python -m pip install $$([ -t 1 ] || echo -q) -e ".[test]"
 	touch $(STAMP)
 
 demo: $(STAMP)

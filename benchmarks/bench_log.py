@@ -138,7 +138,8 @@ def kflog_write(
 ) -> None:
     """LogWriter writes ``n`` messages and closes (fsync on, as by default)."""
     with LogWriter(
-        path, threaded=threaded, compression_level=level, compress_threads=compress_threads
+        path, threaded=threaded, compression_level=level, compress_threads=compress_threads,
+        overwrite=True,
     ) as w:
         for i in range(n):
             w.write(topic, msgs[i % len(msgs)], i * 100_000_000)
@@ -265,7 +266,7 @@ mode, n = sys.argv[1], int(sys.argv[2])
 clouds = b.make_clouds(2)
 path = Path({path!r})
 if mode == "write":
-    with LogWriter(path) as w:
+    with LogWriter(path, overwrite=True) as w:
         for i in range(n):
             w.write("/camera/object_cloud", clouds[i % 2], i * 100_000_000)
 else:

@@ -3,14 +3,19 @@
 ``ImproveLog`` writes the messages of ``schemas.learning`` (and the 10 Hz streams and
 keyframes of each execution) to one MCAP log; ``SessionClock`` keeps one session time
 across the simulator resets of a run. Used by :mod:`kflog.improve`.
+
+``/tf`` holds ``world -> object`` (and ``world -> camera`` when the robot knows it) at
+t = 0, and ``object -> panda_hand`` at every end-effector sample when the tool offset is
+known (:func:`scene_frames`), so Foxglove can place every message.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 import schemas as s
-from kflog.constants import STREAM_PERIOD_NS, Topic
+from kflog.constants import STREAM_PERIOD_NS, Frame, Topic
 from kflog.log import LogWriter
 from learners import quaternion as quat
 from learners.policy_search import EpisodeRecord, UpdateRecord
@@ -45,12 +50,84 @@ def _pair(p: tuple[int, int]) -> s.SubgoalPair:
     return s.SubgoalPair(start_state=int(p[0]), end_state=int(p[1]))
 
 
+def hand_poses(tcp_poses: np.ndarray, offset: float) -> np.ndarray:
+    """Poses of the hand frame from tool-centre-point poses ``offset`` m along its z axis.
+
+    Parameters
+    ----------
+    tcp_poses : array of shape (n, 7)
+        Tool poses (x, y, z, qx, qy, qz, qw); the hand has the same orientation.
+    offset : float
+        Distance (m) from the hand origin to the tool centre point along the hand's z.
+
+    Returns
+    -------
+    array of shape (n, 7)
+    """
+    p = np.asarray(tcp_poses, dtype=float).reshape(-1, 7)
+    x, y, z, w = p[:, 3], p[:, 4], p[:, 5], p[:, 6]
+    z_axis = np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], axis=1)
+    out = p.copy()
+    out[:, :3] -= offset * z_axis
+    return out
+
+
+def scene_frames(env: object) -> tuple[np.ndarray | None, np.ndarray | None, float | None]:
+    """What a robot says about its frames: the arguments of :meth:`ImproveLog.frames`.
+
+    The simulation (:class:`kflog.sim.PandaTaskEnv`) knows the object's pose in the world,
+    its camera's (``camera.world_T_camera``) and its tool offset; another robot gives its
+    ``object_pose_world`` when it has one, else nothing (None).
+    """
+    obj = getattr(env, "object_pose_world", None)
+    obj = None if obj is None else np.asarray(obj, dtype=float)
+    world_T_camera = getattr(getattr(env, "camera", None), "world_T_camera", None)
+    camera = None
+    if world_T_camera is not None:
+        m = np.asarray(world_T_camera, dtype=float)
+        camera = np.concatenate([m[:3, 3], Rotation.from_matrix(m[:3, :3]).as_quat()])
+    from kflog.sim import TCP_OFFSET, PandaTaskEnv
+
+    return obj, camera, float(TCP_OFFSET) if isinstance(env, PandaTaskEnv) else None
+
+
+def _transform(parent: str, child: str, pose: np.ndarray) -> s.FrameTransform:
+    pose = np.asarray(pose, dtype=float)
+    return s.FrameTransform(parent_frame_id=parent, child_frame_id=child,
+                            translation=pose[:3].tolist(), rotation=pose[3:7].tolist())
+
+
 class ImproveLog:
     """Writes an improve run's messages; every method is a no-op when ``writer`` is None."""
 
     def __init__(self, writer: LogWriter | None) -> None:
         self.writer = writer
         self.clock = SessionClock()
+        self.hand_offset: float | None = None
+
+    def frames(self, object_pose_world: np.ndarray | None,
+               camera_pose_world: np.ndarray | None = None,
+               hand_offset: float | None = None) -> None:
+        """The static ``/tf`` at t = 0 and how the end-effector frame follows the stream.
+
+        Parameters
+        ----------
+        object_pose_world : array of shape (7,) or None
+            Pose of the object frame in the world; None (a robot that does not say)
+            writes the identity, so the object frame still has a parent.
+        camera_pose_world : array of shape (7,), optional
+            Pose of the camera frame in the world (OpenGL convention: looks along -z).
+        hand_offset : float, optional
+            Tool-centre-point offset (m) along the hand's z; when given, :meth:`stream`
+            writes ``object -> panda_hand`` at every end-effector sample.
+        """
+        identity = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+        pose = identity if object_pose_world is None else object_pose_world
+        self._w(Topic.TF, _transform(Frame.WORLD.value, Frame.OBJECT.value, pose), 0)
+        if camera_pose_world is not None:
+            camera = _transform(Frame.WORLD.value, Frame.CAMERA.value, camera_pose_world)
+            self._w(Topic.TF, camera, 0)
+        self.hand_offset = hand_offset
 
     def _w(self, topic: str, msg: s.KflogMessage, t: int | None = None) -> None:
         if self.writer is not None:
@@ -58,9 +135,17 @@ class ImproveLog:
 
     def stream(self, t_ns: np.ndarray, ee_poses: np.ndarray, clouds: list | None = None,
                ground_truth: list | None = None) -> None:
-        """10 Hz end-effector poses, object clouds and ground truth (already placed times)."""
+        """10 Hz end-effector poses, object clouds and ground truth (already placed times).
+
+        With a ``hand_offset`` (:meth:`frames`) each sample also carries the hand frame
+        on ``/tf`` (``object -> panda_hand``).
+        """
+        hands = None if self.hand_offset is None else hand_poses(ee_poses, self.hand_offset)
         for i, t in enumerate(t_ns):
             self._w(Topic.EE_POSE, s.EndEffectorPose(pose=s.Pose.from_array(ee_poses[i])), t)
+            if hands is not None:
+                hand = _transform(Frame.OBJECT.value, Frame.END_EFFECTOR.value, hands[i])
+                self._w(Topic.TF, hand, t)
             if clouds is not None and clouds[i] is not None:
                 self._w(Topic.OBJECT_CLOUD, clouds[i], t)
             if ground_truth:

@@ -93,6 +93,7 @@ def execute_skill(
     height: int = CAMERA_HEIGHT,
     perturbations: dict[int, np.ndarray] | None = None,
     log_path: str | Path | None = None,
+    overwrite: bool = False,
 ) -> ExecuteResult:
     """Run the skill's trajectory once in simulation.
 
@@ -110,25 +111,37 @@ def execute_skill(
         0-based keyframe index -> offset (m) added to that keyframe's action-state mean
         (:func:`kflog.execution.parse_perturbations`).
     log_path : path, optional
-        Where to write the execution log (same topics as a demonstration log).
+        Where to write the execution log (same topics as a demonstration log), streamed
+        one keyframe at a time while the skill runs (``--live`` shows it as it comes).
+    overwrite : bool
+        Replace an existing ``log_path`` (otherwise InputError, before executing).
     """
-    from kflog.record import write_demonstration
+    from kflog._files import check_new
+    from kflog._improve_log import scene_frames
+    from kflog.log import LogWriter
+    from kflog.record import DemoStream
     from kflog.sim import CameraConfig, PandaTaskEnv
 
     task = task or skill.task
+    if log_path is not None:
+        check_new(log_path, overwrite=overwrite, what="log")
     ready = prepare(skill, perturbations, task=task)
     executor = ready.executor
     with PandaTaskEnv(task, camera=CameraConfig(width=width, height=height)) as env:
         env.reset(seed=seed)
         t0 = env.clock_ns
-        run, judged = executor.run_means(env, ready.means)
-        if log_path is not None:
+        if log_path is None:
+            run, judged = executor.run_means(env, ready.means)
+        else:  # streamed keyframe by keyframe while the skill runs, as record streams
             session = SessionInfo(kind="execute", task=task, object_name=env.task.object_name,
                                   teacher="skill", seed=seed, software_version=__version__,
                                   notes=f"execution of a learned {task} skill")
             labels = [f"action state {a}" for a in executor.action_states]
-            write_demonstration(Path(log_path), session, env.object_pose_world, run.execution,
-                                labels, t0)
+            with LogWriter(Path(log_path), session=session, overwrite=overwrite) as w:
+                _, camera, hand_offset = scene_frames(env)
+                stream = DemoStream(w, env.object_pose_world, labels, t0, live=True,
+                                    camera_pose_world=camera, hand_offset=hand_offset)
+                run, judged = executor.run_means(env, ready.means, on_chunk=stream.chunk)
     return ExecuteResult(
         success=run.success, progress=run.progress, poses=judged.poses,
         expected_goal=judged.expected_goal, observed_goal=judged.decoded_goal,

@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from kflog.errors import InputError
-from kflog.robot import Execution, Robot
+from kflog.robot import Execution, Robot, Workspace, robot_workspace
 from learners.progress import assess_with_progress
 from learners.reward import POMRPReward, fit_pomrp_reward, normalised_return
 from learners.subgoals import Assessment
@@ -36,9 +36,18 @@ if TYPE_CHECKING:
     from kflog.skill import Skill
 
 #: ``--perturb`` help, shared by every command that takes it.
-PERTURB_HELP = ("'none', 'paper' (the task's failure-inducing offsets), or 'K:dx,dy,dz;...' "
+PERTURB_HELP = ("'none', 'paper' (the task's failure-inducing offsets), 'random' (the paper's "
+                "magnitudes in random directions drawn from --seed until the skill fails; "
+                "simulation only), or 'K:dx,dy,dz;...' "
                 "with K the 1-based keyframe number and offsets in m (object frame), added to "
                 "the mean of the action state keyframe K executes; e.g. '3:0,0,0.09;4:0,0,0.06'")
+
+
+#: Largest ``--perturb`` offset (m, Euclidean norm), longest ``--perturb`` text (characters)
+#: and largest keyframe number K it accepts.
+MAX_PERTURBATION_M = 1.0
+MAX_PERTURB_TEXT = 10_000
+MAX_PERTURB_KEYFRAME = 1000
 
 
 def parse_perturbations(text: str, paper: dict[int, np.ndarray] | None = None) -> dict[
@@ -57,6 +66,9 @@ def parse_perturbations(text: str, paper: dict[int, np.ndarray] | None = None) -
     dict of int to array of shape (3,)
         0-based keyframe index -> offset.
     """
+    if len(text) > MAX_PERTURB_TEXT:
+        raise InputError(f"--perturb is {len(text)} characters long (at most "
+                         f"{MAX_PERTURB_TEXT})")
     text = text.strip()
     if text == "paper":
         if paper is None:
@@ -77,6 +89,13 @@ def parse_perturbations(text: str, paper: dict[int, np.ndarray] | None = None) -
                 f"number, offsets in m), e.g. '3:0,0,0.09;4:0,0,0.06'") from None
         if offset.shape != (3,) or k < 1 or not np.all(np.isfinite(offset)):
             raise InputError(f"--perturb item {item!r}: need K >= 1 and three finite offsets")
+        length = float(np.sqrt(np.sum(np.minimum(np.abs(offset), 1e100) ** 2)))
+        if k > MAX_PERTURB_KEYFRAME:
+            raise InputError(f"--perturb item {item!r}: K must be at most "
+                             f"{MAX_PERTURB_KEYFRAME} (got {k})")
+        if length > MAX_PERTURBATION_M:
+            raise InputError(f"--perturb item {item!r}: the offset must be at most "
+                             f"{MAX_PERTURBATION_M:g} m long (got {length:g} m)")
         if k - 1 in out:
             raise InputError(f"--perturb gives keyframe {k} twice ({text!r}); give each "
                              "keyframe once with its total offset")
@@ -115,9 +134,42 @@ def perturb_skill(skill: Skill, perturbations: dict[int, np.ndarray] | None) -> 
     return dbn.means_action_.copy()
 
 
+def check_commanded(poses: np.ndarray, workspace: Workspace, what: str = "commanded pose",
+                    ) -> None:
+    """Refuse poses a robot must not be given, before it moves.
+
+    Parameters
+    ----------
+    poses : array of shape (K, 7)
+        Object frame: position (m) and quaternion.
+    workspace : Workspace
+        The robot's (:func:`kflog.robot.robot_workspace`).
+    what : str
+        What pose k is called in the error (``"<what> <k>"``, k from 1).
+
+    Raises
+    ------
+    InputError
+        A non-finite value, a zero quaternion or a position outside ``workspace``.
+    """
+    poses = np.asarray(poses, dtype=float).reshape(-1, 7)
+    finite = np.all(np.isfinite(poses), axis=1)
+    finite &= np.linalg.norm(np.where(np.isfinite(poses[:, 3:]), poses[:, 3:], 0), axis=1) > 1e-6
+    inside = workspace.contains(np.where(np.isfinite(poses[:, :3]), poses[:, :3], np.inf))
+    for k in np.flatnonzero(~finite | ~inside):
+        pose = poses[k]
+        if not finite[k]:
+            raise InputError(f"{what} {k + 1} {pose.tolist()} needs finite values and a "
+                             "non-zero quaternion; nothing was moved")
+        raise InputError(f"{what} {k + 1} at position {np.round(pose[:3], 4).tolist()} m is "
+                         f"outside the robot's workspace ({workspace.describe()}); nothing "
+                         "was moved")
+
+
 def run_chunks(robot: Robot, chunks: Sequence[np.ndarray], *, capture_clouds: bool = True,
                capture_keyframe_clouds: bool = True,
-               after_chunk: Callable[[], None] | None = None) -> Execution:
+               after_chunk: Callable[[], None] | None = None,
+               on_chunk: Callable[[Execution, int], None] | None = None) -> Execution:
     """Execute pose chunks one after the other and join them into one Execution.
 
     Each chunk starts from the pose the previous one *reached* (contact can stop the arm
@@ -133,12 +185,23 @@ def run_chunks(robot: Robot, chunks: Sequence[np.ndarray], *, capture_clouds: bo
         Passed to :meth:`Robot.execute`.
     after_chunk : callable, optional
         Called after each chunk (e.g. to snapshot a simulator).
+    on_chunk : callable, optional
+        ``on_chunk(ex, skip)`` after each chunk, with the chunk's own Execution and the
+        number of its leading samples the joined one drops (1 after the first chunk):
+        what a log writer streams while the skill runs (``kflog execute``).
 
     Returns
     -------
     Execution
         ``keyframe_sample`` indexes the joined samples; ``commanded`` is (sum K_i, 7).
     """
+    ws = robot_workspace(robot)
+    chunks = [np.asarray(c, dtype=float).reshape(-1, 7) for c in chunks]
+    for chunk in chunks:  # the whole call is checked before the robot moves
+        if len(chunk) > ws.max_poses:
+            raise InputError(f"one motion may have at most {ws.max_poses} poses (got "
+                             f"{len(chunk)}); nothing was moved")
+    check_commanded(np.concatenate(chunks) if chunks else np.zeros((0, 7)), ws)
     t: list[int] = []
     ee, clouds, truth, kf, kf_clouds, kf_pose, commanded = [], [], [], [], [], [], []
     for chunk in chunks:
@@ -154,6 +217,8 @@ def run_chunks(robot: Robot, chunks: Sequence[np.ndarray], *, capture_clouds: bo
         kf_clouds += list(ex.keyframe_clouds)
         kf_pose += list(ex.keyframe_ee_pose)
         commanded += list(ex.commanded)
+        if on_chunk is not None:
+            on_chunk(ex, skip)
         if after_chunk is not None:
             after_chunk()
     return Execution(
@@ -193,7 +258,9 @@ def skill_reward(skill: Skill, samples_per_keyframe: float | None = None) -> POM
         transmat_goal=dbn.transmat_goal_, occupancy=dbn.goal_occupancy_, goal_paths=None,
         means_goal=dbn.means_goal_, covars_goal=dbn.covars_goal_,
         startprob_goal=dbn.startprob_goal_, terminal=dbn.terminal_,
-        samples_per_keyframe=samples_per_keyframe, progress=skill.progress_axis())
+        samples_per_keyframe=samples_per_keyframe, progress=skill.progress_axis(),
+        final_states=(None if skill.final_goal_states is None  # §11; None: older files
+                      else np.array(skill.final_goal_states)))
 
 
 @dataclass
@@ -345,7 +412,8 @@ class SkillExecutor:
 
     def run(self, robot: Robot, poses: Sequence[np.ndarray] | np.ndarray, *,
             prior: np.ndarray | None = None,
-            after_chunk: Callable[[], None] | None = None) -> Run:
+            after_chunk: Callable[[], None] | None = None,
+            on_chunk: Callable[[Execution, int], None] | None = None) -> Run:
         """Execute poses one chunk per pose from the robot's current state and observe.
 
         Parameters
@@ -355,19 +423,22 @@ class SkillExecutor:
             Commanded poses (object frame).
         prior : array of shape (l_G,), optional
             Goal belief before the first sample (:meth:`observe`).
-        after_chunk : callable, optional
+        after_chunk, on_chunk : callable, optional
             Called after each pose (:func:`run_chunks`).
 
         Returns
         -------
         Run
         """
-        ex = run_chunks(robot, [np.asarray([p]) for p in poses], after_chunk=after_chunk)
+        ex = run_chunks(robot, [np.asarray([p]) for p in poses], after_chunk=after_chunk,
+                        on_chunk=on_chunk)
         feats, beliefs, rewards = self.observe(ex.clouds, prior)
         return Run(ex, feats, beliefs, rewards)
 
     def run_means(self, robot: Robot, means: np.ndarray, *,
-                  after_chunk: Callable[[], None] | None = None) -> tuple[Run, Judgement]:
+                  after_chunk: Callable[[], None] | None = None,
+                  on_chunk: Callable[[Execution, int], None] | None = None,
+                  ) -> tuple[Run, Judgement]:
         """Execute the whole skill with the given action means and judge it.
 
         The DBN's action means are set to ``means`` first (so decoding sees the skill
@@ -381,6 +452,8 @@ class SkillExecutor:
             Action-state means (position, unit quaternion).
         after_chunk : callable, optional
             Called after each keyframe (e.g. to save a simulator snapshot).
+        on_chunk : callable, optional
+            Called after each keyframe with its chunk (:func:`run_chunks`).
 
         Returns
         -------
@@ -391,7 +464,8 @@ class SkillExecutor:
         for a in range(len(means)):
             dbn.set_action_mean(a, means[a])
         poses = dbn.means_action_[self.action_states]
-        run = self.run(robot, poses, after_chunk=after_chunk)
+        check_commanded(poses, robot_workspace(robot), "keyframe")  # before anything moves
+        run = self.run(robot, poses, after_chunk=after_chunk, on_chunk=on_chunk)
         return run, self.judge(run, poses)
 
     def judge(self, run: Run, poses: np.ndarray) -> Judgement:
@@ -481,11 +555,13 @@ def prepare(skill: Skill, perturbations: dict[int, np.ndarray] | None = None, *,
 
 
 __all__ = [
+    "MAX_PERTURBATION_M",
     "Prepared",
     "PERTURB_HELP",
     "Judgement",
     "Run",
     "SkillExecutor",
+    "check_commanded",
     "expected_samples_per_keyframe",
     "parse_perturbations",
     "perturb_skill",

@@ -23,15 +23,24 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 import schemas as s
-from kflog._improve_log import ImproveLog
+from kflog._files import check_new
+from kflog._improve_log import ImproveLog, scene_frames
 from kflog.errors import InputError
-from kflog.execution import Judgement, Run, SkillExecutor, prepare, run_chunks
+from kflog.execution import (
+    Judgement,
+    Run,
+    SkillExecutor,
+    check_commanded,
+    prepare,
+    run_chunks,
+)
 from kflog.robot import (
     RESET_MODES,
     SIM_ROBOT,
     ResettableRobot,
     SnapshotRobot,
     robot_name,
+    robot_workspace,
 )
 from learners import quaternion as quat
 from learners.policy_search import (
@@ -42,7 +51,7 @@ from learners.policy_search import (
     RolloutContext,
     UpdateRecord,
 )
-from learners.reward import normalised_return
+from learners.reward import cumulative_return, normalised_return
 
 
 @dataclass
@@ -76,6 +85,16 @@ class ImproveResult:
         How rollouts reached their window ("snapshot" or "replay").
     robot : str
         What ran the skill (``SessionInfo.robot``).
+    cumulative_return, initial_cumulative_return : float
+        The paper's cumulative reward (:func:`learners.reward.cumulative_return`,
+        ``250 * mean_t r_t``) of the final and of the initial mean skill.
+    task_success_per_episode : list of bool
+        The physical test of the mean skill after each episode, from episode 0 (the
+        perturbed skill before any update); evaluation only.
+    episodes_to_task_success : int or None
+        The first episode after which the physical test passes (0: the perturbed skill
+        already passes); None when it never does. Evaluation only: the search never
+        sees it, and ``episodes`` is where the method itself stopped.
     """
 
     success: bool
@@ -93,6 +112,10 @@ class ImproveResult:
     rules: str = DEFAULT_RULES
     reset: str = "snapshot"
     robot: str = SIM_ROBOT
+    cumulative_return: float = 0.0
+    initial_cumulative_return: float = 0.0
+    task_success_per_episode: list[bool] | None = None
+    episodes_to_task_success: int | None = None
 
     def to_json(self) -> dict:
         """JSON-serialisable dict of the result."""
@@ -148,6 +171,8 @@ class RobotRunner:
         self.traj = executor.trajectory
         self.snapshots: list = []
         self.mean_run: Run | None = None
+        #: episode (0 = initial) -> (physical test, cumulative return) of its mean skill
+        self.mean_outcomes: dict[int, tuple[bool, float]] = {}
         self.last_rollout: Run | None = None  # for inspection; nothing reads it
 
     def _reset_scene(self) -> None:
@@ -189,8 +214,11 @@ class RobotRunner:
         self._reset_scene()
         snaps: list = []
         save = (lambda: snaps.append(self.env.snapshot())) if self.reset == "snapshot" else None
-        run, judged = self.executor.run_means(self.env, means, after_chunk=save)
+        # an updated mean outside the robot's workspace runs at its nearest point in it
+        clipped = robot_workspace(self.env).clip(means)
+        run, judged = self.executor.run_means(self.env, clipped, after_chunk=save)
         self.snapshots, self.mean_run, self.mean_poses = snaps, run, judged.poses
+        self.mean_outcomes[episode + 1] = (bool(run.success), cumulative_return(run.rewards))
         assessment = judged.assessment
         seg = {pair: self._return_at(run, j)
                for pair, j in zip(assessment.pairs, assessment.pair_keyframes, strict=True)}
@@ -248,6 +276,9 @@ class RobotRunner:
             prior = None
         states = self.traj.action_states[j_start + 2: j_e + 1]  # those after theta's
         commanded = [theta, *(means[int(a)] for a in states)]
+        # a sample outside the robot's workspace is executed at its nearest point in it
+        # (docs/repair.md "Workspace"); the log keeps the sampled theta
+        commanded = list(robot_workspace(self.env).clip(np.asarray(commanded)))
         # one chunk per keyframe, as the mean skill is executed: each segment starts
         # from the *measured* pose, which differs from the commanded one where contact
         # stops the arm (a press on a lid); a single chunk would start the next segment
@@ -311,6 +342,7 @@ def improve(
     progress: bool = True,
     reset: str = "snapshot",
     robot: ResettableRobot | None = None,
+    overwrite: bool = False,
 ) -> ImproveResult:
     """Repair a skill with BO-PI2 or PI2-ES-Cov (paper Alg. 2), in simulation or on a robot.
 
@@ -343,15 +375,16 @@ def improve(
     robot : ResettableRobot, optional
         The robot to run on (``--robot``; the caller closes it). Default: the built-in
         simulation of ``task`` (:class:`kflog.sim.PandaTaskEnv`, closed at the end).
+    overwrite : bool
+        Replace an existing ``out`` (otherwise InputError, before anything runs).
 
     Returns
     -------
     ImproveResult
     """
-    from tqdm import tqdm
-
     from kflog import __version__
     from kflog.log import LogWriter
+    from kflog.progress_bar import progress_bar
     from kflog.sim.camera import learning_camera
     from kflog.sim.env import PandaTaskEnv
     from kflog.skill import Skill, load_skill, skill_to_json
@@ -367,6 +400,8 @@ def improve(
     cfg = config or SearchConfig()
     sampler = make_sampler(method, n_candidates=n_candidates or N_CANDIDATES,
                            alpha=ALPHA if alpha is None else alpha)
+    if out:
+        check_new(out, overwrite=overwrite, what="log")
     ready = prepare(skill, perturbations, task=task)
     skill = ready.skill  # the perturbed copy; model snapshots follow its updates
     env = robot if robot is not None else PandaTaskEnv(task, camera=camera or learning_camera())
@@ -380,11 +415,14 @@ def improve(
             object_name=getattr(getattr(env, "task", None), "object_name", None) or task,
             notes=f"method={method} rules={cfg.rules.name} reset={reset} "
                   f"runner=kflog.improve.RobotRunner robot={name} config={cfg!r}")
-        writer = LogWriter(out, session=info) if out else None
-        bar = tqdm(total=None, desc=f"{method} {task} s{seed}", unit="episode",
-                   disable=not progress, leave=False)
+        check_commanded(ready.means[runner.traj.action_states], robot_workspace(env),
+                        "keyframe")  # the perturbed skill, before anything is written
+        writer = LogWriter(out, session=info, overwrite=overwrite) if out else None
+        bar = progress_bar(enabled=progress, total=None, desc=f"{method} {task} s{seed}",
+                           unit="episode")
         try:
             log.writer = writer
+            log.frames(*scene_frames(env))
             log.snapshot(-1, skill_to_json(skill))
             result = run_search(runner, sampler, ready.means, config=cfg,
                                 observer=_Observer(log, skill, cfg.rollouts_per_episode, bar),
@@ -397,6 +435,8 @@ def improve(
         if robot is None:
             env.close()
     final = runner.mean_run
+    outcomes = [runner.mean_outcomes[e] for e in sorted(runner.mean_outcomes)]
+    passed = [e for e in sorted(runner.mean_outcomes) if runner.mean_outcomes[e][0]]
     return ImproveResult(
         success=result.success, task_success=final.success, progress=final.progress,
         episodes=result.episodes, final_return=result.final_return,
@@ -405,4 +445,7 @@ def improve(
         angular_displacement=result.angular_displacement,
         initial_pairs=[list(p) for p in result.initial_assessment.pairs],
         method=method, task=task, seed=seed, rules=cfg.rules.name, reset=reset,
-        robot=name)
+        robot=name, cumulative_return=cumulative_return(final.rewards),
+        initial_cumulative_return=outcomes[0][1],
+        task_success_per_episode=[ok for ok, _ in outcomes],
+        episodes_to_task_success=passed[0] if passed else None)

@@ -14,11 +14,19 @@ A log holds (topics from ``kflog.constants.Topic``):
 Log times are nanoseconds of simulated time since the demonstration started. Demo ``d``
 of a recording with seed ``s`` uses :func:`demo_seed` ``(s, d)`` for both the teacher
 and the environment, so the same seed gives the same keyframes.
+
+A demonstration is streamed to disk while it is simulated: each sample is written as
+it is taken and flushed at least every ``_STREAM_FLUSH_S`` (0.25 s), keyframes as they
+are reached, to ``NAME.mcap.partial``, renamed ``NAME.mcap`` when the demonstration
+ends (a failed one redone with ``redo_failed`` then moves to ``rejected/``).
+A crash leaves ``NAME.mcap.partial`` (``kflog recover`` turns it into ``NAME.mcap``).
+An existing log is never replaced without ``overwrite``.
 """
 
 from __future__ import annotations
 
 import hashlib
+import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +35,8 @@ from typing import TYPE_CHECKING, Protocol, TypeVar
 import numpy as np
 
 from kflog import __version__
+from kflog._files import PARTIAL_SUFFIX, publish
+from kflog._improve_log import hand_poses, scene_frames
 from kflog.constants import N_DEMOS, Frame, Topic
 from kflog.errors import InputError
 from kflog.log import LogWriter
@@ -39,6 +49,7 @@ from schemas import (
     EndEffectorPose,
     FrameTransform,
     Keyframe,
+    ObjectGroundTruth,
     PointCloud,
     Pose,
     SessionInfo,
@@ -89,36 +100,119 @@ def _cloud(points: np.ndarray) -> PointCloud:
     return PointCloud(frame_id=Frame.OBJECT.value, points=points)
 
 
-def write_demonstration(path: Path, session: SessionInfo, object_pose_world: np.ndarray,
-                        ex: Execution, labels: list[str], t0_ns: int) -> None:
-    """Write one demonstration's execution to an MCAP log at ``path``.
+#: While streaming, a sample is flushed to disk (``LogWriter.flush``) when the last flush
+#: is this old (s). The writer's background thread flushes every second too, but it is
+#: starved while pybullet renders the next frame holding the GIL (0.5 s at 640x480, 0.9 s
+#: at 1280x960 on the 2-core machine); flushing on the caller's thread bounds what a
+#: crash loses at any resolution.
+_STREAM_FLUSH_S = 0.25
 
-    ``t0_ns`` (the session clock when the demonstration started) is subtracted from
-    every sample time.
+
+class DemoStream:
+    """Writes the messages of one demonstration log, sample by sample, as they come.
+
+    Writes the static ``TF`` at time 0 when created; :meth:`sample` and
+    :meth:`keyframe` have the signatures of ``PandaTaskEnv.execute``'s ``on_sample``
+    and ``on_keyframe``. ``t0_ns`` (the session clock when the demonstration started)
+    is subtracted from every sample time. ``live``: flush to disk at least every
+    ``_STREAM_FLUSH_S`` of wall time (the demonstration is being recorded now).
     """
-    with LogWriter(path, session=session) as w:
+
+    def __init__(self, w: LogWriter, object_pose_world: np.ndarray, labels: list[str],
+                 t0_ns: int, *, live: bool = False, camera_pose_world: np.ndarray | None = None,
+                 hand_offset: float | None = None) -> None:
+        self._w = w
+        self._labels = labels
+        self._t0 = int(t0_ns)
+        self._live = live
+        self._flushed = time.monotonic()
+        self._times: list[int] = []
+        self._keyframes = 0  # keyframes written by chunk()
         w.write(Topic.TF, FrameTransform(
             parent_frame_id=Frame.WORLD.value, child_frame_id=Frame.OBJECT.value,
             translation=object_pose_world[:3].tolist(),
             rotation=object_pose_world[3:].tolist()), 0)
-        times = [int(t) - t0_ns for t in ex.t_ns]
-        for i, t in enumerate(times):
-            w.write(Topic.EE_POSE, EndEffectorPose(frame_id=Frame.OBJECT.value,
-                                                   pose=Pose.from_array(ex.ee_pose[i])), t)
-            w.write(Topic.GROUND_TRUTH, ex.ground_truth[i], t)
-            if ex.clouds:
-                w.write(Topic.OBJECT_CLOUD, _cloud(ex.clouds[i]), t)
+        if camera_pose_world is not None:  # world -> camera, where the robot knows it
+            w.write(Topic.TF, FrameTransform(
+                parent_frame_id=Frame.WORLD.value, child_frame_id=Frame.CAMERA.value,
+                translation=np.asarray(camera_pose_world)[:3].tolist(),
+                rotation=np.asarray(camera_pose_world)[3:].tolist()), 0)
+        self._hand_offset = hand_offset
+
+    def sample(self, t_ns: int, ee_pose: np.ndarray, ground_truth: ObjectGroundTruth | None,
+               cloud: np.ndarray | None) -> None:
+        """One 10 Hz sample: tool pose (7,), ground truth, object cloud (n, 3) or None."""
+        t = int(t_ns) - self._t0
+        self._times.append(t)
+        self._w.write(Topic.EE_POSE, EndEffectorPose(frame_id=Frame.OBJECT.value,
+                                                     pose=Pose.from_array(ee_pose)), t)
+        if self._hand_offset is not None:  # object -> panda_hand follows the tool
+            hand = hand_poses(np.asarray(ee_pose)[None], self._hand_offset)[0]
+            self._w.write(Topic.TF, FrameTransform(
+                parent_frame_id=Frame.OBJECT.value, child_frame_id=Frame.END_EFFECTOR.value,
+                translation=hand[:3].tolist(), rotation=hand[3:].tolist()), t)
+        if ground_truth is not None:
+            self._w.write(Topic.GROUND_TRUTH, ground_truth, t)
+        if cloud is not None:
+            self._w.write(Topic.OBJECT_CLOUD, _cloud(cloud), t)
+        if self._live and time.monotonic() - self._flushed >= _STREAM_FLUSH_S:
+            self._w.flush()
+            self._flushed = time.monotonic()
+
+    def keyframe(self, k: int, sample_index: int, commanded: np.ndarray,
+                 cloud: np.ndarray | None) -> None:
+        """Keyframe ``k`` (commanded pose (7,)) reached at sample ``sample_index``."""
+        t = self._times[int(sample_index)]
+        self._w.write(Topic.KEYFRAME, Keyframe(index=k, pose=Pose.from_array(commanded),
+                                               frame_id=Frame.OBJECT.value,
+                                               label=self._labels[k]), t)
+        if cloud is not None:
+            self._w.write(Topic.KEYFRAME_CLOUD, _cloud(cloud), t)
+
+    def chunk(self, ex: Execution, skip: int) -> None:
+        """One motion chunk of a skill's execution, as :func:`kflog.execution.run_chunks`
+        reports it (``on_chunk``): its samples after the first ``skip``, then its
+        keyframes, numbered on from the previous chunks'."""
+        base = len(self._times) - skip
+        for i in range(skip, len(ex.t_ns)):
+            self.sample(int(ex.t_ns[i]), ex.ee_pose[i], ex.ground_truth[i],
+                        ex.clouds[i] if ex.clouds else None)
+        for j, i in enumerate(ex.keyframe_sample):
+            self.keyframe(self._keyframes, base + int(i), ex.commanded[j],
+                          ex.keyframe_clouds[j] if ex.keyframe_clouds else None)
+            self._keyframes += 1
+
+
+def write_demonstration(path: Path, session: SessionInfo, object_pose_world: np.ndarray,
+                        ex: Execution, labels: list[str], t0_ns: int, *,
+                        overwrite: bool = False, camera_pose_world: np.ndarray | None = None,
+                        hand_offset: float | None = None) -> None:
+    """Write one demonstration's execution to an MCAP log at ``path``, after the fact.
+
+    ``t0_ns`` (the session clock when the demonstration started) is subtracted from
+    every sample time. The messages are those :func:`record_demonstration` streams
+    (the samples first, then the keyframes). An existing ``path`` raises InputError
+    unless ``overwrite``.
+    """
+    with LogWriter(path, session=session, overwrite=overwrite) as w:
+        stream = DemoStream(w, object_pose_world, labels, t0_ns,
+                            camera_pose_world=camera_pose_world, hand_offset=hand_offset)
+        for i, t in enumerate(ex.t_ns):
+            stream.sample(int(t), ex.ee_pose[i], ex.ground_truth[i],
+                          ex.clouds[i] if ex.clouds else None)
         for k, i in enumerate(ex.keyframe_sample):
-            t = times[int(i)]
-            w.write(Topic.KEYFRAME, Keyframe(index=k, pose=Pose.from_array(ex.commanded[k]),
-                                             frame_id=Frame.OBJECT.value, label=labels[k]), t)
-            if ex.keyframe_clouds:
-                w.write(Topic.KEYFRAME_CLOUD, _cloud(ex.keyframe_clouds[k]), t)
+            stream.keyframe(k, int(i), ex.commanded[k],
+                            ex.keyframe_clouds[k] if ex.keyframe_clouds else None)
 
 
 def record_demonstration(env: PandaTaskEnv, path: str | Path, *, teacher: str, seed: int,
-                         demo_index: int) -> DemoResult:
-    """Reset ``env``, let ``teacher`` demonstrate once and write the log to ``path``.
+                         demo_index: int, overwrite: bool = False) -> DemoResult:
+    """Reset ``env``, let ``teacher`` demonstrate once, streaming the log to ``path``.
+
+    The log is written as ``path.partial`` while the robot moves (flushed to disk at
+    least every ``_STREAM_FLUSH_S``, so a crash loses the sample being taken) and renamed
+    to ``path`` at the end; an exception or a signal leaves the finalised
+    ``path.partial``.
 
     Parameters
     ----------
@@ -128,18 +222,25 @@ def record_demonstration(env: PandaTaskEnv, path: str | Path, *, teacher: str, s
     seed : int
         The recording's seed; this demonstration uses ``demo_seed(seed, demo_index)``.
     demo_index : int
+    overwrite : bool
+        Replace an existing ``path`` (otherwise InputError, before anything moves).
     """
     if teacher not in TEACHERS:
         raise InputError(f"unknown teacher {teacher!r}; choose one of {', '.join(TEACHERS)}")
-    ex, labels, s, t0 = _demonstrate(env, teacher, seed, demo_index)
+    path = Path(path)
+    s = demo_seed(seed, demo_index)
     session = SessionInfo(
         kind="demonstration", task=env.task.name, object_name=env.task.object_name,
         teacher=teacher, seed=int(seed), software_version=__version__, demo_index=demo_index,
         notes=(f"simulated Panda; end effector = tool centre point {TCP_OFFSET} m along the "
                f"panda_hand z axis; camera {env.camera_config.width}x"
                f"{env.camera_config.height}; demo seed {s}"))
-    path = Path(path)
-    write_demonstration(path, session, env.object_pose_world, ex, labels, t0)
+    with LogWriter(path, session=session, overwrite=overwrite) as w:  # refuses an old log
+        poses, labels, t0 = _start_demo(env, teacher, seed, demo_index)
+        _, camera, hand_offset = scene_frames(env)
+        stream = DemoStream(w, env.object_pose_world, labels, t0, live=True,
+                            camera_pose_world=camera, hand_offset=hand_offset)
+        ex = env.execute(poses, on_sample=stream.sample, on_keyframe=stream.keyframe)
     final = ex.final_ground_truth
     return DemoResult(path=path, keyframes=ex.commanded, measured=ex.keyframe_ee_pose,
                       labels=labels, success=bool(final is not None and final.success),
@@ -150,7 +251,7 @@ def record_demonstrations(task: str, teacher: str, n_demos: int, seed: int,
                           out_dir: str | Path, *, camera: CameraConfig | None = None,
                           gui: bool = False,
                           on_demo: Callable[[DemoResult], None] | None = None,
-                          redo_failed: int = 0,
+                          redo_failed: int = 0, overwrite: bool = False,
                           ) -> list[DemoResult]:
     """Record ``n_demos`` demonstrations of ``task`` into ``out_dir``.
 
@@ -172,10 +273,16 @@ def record_demonstrations(task: str, teacher: str, n_demos: int, seed: int,
         demonstration is kept). A repeat is demonstration index ``n_demos + k`` (its
         own seed); the rejected attempt's log moves to ``out_dir/rejected/`` (nothing
         recorded is deleted) and is not returned. The learner never sees the test.
+    overwrite : bool
+        Replace the logs of an earlier recording with the same task, teacher and seed.
+        Without it, any such log in ``out_dir`` or ``out_dir/rejected/`` (or a
+        ``.partial`` one left by a crash) raises InputError before anything is recorded.
     """
     spec = get_task(task)
     _check_counts(n_demos, redo_failed, teacher)
     out = Path(out_dir)
+    if not overwrite:
+        _check_no_earlier_recording(out, task, teacher, seed)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -185,13 +292,30 @@ def record_demonstrations(task: str, teacher: str, n_demos: int, seed: int,
 
         def attempt(d: int) -> DemoResult:
             return record_demonstration(env, out / demo_filename(task, teacher, seed, d),
-                                        teacher=teacher, seed=seed, demo_index=d)
+                                        teacher=teacher, seed=seed, demo_index=d,
+                                        overwrite=overwrite)
 
-        for r in _kept_demos(n_demos, redo_failed, attempt, lambda r: _reject(r.path)):
+        def reject(r: DemoResult) -> None:
+            _reject(r.path, overwrite=overwrite)
+
+        for r in _kept_demos(n_demos, redo_failed, attempt, reject):
             results.append(r)
             if on_demo is not None:
                 on_demo(r)
     return results
+
+
+def _check_no_earlier_recording(out: Path, task: str, teacher: str, seed: int) -> None:
+    """Raise InputError if ``out`` holds logs of this recording (task, teacher, seed)."""
+    pattern = demo_filename(task, teacher, seed, 0).replace("_d00.mcap", "_d*.mcap")
+    found = sorted(p for folder in (out, out / "rejected")
+                   for suffix in ("", PARTIAL_SUFFIX) for p in folder.glob(pattern + suffix))
+    if found:
+        more = f" and {len(found) - 3} more" if len(found) > 3 else ""
+        raise InputError(f"{', '.join(map(str, found[:3]))}{more}: logs of this recording "
+                         f"(task {task}, teacher {teacher}, seed {seed}) exist in {out}; "
+                         "not overwriting them (pass --overwrite to replace them, or choose "
+                         "another --out)")
 
 
 def _check_counts(n_demos: int, redo_failed: int, teacher: str) -> None:
@@ -220,11 +344,19 @@ def _demonstrate(env: PandaTaskEnv, teacher: str, seed: int, demo_index: int, *,
     t0_ns : int
         The session clock when the demonstration started.
     """
+    poses, labels, t0 = _start_demo(env, teacher, seed, demo_index)
+    return (env.execute(poses, capture_clouds=capture_clouds), labels,
+            demo_seed(seed, demo_index), t0)
+
+
+def _start_demo(env: PandaTaskEnv, teacher: str, seed: int,
+                demo_index: int) -> tuple[np.ndarray, list[str], int]:
+    """Reset ``env`` for demonstration ``demo_index``; the teacher's poses (K, 7), labels
+    and the session clock (ns) at the start (see :func:`_demonstrate`)."""
     s = demo_seed(seed, demo_index)
     env.reset(seed=s)
     poses, labels = TEACHERS[teacher](env.task, np.random.default_rng(s))
-    t0 = env.clock_ns
-    return env.execute(poses, capture_clouds=capture_clouds), labels, s, t0
+    return poses, labels, env.clock_ns
 
 
 class _Attempt(Protocol):
@@ -255,11 +387,12 @@ def _kept_demos(n_demos: int, redo_failed: int, attempt: Callable[[int], _A],
         yield r
 
 
-def _reject(path: Path) -> None:
-    """Move a failed demonstration's log to ``rejected/`` next to it."""
+def _reject(path: Path, *, overwrite: bool = False) -> None:
+    """Move a failed demonstration's log to ``rejected/`` next to it (never over an
+    earlier rejected log without ``overwrite``)."""
     target = path.parent / "rejected" / path.name
     target.parent.mkdir(exist_ok=True)
-    path.replace(target)
+    publish(path, target, overwrite=overwrite, what="rejected log")
 
 
 @dataclass(frozen=True)

@@ -67,9 +67,77 @@ class Execution:
         return self.ground_truth[-1] if self.ground_truth else None
 
 
+@dataclass(frozen=True)
+class Workspace:
+    """Where a robot may be commanded: an axis-aligned box and a bound on one motion.
+
+    A robot declares its own as a ``workspace`` attribute (see :class:`Robot`);
+    :func:`robot_workspace` falls back to :data:`DEFAULT_WORKSPACE`. Every commanded tool
+    position must lie in the box, and the executor checks a whole call before the robot
+    moves (:func:`kflog.execution.check_commanded`).
+
+    Attributes
+    ----------
+    lower, upper : tuple of 3 floats
+        Corners of the box (OBJECT frame, m), ``lower < upper`` on every axis.
+    max_poses : int
+        Most poses one :meth:`Robot.execute` call may be given.
+    max_call_s : float
+        Longest motion one call may take (s); a robot that plans its own timing (the
+        simulation) refuses a longer call before it moves.
+    """
+
+    lower: tuple[float, float, float]
+    upper: tuple[float, float, float]
+    max_poses: int = 1000
+    max_call_s: float = 120.0
+
+    def __post_init__(self) -> None:
+        lo, hi = np.asarray(self.lower, dtype=float), np.asarray(self.upper, dtype=float)
+        if lo.shape != (3,) or hi.shape != (3,) or not (np.all(np.isfinite(lo))
+                                                        and np.all(np.isfinite(hi))):
+            raise ValueError(f"a workspace needs 3 finite lower and upper values (got "
+                             f"{self.lower!r}, {self.upper!r})")
+        if np.any(hi <= lo) or self.max_poses < 1 or not self.max_call_s > 0:
+            raise ValueError(f"a workspace needs upper > lower, max_poses >= 1 and "
+                             f"max_call_s > 0 (got {self})")
+
+    def contains(self, positions: np.ndarray) -> np.ndarray:
+        """Whether each position (n, 3) lies in the box (boundary included): bool (n,)."""
+        p = np.asarray(positions, dtype=float).reshape(-1, 3)
+        return np.all((p >= self.lower) & (p <= self.upper), axis=1)
+
+    def clip(self, poses: np.ndarray) -> np.ndarray:
+        """Poses (n, 7) with their positions moved to the nearest point of the box."""
+        out = np.array(poses, dtype=float).reshape(-1, 7)
+        out[:, :3] = np.clip(out[:, :3], self.lower, self.upper)
+        return out
+
+    def describe(self) -> str:
+        """The box as text, e.g. ``x in [-0.85, 0.45], y in [...], z in [...] m``."""
+        return ", ".join(f"{a} in [{lo:g}, {hi:g}]" for a, lo, hi
+                         in zip("xyz", self.lower, self.upper, strict=True)) + " m (object frame)"
+
+
+#: The workspace of a robot that declares none: 1.5 m around the object's origin on the
+#: table plane, from 0.5 m below it to 1.5 m above (object frame).
+DEFAULT_WORKSPACE = Workspace((-1.5, -1.5, -0.5), (1.5, 1.5, 1.5))
+
+
+def robot_workspace(robot: object) -> Workspace:
+    """The robot's declared ``workspace`` (a :class:`Workspace`), else the default."""
+    ws = getattr(robot, "workspace", None)
+    return ws if isinstance(ws, Workspace) else DEFAULT_WORKSPACE
+
+
 @runtime_checkable
 class Robot(Protocol):
-    """What kflog needs from a robot (simulated or real)."""
+    """What kflog needs from a robot (simulated or real).
+
+    A robot may also declare ``workspace``, a :class:`Workspace` (object frame): kflog
+    never commands a pose outside it, and refuses a call longer than its bounds before
+    the robot moves. Without one, :data:`DEFAULT_WORKSPACE` applies.
+    """
 
     def execute(self, poses: np.ndarray, *, capture_clouds: bool = True,
                 capture_keyframe_clouds: bool = True) -> Execution:

@@ -9,8 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
+import re
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -19,10 +18,11 @@ import numpy as np
 import pydantic
 
 from kflog import __version__
+from kflog._files import write_text
 from kflog.errors import InputError, describe_validation_error
 from learners.dbn import KeyframeDBN, Trajectory
 from learners.features import GoalFeatureModel, PointCloudEncoder, make_encoder
-from learners.progress import ProgressAxis, fit_progress_axis
+from learners.progress import ProgressAxis, axis_states, fit_progress_axis
 from schemas import Matrix
 from schemas.skill import (
     SKILL_FORMAT,
@@ -30,12 +30,20 @@ from schemas.skill import (
     DBNSpec,
     DemoRef,
     EncoderSpec,
+    FlaggedDemo,
     GoalStateScore,
     PCASpec,
     SkillFile,
     Tensor,
     dump_json,
 )
+
+#: Largest skill file (bytes) and deepest JSON nesting a skill file may have (a valid one
+#: is 5 deep); larger or deeper input is refused before it is parsed or validated.
+MAX_SKILL_BYTES = 64 << 20
+MAX_JSON_DEPTH = 32
+_JSON_STRING = re.compile(r'"[^"\\]*(?:\\.[^"\\]*)*"')
+_OPEN, _CLOSE = np.frombuffer(b"[{", dtype=np.uint8), np.frombuffer(b"]}", dtype=np.uint8)
 
 _TENSOR_FIELDS = ("transmat_action", "transmat_goal", "terminal", "means_action",
                   "covars_action", "means_goal", "covars_goal", "goal_occupancy")
@@ -55,6 +63,11 @@ class Skill:
     generation_seed : int, seed of ``dbn.generate_trajectory``
     after_episode : int, policy-search episode the parameters are from (-1: as learned)
     software_version, created_utc, notes : str
+    final_goal_states : tuple of int or None
+        Goal states F the reward pays for and the trajectory ends in
+        (docs/algorithms.md §11); None for skill files before version 2.
+    flagged_demos : list of FlaggedDemo
+        Demonstrations flagged when the skill was learned (§11).
     """
 
     task: str
@@ -67,23 +80,30 @@ class Skill:
     software_version: str = __version__
     created_utc: str = ""
     notes: str = field(default="")
+    final_goal_states: tuple[int, ...] | None = None
+    flagged_demos: list[FlaggedDemo] = field(default_factory=list)
 
     def goal_features(self, cloud: np.ndarray) -> np.ndarray:
         """Goal features y of one object cloud (N, 3) in the object frame, shape (k,)."""
         return self.goal_model.transform(self.encoder.encode(cloud))
 
     def trajectory(self) -> Trajectory:
-        """The skill's keyframe trajectory (deterministic for ``generation_seed``)."""
-        return self.dbn.generate_trajectory(random_state=self.generation_seed)
+        """The skill's keyframe trajectory (deterministic for ``generation_seed``).
+
+        It ends in a final goal state when the skill has them (docs/algorithms.md §11).
+        """
+        final = None if self.final_goal_states is None else np.array(self.final_goal_states)
+        return self.dbn.generate_trajectory(random_state=self.generation_seed,
+                                            final_states=final)
 
     def progress_axis(self) -> ProgressAxis | None:
         """Progress from the trajectory's first to its last expected goal state.
 
         See :mod:`learners.progress`; None when both are the same goal state.
         """
-        goals = self.trajectory().goal_states
-        return fit_progress_axis(self.dbn.means_goal_, self.dbn.covars_goal_,
-                                 int(goals[0]), int(goals[-1]))
+        final = None if self.final_goal_states is None else np.array(self.final_goal_states)
+        start, end = axis_states(self.trajectory().goal_states, final)  # §5, §11
+        return fit_progress_axis(self.dbn.means_goal_, self.dbn.covars_goal_, start, end)
 
 
 def sha256_file(path: str | Path) -> str:
@@ -141,6 +161,9 @@ def skill_to_model(skill: Skill) -> SkillFile:
         generation_seed=skill.generation_seed,
         after_episode=skill.after_episode,
         notes=skill.notes,
+        final_goal_states=(None if skill.final_goal_states is None
+                           else [int(g) for g in skill.final_goal_states]),
+        flagged_demos=list(skill.flagged_demos),
     )
 
 
@@ -165,7 +188,10 @@ def skill_from_model(model: SkillFile) -> Skill:
         "n_components": g.n_components, "whiten": g.whiten, "mean": g.mean,
         "components": g.components.to_array(), "explained_variance": g.explained_variance,
     })
-    encoder = make_encoder(model.encoder.name, dict(model.encoder.config))
+    try:
+        encoder = make_encoder(model.encoder.name, dict(model.encoder.config))
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"field encoder.config: {e}") from None
     if encoder.dim != model.encoder.dim:
         raise ValueError(
             f"encoder {model.encoder.name!r} with this config gives {encoder.dim} values, "
@@ -174,7 +200,10 @@ def skill_from_model(model: SkillFile) -> Skill:
     return Skill(task=model.task, dbn=dbn, goal_model=goal_model, encoder=encoder,
                  demos=list(model.demos), generation_seed=model.generation_seed,
                  after_episode=model.after_episode, software_version=model.software_version,
-                 created_utc=model.created_utc, notes=model.notes)
+                 created_utc=model.created_utc, notes=model.notes,
+                 final_goal_states=(None if model.final_goal_states is None
+                                    else tuple(model.final_goal_states)),
+                 flagged_demos=list(model.flagged_demos))
 
 
 def skill_to_json(skill: Skill) -> str:
@@ -190,41 +219,58 @@ def skill_from_json(text: str, source: str = "<string>") -> Skill:
     InputError
         Naming ``source``, the field and the value.
     """
+    if len(text) > MAX_SKILL_BYTES:
+        raise InputError(f"{source}: {len(text)} characters, more than a skill file may have "
+                         f"({MAX_SKILL_BYTES})")
+    deep = _too_deep(text)
+    if deep is not None:
+        raise InputError(f"{source}: JSON nested more than {MAX_JSON_DEPTH} levels deep (at "
+                         f"character {deep}); not a kflog skill file")
     try:
         raw = json.loads(text)
     except json.JSONDecodeError as e:
         raise InputError(f"{source}: not valid JSON (line {e.lineno}, column {e.colno}: "
                          f"{e.msg})") from None
+    except RecursionError:  # pragma: no cover - _too_deep refuses it first
+        raise InputError(f"{source}: JSON nested too deeply") from None
     if not isinstance(raw, dict) or raw.get("format") != SKILL_FORMAT:
         got = raw.get("format") if isinstance(raw, dict) else type(raw).__name__
         raise InputError(f"{source}: field format: not a kflog skill file "
                          f"(expected {SKILL_FORMAT!r}, got {got!r})")
     version = raw.get("schema_version")
-    if isinstance(version, int) and version > SKILL_SCHEMA_VERSION:
+    if type(version) is int and version > SKILL_SCHEMA_VERSION:
         raise InputError(f"{source}: field schema_version: {version} is newer than this kflog "
                          f"supports ({SKILL_SCHEMA_VERSION}); upgrade kflog")
-    try:
-        model = SkillFile.model_validate(raw)
+    try:  # strict: "1" is not 1, true is not 1, "0.5" is not a number
+        model = SkillFile.model_validate(raw, strict=True)
     except pydantic.ValidationError as e:
         raise InputError(describe_validation_error(e, source)) from None
     try:
         return skill_from_model(model)
-    except ValueError as e:
+    except (ValueError, np.linalg.LinAlgError) as e:
         raise InputError(f"{source}: {e}") from None
 
 
-def save_skill(path: str | Path, skill: Skill) -> None:
-    """Write a skill file atomically (temporary file, then rename)."""
-    path = Path(path)
-    text = skill_to_json(skill)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent or ".")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+def _too_deep(text: str) -> int | None:
+    """Offset (in ``text`` without its strings) of the first bracket nested deeper than
+    ``MAX_JSON_DEPTH``, else None. Brackets inside strings do not count; no recursion."""
+    bare = _JSON_STRING.sub('""', text).encode("utf-8", "replace")
+    b = np.frombuffer(bare, dtype=np.uint8)
+    step = np.isin(b, _OPEN).astype(np.int32) - np.isin(b, _CLOSE).astype(np.int32)
+    depth = np.cumsum(step)
+    over = np.flatnonzero(depth > MAX_JSON_DEPTH)
+    return int(over[0]) if over.size else None
+
+
+def save_skill(path: str | Path, skill: Skill, *, overwrite: bool = False) -> None:
+    """Write a skill file atomically (temporary file, then rename), mode 0666 - umask.
+
+    Raises
+    ------
+    InputError
+        If ``path`` exists and ``overwrite`` is false, or it cannot be written.
+    """
+    write_text(path, skill_to_json(skill), overwrite=overwrite, what="skill file")
 
 
 def load_skill(path: str | Path) -> Skill:
@@ -236,6 +282,10 @@ def load_skill(path: str | Path) -> Skill:
         If the file is missing, not JSON, or any field is invalid (file, field, value).
     """
     try:
+        size = Path(path).stat().st_size
+        if size > MAX_SKILL_BYTES:
+            raise InputError(f"{path}: {size} bytes, more than a skill file may have "
+                             f"({MAX_SKILL_BYTES})")
         text = Path(path).read_text(encoding="utf-8")
     except OSError as e:
         raise InputError(f"{path}: cannot read skill file ({e.strerror})") from None

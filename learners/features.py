@@ -27,6 +27,7 @@ Non-finite points are dropped; an empty cloud gives the zero vector. Cost: a few
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable, Sequence
 from typing import Any, Protocol, runtime_checkable
 
@@ -73,6 +74,28 @@ def _splat_weights(u: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     return np.stack([i0, i1]), np.stack([1.0 - f, f])
 
 
+#: Most cells a ``GridDescriptor`` grid (or its height histogram) may have.
+MAX_CELLS = 1 << 20
+
+
+def _numbers(name: str, value: Any, n: int | None, *, integer: bool = False) -> np.ndarray:
+    """``value`` as ``n`` finite numbers (one number when ``n`` is None; integers with
+    ``integer``), else a ValueError naming ``name`` and the value (None, strings and
+    booleans are not numbers)."""
+    kind = "integers" if integer else "finite numbers"
+    if n is None:
+        items: list | None = [value]
+    else:
+        items = list(value) if isinstance(value, list | tuple | np.ndarray) else None
+    ok = items is not None and len(items) == (n or 1) and all(
+        isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool)
+        and np.isfinite(v) and (not integer or float(v).is_integer()) for v in items)
+    if not ok:
+        what = f"{n} {kind}" if n else ("an integer" if integer else "a finite number")
+        raise ValueError(f"{name} must be {what} (got {value!r:.80})")
+    return np.asarray(items, dtype=float)
+
+
 class GridDescriptor:
     """Soft occupancy grid + height histogram + moments (see the module docstring).
 
@@ -98,13 +121,14 @@ class GridDescriptor:
         n_height_bins: int = 16,
         moment_weight: float = 3.0,
     ) -> None:
-        self.lower = np.asarray(lower, dtype=float)
-        self.upper = np.asarray(upper, dtype=float)
-        self.shape = tuple(int(s) for s in shape)
-        self.n_height_bins = int(n_height_bins)
-        self.moment_weight = float(moment_weight)
-        if self.lower.shape != (3,) or self.upper.shape != (3,) or len(self.shape) != 3:
-            raise ValueError("lower, upper and shape need 3 values each")
+        self.lower = _numbers("lower", lower, 3)
+        self.upper = _numbers("upper", upper, 3)
+        self.shape = tuple(int(s) for s in _numbers("shape", shape, 3, integer=True))
+        self.n_height_bins = int(_numbers("n_height_bins", n_height_bins, None, integer=True)[0])
+        self.moment_weight = float(_numbers("moment_weight", moment_weight, None)[0])
+        if int(np.prod(self.shape)) > MAX_CELLS or self.n_height_bins > MAX_CELLS:
+            raise ValueError(f"shape {list(self.shape)} and n_height_bins {self.n_height_bins} "
+                             f"must give at most {MAX_CELLS} cells each")
         if np.any(self.upper <= self.lower) or min(self.shape) < 1 or self.n_height_bins < 1:
             raise ValueError(
                 f"need upper > lower and positive cell counts (got lower={lower}, "
@@ -192,7 +216,17 @@ def make_encoder(name: str, config: dict[str, Any] | None = None) -> PointCloudE
             f"unknown point-cloud encoder {name!r}; registered: {', '.join(sorted(ENCODERS))} "
             "(register yours with learners.features.register_encoder)"
         )
-    return ENCODERS[name](**(config or {}))
+    factory, config = ENCODERS[name], dict(config or {})
+    try:
+        params = inspect.signature(factory).parameters
+    except (TypeError, ValueError):  # no signature to inspect: let the factory judge
+        params = None
+    if params is not None and not any(p.kind is p.VAR_KEYWORD for p in params.values()):
+        unknown = sorted(set(config) - set(params))
+        if unknown:
+            raise ValueError(f"encoder {name!r} has no option {unknown[0]!r} (options: "
+                             f"{', '.join(k for k in params if k != 'self')})")
+    return factory(**config)
 
 
 def encode_clouds(encoder: PointCloudEncoder, clouds: Sequence[np.ndarray]) -> np.ndarray:

@@ -170,6 +170,37 @@ def fit_progress_axis(
                         final_state=int(final_state), goal_floor=goal_floor)
 
 
+def axis_states(expected_goal: np.ndarray,
+                final_states: np.ndarray | None = None) -> tuple[int, int]:
+    """The start and final goal states a skill's progress axis runs between (§5, §11).
+
+    Parameters
+    ----------
+    expected_goal : int array of shape (m,)
+        The trajectory's expected goal states.
+    final_states : int array of shape (n_final,), optional
+        The skill's final goal states F; None (skill files before §11): the
+        trajectory's last expected state is the final one.
+
+    Returns
+    -------
+    start, final : int
+        ``expected_goal[0]`` and the trajectory's last expected state when it is in F
+        and differs from the start; otherwise the first state of F that differs from
+        the start (so an axis exists whenever the skill has a start state and a final
+        state apart from it); ``final == start`` when there is none.
+    """
+    goals = np.asarray(expected_goal, dtype=int)
+    start, last = int(goals[0]), int(goals[-1])
+    if final_states is None:
+        return start, last
+    final = [int(g) for g in np.asarray(final_states, dtype=int)]
+    if last in final and last != start:
+        return start, last
+    others = [g for g in final if g != start]
+    return start, (others[0] if others else start)
+
+
 def assess_with_progress(
     axis: ProgressAxis | None,
     expected_goal: np.ndarray,
@@ -199,4 +230,4 @@ def assess_with_progress(
 
 
 __all__ = ["GOAL_SLACK", "MAX_FINAL_SLACK", "MIN_SLACK", "N_STD", "ProgressAxis",
-           "assess_with_progress", "fit_progress_axis"]
+           "assess_with_progress", "axis_states", "fit_progress_axis"]

@@ -53,6 +53,9 @@ EVIDENCE_NATS = 16.0
 #: docstring): half, so the goal chain's values still decide between goal states and
 #: progress decides within one.
 PROGRESS_WEIGHT = 0.5
+#: Least share of the demonstrations' end posterior mass that makes a goal state final
+#: (docs/algorithms.md §11): one half, so the end state of a minority is not a goal.
+MIN_END_FRACTION = 0.5
 
 
 def final_goal_states(goal_paths: Sequence[np.ndarray]) -> np.ndarray:
@@ -73,25 +76,77 @@ def final_goal_states(goal_paths: Sequence[np.ndarray]) -> np.ndarray:
     return np.unique([int(np.asarray(p)[-1]) for p in goal_paths])
 
 
+def final_states_from_ends(
+    end_posteriors: np.ndarray, min_fraction: float = MIN_END_FRACTION,
+    start_states: np.ndarray | None = None,
+) -> np.ndarray:
+    """Final goal states F by the share of demonstrations ending in each (§11).
+
+    A goal state g is final when the demonstrations' end posteriors put at least
+    ``min_fraction`` of their total mass on it,
+    ``sum_i p_i(g) / n >= min_fraction`` with ``p_i`` demonstration i's goal
+    posterior at its last keyframe. With the default one half, a state where a
+    minority of the demonstrations end (a failed one: the lid still open) is not
+    rewarded. If no state qualifies (the ends are spread), the state with the most
+    mass is final. A state in ``start_states`` (where the demonstrations start) is
+    final only when no other state is: demonstrations that end where they started
+    did not change the object (half of them in a tie are not the task).
+
+    Parameters
+    ----------
+    end_posteriors : array of shape (n_demos, n_goal), or (n_goal,) summed end mass
+        Rows are probability vectors (or expected counts; only ratios matter).
+    min_fraction : float in (0, 1]
+    start_states : int array, optional
+        Goal states the demonstrations start in.
+
+    Returns
+    -------
+    array of int, shape (n_final,)
+        Sorted goal states; at most two with ``min_fraction`` = 0.5 (a tie).
+    """
+    if not 0.0 < min_fraction <= 1.0:
+        raise ValueError(f"min_fraction must be in (0, 1] (got {min_fraction})")
+    mass = np.atleast_2d(np.asarray(end_posteriors, dtype=float)).sum(axis=0)
+    total = float(mass.sum())
+    if not np.isfinite(total) or total <= 0.0:
+        raise ValueError("end posteriors must have a positive, finite total mass")
+    share = mass / total
+    final = np.flatnonzero(share >= min_fraction - 1e-12)
+    if not final.size:
+        final = np.array([int(np.argmax(mass))])
+    if start_states is not None:
+        moved = np.setdiff1d(final, np.asarray(start_states, dtype=int))
+        final = moved if moved.size else final
+    return final
+
+
 def final_states_from_terminal(
-    occupancy: np.ndarray, terminal: np.ndarray, min_count: float = 0.5
+    occupancy: np.ndarray, terminal: np.ndarray, min_count: float = 0.5,
+    min_fraction: float | None = None,
 ) -> np.ndarray:
     """Final goal states F when the demonstrations' Viterbi paths are not at hand.
 
     ``occupancy(a, g) * tau(a, g)`` is the expected number of demonstrations ending in
     (a, g) (tau is fitted as ends / occupancy); F holds the goal states where at least
     ``min_count`` demonstrations are expected to end (the most likely one if none).
+    This count rule is kept for skill files written before §11, which store no final
+    states; with ``min_fraction`` the share rule of :func:`final_states_from_ends` is
+    applied to the same expected ends instead.
 
     Parameters
     ----------
     occupancy, terminal : arrays of shape (n_action, n_goal)
     min_count : float
+    min_fraction : float in (0, 1], optional
 
     Returns
     -------
     array of int, shape (n_final,)
     """
     ends = (np.asarray(occupancy, dtype=float) * np.asarray(terminal, dtype=float)).sum(axis=0)
+    if min_fraction is not None:
+        return final_states_from_ends(ends, min_fraction)
     final = np.flatnonzero(ends >= min_count)
     return final if final.size else np.array([int(np.argmax(ends))])
 
@@ -329,6 +384,23 @@ def normalised_return(rewards: np.ndarray) -> float:
     return float(RETURN_SCALE * r[-1]) if r.size else 0.0
 
 
+def cumulative_return(rewards: np.ndarray) -> float:
+    """The paper's cumulative reward of a rollout, scaled to [0, 250].
+
+    ``sum_t r_t`` over the rollout's T samples, divided by T (each ``r_t`` lies in
+    [0, 1], so T is the largest sum) and multiplied by 250: the paper's "cumulative
+    reward (normalized between 0 and 250)". Unlike :func:`normalised_return` it counts
+    how long the rollout took to make progress (docs/algorithms.md §10.6). Returns 0 for
+    an empty rollout.
+
+    Parameters
+    ----------
+    rewards : array of shape (T,)
+    """
+    r = np.asarray(rewards, dtype=float)
+    return float(RETURN_SCALE * r.mean()) if r.size else 0.0
+
+
 def fit_pomrp_reward(
     *,
     transmat_goal: np.ndarray,
@@ -343,6 +415,7 @@ def fit_pomrp_reward(
     evidence_nats: float | None = EVIDENCE_NATS,
     progress: ProgressAxis | None = None,
     progress_weight: float = PROGRESS_WEIGHT,
+    final_states: np.ndarray | None = None,
 ) -> POMRPReward:
     """Build the POMRP reward from a fitted DBN's goal part (docs/algorithms.md §4).
 
@@ -366,6 +439,9 @@ def fit_pomrp_reward(
     progress : ProgressAxis, optional
         Blends continuous progress into the reward (:meth:`POMRPReward.rewards`).
     progress_weight : float in [0, 1]
+    final_states : int array of shape (n_final,), optional
+        F as chosen when the skill was learned (§11); takes precedence over
+        ``goal_paths`` and ``terminal``.
 
     Returns
     -------
@@ -373,7 +449,12 @@ def fit_pomrp_reward(
     """
     w = action_given_goal(occupancy)
     chain = goal_chain(transmat_goal, w, terminal)
-    if goal_paths is not None:
+    if final_states is not None:
+        final = np.unique(np.asarray(final_states, dtype=int))
+        if final.size == 0 or final.min() < 0 or final.max() >= chain.shape[0]:
+            raise ValueError(f"final_states must be goal states in [0, {chain.shape[0]}) "
+                             f"(got {final.tolist()})")
+    elif goal_paths is not None:
         final = final_goal_states(goal_paths)
     elif terminal is not None:
         final = final_states_from_terminal(occupancy, terminal)
@@ -402,12 +483,15 @@ def samples_per_keyframe(n_samples: int, n_keyframes: int) -> float:
 __all__ = [
     "EVIDENCE_NATS",
     "GAMMA",
+    "MIN_END_FRACTION",
     "RETURN_SCALE",
     "PROGRESS_WEIGHT",
     "POMRPReward",
     "action_given_goal",
+    "cumulative_return",
     "emission_scale",
     "final_goal_states",
+    "final_states_from_ends",
     "final_states_from_terminal",
     "fit_pomrp_reward",
     "forward_filter",

@@ -3,7 +3,9 @@
 * :mod:`replay.view` -- ``log_files(rec, paths)``: logs to a ``rr.RecordingStream`` and
   sends the blueprint; ``new_stream()`` makes a stream without global state.
 * :mod:`replay.log_to_rerun` -- ``log_session(rec, triples, run=...)`` for any iterable of
-  ``(topic, log_time_ns, message)``.
+  ``(topic, log_time_ns, message)``; ``SessionMapper``, the mapping one message at a time.
+* :mod:`replay.live` -- ``open_target(target)``, ``LiveSink(rec)``: ``--live``, the mapping
+  applied to each message as a LogWriter writes it.
 * :mod:`replay.blueprint` -- ``build_blueprint(summaries)``, a pure function.
 * :mod:`replay.rrd_read` -- ``read_rrd(path)``: a saved ``.rrd`` back as rows.
 * :mod:`replay.reexecute` -- ``demonstration_segment``, ``rollout_segment``,

@@ -36,12 +36,16 @@ class TimelineLookup:
         global rollout counter shown on the ``rollout`` timeline.
     rollout_episode : array of shape (n_rollouts,)
         Episode of each rollout.
+    wall_ns : int or None
+        Unix-epoch ns at which a live session's message was written: rows then also carry
+        the ``wall_time`` timeline (None offline).
     """
 
     keyframe_times: np.ndarray
     keyframe_index: np.ndarray
     rollout_starts: np.ndarray
     rollout_episode: np.ndarray
+    wall_ns: int | None = None
 
     @classmethod
     def build(
@@ -99,6 +103,8 @@ class TimelineLookup:
             out[Timeline.ROLLOUT] = np.asarray(
                 counter if rollout is None else rollout, dtype=np.int64
             ).reshape(-1)
+        if self.wall_ns is not None:
+            out[Timeline.WALL_TIME] = np.full(t.shape, self.wall_ns, dtype=np.int64)
         return out
 
     def columns(
@@ -114,6 +120,8 @@ class TimelineLookup:
         return [
             rr.TimeColumn(name, duration=v.astype("timedelta64[ns]"))
             if name == Timeline.SIM_TIME
+            else rr.TimeColumn(name, timestamp=v.astype("datetime64[ns]"))
+            if name == Timeline.WALL_TIME
             else rr.TimeColumn(name, sequence=v)
             for name, v in vals.items()
         ]
@@ -139,6 +147,8 @@ class TimelineLookup:
         for name, v in vals.items():
             if name == Timeline.SIM_TIME:
                 rec.set_time(name, duration=np.timedelta64(int(v[0]), "ns"))
+            elif name == Timeline.WALL_TIME:
+                rec.set_time(name, timestamp=np.datetime64(int(v[0]), "ns"))
             else:
                 rec.set_time(name, sequence=int(v[0]))
         rec.log(entity, *archetypes)

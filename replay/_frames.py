@@ -27,8 +27,12 @@ class FrameTree:
         self.root = _paths.world(run)
         self._parent: dict[str, str] = {}
         for tf in transforms:
-            if tf.child_frame_id != "world" and tf.child_frame_id != tf.parent_frame_id:
-                self._parent.setdefault(tf.child_frame_id, tf.parent_frame_id)
+            self.add(tf)
+
+    def add(self, tf: FrameTransform) -> None:
+        """Learn the parent link of ``tf`` (a live session learns them as they arrive)."""
+        if tf.child_frame_id != "world" and tf.child_frame_id != tf.parent_frame_id:
+            self._parent.setdefault(tf.child_frame_id, tf.parent_frame_id)
 
     def entity(self, frame: str) -> str:
         """Entity path of ``frame``; a frame with no known parent sits under ``world``."""

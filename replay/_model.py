@@ -14,6 +14,9 @@ from replay._geometry import covariance_ellipsoids
 from replay._skill_json import ActionEmissions, parse_action_emissions
 from schemas import EpisodeSummary, Keyframe, ModelSnapshot, PolicyUpdate, Rollout, SubgoalFailure
 
+#: Failed end states named in the one failure label; more are counted (``+2``).
+MAX_FAILED_NAMED = 3
+
 
 @dataclass(frozen=True)
 class Snapshots:
@@ -64,6 +67,8 @@ def log_snapshots(
             quaternions=quats,
             colors=_paths.COLOR_EMISSION,
             labels=[f"a{s}" for s in states],
+            # with rollouts the trajectory's keyframe labels sit on the same spots
+            show_labels=not clock.has_rollouts,
             class_ids=states,
         )
         clock.log_at(rec, f"{base}/dbn/action_emissions", t, ellipsoids, episode=episode)
@@ -97,7 +102,9 @@ def log_failures(
     """Highlight the action states of failed sub-goals, one row per assessment (episode).
 
     ``.../dbn/failed_states`` holds red points whose class ids are the failed states (the
-    start and end states of every failed sub-goal), labelled with the goal-state mismatch;
+    start and end states of every failed sub-goal). Failed states lie close together, so
+    one label, on the first failed end state, names them all (``failed: a2 a3``); the
+    mismatch of each is in the text log.
     ``.../dbn/failed_emissions`` redraws their emission ellipsoids in red.
     """
     groups: dict[int, list[tuple[int, SubgoalFailure]]] = {}
@@ -111,11 +118,13 @@ def log_failures(
             s, e = f.subgoal.start_state, f.subgoal.end_state
             keyframe_of.setdefault(e, f.keyframe_index)
             keyframe_of.setdefault(s, max(f.keyframe_index - 1, 0))
-            label_of.setdefault(s, f"a{s}")
-            label_of[e] = (f"a{e} failed: progress {f.observed_progress:.2f} < "
-                           f"{f.progress_floor:.2f}" if f.short_of_floor else
-                           f"a{e} failed: g{f.observed_goal_state} not g{f.expected_goal_state}")
+            label_of.setdefault(s, "")
+            label_of[e] = "failed"
         states = sorted(label_of)
+        ends = [s for s in states if label_of[s]]
+        named = " ".join(f"a{s}" for s in ends[:MAX_FAILED_NAMED])
+        more = f" +{len(ends) - MAX_FAILED_NAMED}" if len(ends) > MAX_FAILED_NAMED else ""
+        label_of = {s: "" for s in states} | {ends[0]: f"failed: {named}{more}"}
         em = snapshots.at(t)
         xyz = _state_positions(states, keyframe_of, em, keyframes)
         ep = episode if clock.has_rollouts else None
@@ -159,18 +168,24 @@ def log_candidates(
     base: str,
     clock: TimelineLookup,
     rollouts: Sequence[tuple[int, Rollout]],
+    *,
+    first_counter: int = 0,
+    current: list[Rollout] | None = None,
 ) -> None:
     """Show the rollout candidates of the current episode, the best one in gold.
 
     One row per rollout on ``.../policy/candidates``: the candidate positions of that
     episode so far, coloured from blue (lowest return) to red (highest), best in gold.
+    A caller logging rollouts one at a time passes the rollout counter of the first
+    (``first_counter``) and a list holding the episode's candidates so far (``current``,
+    updated in place).
     """
     ordered = sorted(rollouts, key=lambda p: rollout_start(*p))
-    current: list[Rollout] = []
-    for counter, (t, r) in enumerate(ordered):
+    current = [] if current is None else current
+    for counter, (t, r) in enumerate(ordered, start=first_counter):
         if len(r.parameters) < 3:
             continue
-        current = [c for c in current if c.episode == r.episode] + [r]
+        current[:] = [c for c in current if c.episode == r.episode] + [r]
         xyz = np.asarray([c.parameters[:3] for c in current])
         rets = np.asarray([shown_return(c) for c in current])
         span = float(np.ptp(rets)) or 1.0
@@ -216,7 +231,8 @@ def log_updates(
             half_sizes=half,
             quaternions=quats,
             colors=_paths.COLOR_CHOSEN,
-            labels=[f"a{u.updated_state} new"],
+            labels=[f"a{u.updated_state} updated"],
+            show_labels=False,  # on the keyframe the trajectory labels; shown on hover
         )
         clock.log_at(rec, f"{base}/policy/distribution", t, ell, episode=u.episode)
         old = rr.Points3D(
@@ -224,6 +240,7 @@ def log_updates(
             colors=(120, 120, 120, 255),
             radii=0.006,
             labels=[f"a{u.updated_state} before"],
+            show_labels=False,  # beside the updated mean; shown on hover
         )
         clock.log_at(rec, f"{base}/policy/old_mean", t, old, episode=u.episode)
 
@@ -233,14 +250,17 @@ def log_trajectories(
     base: str,
     clock: TimelineLookup,
     rollouts: Sequence[tuple[int, Rollout]],
+    *,
+    first_counter: int = 0,
 ) -> None:
     """Show the keyframe poses of each executed mean skill (its commanded poses) as frames.
 
     ``.../trajectory/{i}`` holds keyframe i of the latest mean-skill execution (Transform3D
-    + axes), ``.../trajectory/path`` the line through them, labelled by keyframe.
+    + axes), ``.../trajectory/path`` the line through them, labelled by keyframe. Rollout
+    counters start at ``first_counter``.
     """
     ordered = sorted(rollouts, key=lambda p: rollout_start(*p))
-    for counter, (t, r) in enumerate(ordered):
+    for counter, (t, r) in enumerate(ordered, start=first_counter):
         if not r.is_mean_rollout or len(r.commanded_poses) < 2:
             continue
         poses = np.asarray([p.to_array() for p in r.commanded_poses])
@@ -250,11 +270,11 @@ def log_trajectories(
             frame = rr.Transform3D(translation=p[:3], quaternion=p[3:])
             axes = rr.TransformAxes3D(_paths.AXIS_LENGTH)
             clock.log_at(rec, f"{base}/trajectory/{i}", start, frame, axes, **kw)
-        line = rr.LineStrips3D([poses[:, :3]], colors=_paths.COLOR_KEYFRAME, radii=0.001)
+        line = rr.LineStrips3D([poses[:, :3]], colors=_paths.COLOR_TRAJECTORY, radii=0.001)
         points = rr.Points3D(
             poses[:, :3],
-            colors=_paths.COLOR_KEYFRAME,
+            colors=_paths.COLOR_TRAJECTORY,
             radii=0.005,
-            labels=[f"kf {i}" for i in range(len(poses))],
+            labels=[f"kf {i + 1}" for i in range(len(poses))],  # from 1, as everywhere
         )
         clock.log_at(rec, f"{base}/trajectory/path", start, line, points, **kw)

@@ -32,12 +32,17 @@ class Timeline(StrEnum):
     KEYFRAME = "keyframe"
     EPISODE = "episode"
     ROLLOUT = "rollout"
+    #: Wall-clock time a live session's message was written (live sessions only).
+    WALL_TIME = "wall_time"
 
 
 #: RGBA colours (uint8).
 COLOR_CLOUD = (150, 150, 160, 255)
 COLOR_EE = (30, 144, 255, 255)
-COLOR_KEYFRAME = (255, 165, 0, 255)
+#: Keyframes (a dark orange: labels take their point's colour and must read on the
+#: viewer's light label boxes); the executed mean skill's keyframes share it.
+COLOR_KEYFRAME = (205, 105, 0, 255)
+COLOR_TRAJECTORY = COLOR_KEYFRAME
 COLOR_EMISSION = (70, 180, 110, 90)
 COLOR_FAILED = (230, 30, 30, 255)
 COLOR_CHOSEN = (255, 215, 0, 255)
@@ -70,6 +75,42 @@ RUN_COLORS = (
     (148, 103, 189, 255),
     (140, 86, 75, 255),
 )
+
+#: Colours of goal states g0, g1, ... (cycled) in belief plots, apart from the run colours.
+GOAL_COLORS = (
+    (102, 194, 165, 255),
+    (252, 141, 98, 255),
+    (141, 160, 203, 255),
+    (231, 138, 195, 255),
+    (166, 216, 84, 255),
+    (255, 217, 47, 255),
+    (229, 196, 148, 255),
+    (179, 179, 179, 255),
+)
+
+#: Colours of the x, y and z series of position plots (the axes' colours in 3D).
+XYZ_COLORS = ((220, 50, 47, 255), (40, 160, 60, 255), (38, 110, 210, 255))
+
+
+def tint(color: tuple[int, ...], amount: float) -> tuple[int, int, int, int]:
+    """``color`` mixed with white (``amount`` > 0) or black (< 0), by ``|amount|`` in [0, 1].
+
+    >>> tint((100, 0, 200, 255), 0.5)
+    (178, 128, 228, 255)
+    >>> tint((100, 0, 200, 255), -0.5)
+    (50, 0, 100, 255)
+    """
+    rgb = np.asarray(color[:3], dtype=float)
+    target = 255.0 if amount > 0 else 0.0
+    mixed = rgb + abs(amount) * (target - rgb)
+    r, g, b = (int(round(v)) for v in mixed)
+    return (r, g, b, int(color[3]) if len(color) > 3 else 255)
+
+
+def goal_colors(n: int) -> list[tuple[int, int, int, int]]:
+    """Colours of goal states 0 .. n-1 (``GOAL_COLORS`` cycled)."""
+    return [GOAL_COLORS[i % len(GOAL_COLORS)] for i in range(n)]
+
 
 FOREIGN = "/foreign"
 

@@ -64,8 +64,14 @@ def log_ee(
     clock: TimelineLookup,
     poses: Sequence[tuple[int, EndEffectorPose]],
     run_plots: str,
+    *,
+    static: bool = True,
+    path: bool = True,
 ) -> None:
     """Log the end-effector pose over time, its path, and its position as a plot.
+
+    ``static`` and ``path`` false skip the static rows (axes, series names) and the path,
+    for a caller that logs poses one at a time (``replay.log_to_rerun.SessionMapper``).
 
     The moving frame is ``.../ee`` (Transform3D columns + static axes). The path is
     ``.../ee_path``: a static line when the log has no rollouts, otherwise one strip per
@@ -79,16 +85,20 @@ def log_ee(
         base = tree.entity(frame)
         times = np.asarray([t for t, _ in rows], dtype=np.int64)
         arr = np.asarray([p.pose.to_array() for _, p in rows])
-        rec.log(f"{base}/ee", rr.TransformAxes3D(_paths.AXIS_LENGTH), static=True)
+        if static:
+            rec.log(f"{base}/ee", rr.TransformAxes3D(_paths.AXIS_LENGTH), static=True)
         rec.send_columns(
             f"{base}/ee",
             indexes=clock.columns(times),
             columns=rr.Transform3D.columns(translation=arr[:, :3], quaternion=arr[:, 3:]),
         )
-        _log_path(rec, f"{base}/ee_path", clock, times, arr[:, :3])
+        if path:
+            log_path(rec, f"{base}/ee_path", clock, times, arr[:, :3])
         if frame == "object":
             plot = f"{run_plots}/ee_position"
-            rec.log(plot, rr.SeriesLines(names=["x", "y", "z"]), static=True)
+            if static:
+                style = rr.SeriesLines(names=["x", "y", "z"], colors=list(_paths.XYZ_COLORS))
+                rec.log(plot, style, static=True)
             rec.send_columns(
                 plot,
                 indexes=clock.columns(times),
@@ -98,9 +108,11 @@ def log_ee(
             )
 
 
-def _log_path(
+def log_path(
     rec: rr.RecordingStream, entity: str, clock: TimelineLookup, times: np.ndarray, xyz: np.ndarray
 ) -> None:
+    """The end-effector path ``xyz`` (array of shape (n, 3)) sampled at ``times`` (ns):
+    one static line without rollouts, else one strip per rollout in effect."""
     if not clock.has_rollouts:
         rec.log(
             entity,
@@ -151,18 +163,35 @@ def log_keyframes(
     """
     seqs = keyframe_sequences(keyframes)
     for n, seq in enumerate(seqs):
-        color = _paths.COLOR_KEYFRAME if len(seqs) == 1 else _paths.RUN_COLORS[n % 6]
         acc: list[Keyframe] = []
         for t, kf in seq:
-            base = f"{tree.entity(kf.frame_id)}/keyframes" + (f"/demo{n}" if len(seqs) > 1 else "")
-            frame = rr.Transform3D(translation=kf.pose.position, quaternion=kf.pose.orientation)
-            axes = rr.TransformAxes3D(_paths.AXIS_LENGTH * 1.5)
-            clock.log_at(rec, f"{base}/{kf.index}", t, frame, axes, keyframe=kf.index)
             acc.append(kf)
-            xyz = np.asarray([k.pose.position for k in acc])
-            labels = [f"kf {k.index + 1}" + (f" {k.label}" if k.label else "") for k in acc]
-            points = rr.Points3D(
-                xyz, colors=color, radii=0.006, labels=labels, class_ids=[k.index for k in acc]
-            )
-            path = rr.LineStrips3D([xyz], colors=color, radii=0.001)
-            clock.log_at(rec, f"{base}/points", t, points, path, keyframe=kf.index)
+            log_keyframe(rec, tree, clock, t, acc, n, len(seqs) > 1)
+
+
+def log_keyframe(
+    rec: rr.RecordingStream,
+    tree: FrameTree,
+    clock: TimelineLookup,
+    t: int,
+    acc: Sequence[Keyframe],
+    n: int,
+    several: bool,
+) -> None:
+    """Log keyframe ``acc[-1]`` (at ``t``) of demonstration ``n``; ``acc`` is that
+    demonstration's keyframes so far, ``several`` whether the log holds more than one."""
+    kf = acc[-1]
+    color = _paths.RUN_COLORS[n % 6] if several else _paths.COLOR_KEYFRAME
+    base = f"{tree.entity(kf.frame_id)}/keyframes" + (f"/demo{n}" if several else "")
+    frame = rr.Transform3D(translation=kf.pose.position, quaternion=kf.pose.orientation)
+    axes = rr.TransformAxes3D(_paths.AXIS_LENGTH * 1.5)
+    clock.log_at(rec, f"{base}/{kf.index}", t, frame, axes, keyframe=kf.index)
+    xyz = np.asarray([k.pose.position for k in acc])
+    labels = [f"kf {k.index + 1}" + (f" {k.label}" if k.label else "") for k in acc]
+    # with rollouts, the mean skill's trajectory (replay._model) labels the same spots
+    points = rr.Points3D(
+        xyz, colors=color, radii=0.006, labels=labels, class_ids=[k.index for k in acc],
+        show_labels=not (clock.has_rollouts or several),
+    )
+    path = rr.LineStrips3D([xyz], colors=color, radii=0.001)
+    clock.log_at(rec, f"{base}/points", t, points, path, keyframe=kf.index)

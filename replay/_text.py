@@ -1,4 +1,11 @@
-"""The text log of a run: one line per keyframe, assessment, rollout, update and episode."""
+"""The text log of a run: one line per keyframe, assessment, rollout, update and episode.
+
+Levels by kind: INFO for what went as expected (session, keyframes, rollouts, updates,
+successful episodes, assessments that found the expected goal states), WARN for what
+went wrong and will be repaired (a failed sub-goal, an assessment off the expected goal
+states, an episode whose skill still fails), ERROR for a rollout that made no progress at
+all (return 0).
+"""
 
 from __future__ import annotations
 
@@ -32,7 +39,7 @@ def describe(msg: KflogMessage) -> tuple[str, str] | None:
             f"(teacher '{msg.teacher}', seed {msg.seed}, kflog {msg.software_version})"
         )
     if isinstance(msg, Keyframe):
-        return "DEBUG", f"keyframe {msg.index + 1} {msg.label}: pose {_fmt(msg.pose.position)}"
+        return "INFO", f"keyframe {msg.index + 1} {msg.label}: pose {_fmt(msg.pose.position)}"
     if isinstance(msg, SubgoalFailure):
         return "WARN", (
             f"episode {msg.episode}: sub-goal a{msg.subgoal.start_state} -> "
@@ -52,7 +59,8 @@ def describe(msg: KflogMessage) -> tuple[str, str] | None:
         if msg.candidate_scores:
             n, best = len(msg.candidate_scores), max(msg.candidate_scores)
             gp += f", UCB {best:.1f} (best of {n} candidates)"
-        return "DEBUG", (
+        level = "ERROR" if msg.return_value <= 0.0 else "INFO"
+        return level, (
             f"episode {msg.episode} {kind} ({msg.sampler}) a{msg.updated_state} "
             f"theta {_fmt(msg.parameters[:3])}: return {msg.return_value:.2f}{norm}{gp}"
         )
@@ -69,14 +77,18 @@ def describe(msg: KflogMessage) -> tuple[str, str] | None:
         sub = "met" if msg.subgoal_success else "not met"
         skill = "SUCCESS" if msg.skill_success else "failure"
         deg = np.degrees(msg.angular_displacement)
-        return "INFO", (
+        return "INFO" if msg.skill_success else "WARN", (
             f"episode {msg.episode} done: mean-skill return {msg.mean_return:.2f}, best rollout "
             f"{msg.best_rollout_return:.2f}, sub-goal {sub}, skill {skill}, displacement "
             f"{msg.euclidean_displacement * 100:.2f} cm / {deg:.1f} deg"
         )
     if isinstance(msg, DBNStateEstimate) and msg.viterbi_action:
         ll = f", log-lik {msg.log_likelihood:.1f}" if msg.log_likelihood is not None else ""
-        return "DEBUG", (
+        # without expected goal states it is a decoding (a demonstration, a rollout's
+        # segment), not an assessment of the whole skill
+        off = bool(msg.expected_goal) and list(msg.viterbi_goal) != list(msg.expected_goal)
+        level = "WARN" if off else "INFO"
+        return level, (
             f"DBN {msg.source}: action states {msg.viterbi_action}, goal states "
             f"{msg.viterbi_goal}, expected {msg.expected_goal}{ll}"
         )

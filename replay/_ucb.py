@@ -31,6 +31,9 @@ def log_ucb_candidates(
     base: str,
     clock: TimelineLookup,
     rollouts: Sequence[tuple[int, Rollout]],
+    *,
+    first_counter: int = 0,
+    empty_rows: bool = False,
 ) -> int:
     """Show each rollout's scored candidates and the chosen one, one row per rollout.
 
@@ -40,7 +43,8 @@ def log_ucb_candidates(
     gold. Rows are at the rollout's start, on its episode and rollout counter; a rollout
     without candidates (mean skill, first rollout, PI2-ES-Cov) gets an empty row, so the
     view shows only the current rollout's choice. Nothing is logged when no rollout has
-    candidates.
+    candidates, unless ``empty_rows`` (a caller logging rollouts one at a time, once an
+    earlier rollout had candidates). Rollout counters start at ``first_counter``.
 
     Returns
     -------
@@ -59,13 +63,21 @@ def log_ucb_candidates(
             scores.append(s)
             chosen.append(r.parameters[:3])
             labels.append(_chosen_label(r, float(s.max())))
-    if not chosen:
+    if not ordered or not (chosen or empty_rows):
         return 0
     times = clock.columns(
         [rollout_start(t, r) for t, r in ordered],
         episode=[r.episode for _, r in ordered],
-        rollout=np.arange(len(ordered)),
+        rollout=first_counter + np.arange(len(ordered)),
     )
+    if not chosen:  # rows that clear the previous rollout's choice
+        for leaf in ("candidates", "chosen"):
+            rec.send_columns(
+                f"{base}/policy/ucb/{leaf}",
+                indexes=times,
+                columns=rr.Points3D.columns(positions=np.zeros((0, 3))).partition(lengths),
+            )
+        return 0
     colors = [_paths.ramp((s - s.min()) / (float(np.ptp(s)) or 1.0)) for s in scores]
     entity = f"{base}/policy/ucb"
     rec.log(f"{entity}/candidates", rr.Points3D.from_fields(show_labels=False), static=True)

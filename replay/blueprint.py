@@ -15,6 +15,7 @@ Three layouts, chosen from the runs' content:
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from enum import StrEnum
 
@@ -57,18 +58,46 @@ def _eye(run: RunSummary) -> rrb.EyeControls3D | None:
     )
 
 
-def _scene(run: RunSummary) -> rrb.Spatial3DView:
+def short_names(labels: Sequence[str]) -> list[str]:
+    """Labels without the part every one of them shares (prefix and suffix), for tabs.
+
+    Demonstration logs of one recording differ only in their number, so their tabs would
+    all read ``3D: close-box-1_expert_s0_d…``; a lone label, or labels that would become
+    empty, are kept whole.
+
+    >>> short_names(["close-box-1_expert_s0_d00", "close-box-1_expert_s0_d01"])
+    ['d00', 'd01']
+    >>> short_names(["bo-pi2", "pi2-es-cov"])
+    ['bo-pi2', 'pi2-es-cov']
+    >>> short_names(["demo"])
+    ['demo']
+    """
+    if len(labels) < 2:
+        return list(labels)
+    prefix = os.path.commonprefix(list(labels))
+    suffix = os.path.commonprefix([s[::-1] for s in labels])[::-1]
+    # cut at a separator, so "d00"/"d01" keep their letter
+    cut = max((prefix.rfind(c) for c in "_-. "), default=-1) + 1
+    out = []
+    for s in labels:
+        core = s[cut : len(s) - len(suffix)] if suffix and len(s) - len(suffix) > cut else s[cut:]
+        out.append(core.strip("_-. ") or s)
+    return out if len(set(out)) == len(out) else list(labels)
+
+
+def _scene(run: RunSummary, name: str | None = None) -> rrb.Spatial3DView:
     """The run's 3D scene in the object frame (where keyframes and emissions live)."""
     return rrb.Spatial3DView(
         origin=run.object_entity,
         contents=[f"{_paths.world(run.run)}/**"],
-        name=f"3D: {run.label}",
+        name=f"3D: {name or run.label}",
         eye_controls=_eye(run),
     )
 
 
 def _scenes(runs: Sequence[RunSummary]) -> rrb.Container | rrb.View:
-    views = [_scene(r) for r in runs]
+    names = short_names([r.label for r in runs])
+    views = [_scene(r, n) for r, n in zip(runs, names, strict=True)]
     return views[0] if len(views) == 1 else rrb.Tabs(*views, name="3D")
 
 
@@ -109,9 +138,12 @@ def _demonstration(runs: Sequence[RunSummary]) -> rrb.Container:
 
 
 def _bars(run: RunSummary) -> rrb.BarChartView:
+    """Bar charts have no series names (their legend would show entity paths), so the
+    title says which colour is which and the legend is hidden."""
     return rrb.BarChartView(
         origin=f"{_paths.plots(run.run)}/goal_state_bars",
-        name="Goal state per keyframe, latest assessment: expected (green), observed (red)",
+        name="Goal state per keyframe (latest assessment): expected green, observed red",
+        plot_legend=rrb.PlotLegend(visible=False),
     )
 
 
@@ -122,7 +154,7 @@ def _repair(run: RunSummary, runs: Sequence[RunSummary]) -> rrb.Container:
         _plot("Goal belief while executing", [f"{p}/goal_belief", f"{p}/dbn_goal_belief"]),
         _bars(run),
         _text(runs),
-        row_shares=[3, 2, 2, 2],
+        row_shares=[3, 3, 2, 2],  # the belief plot's legend holds two series per goal state
     )
     return rrb.Horizontal(_scenes(runs), side, column_shares=[3, 2])
 

@@ -28,7 +28,7 @@ TASK = "close-box-1"
 def write(path: Path, triples: list) -> None:
     """Write ``(topic, log_time_ns, message)`` triples to a kflog log at ``path``."""
     session = next(m for _, _, m in triples if isinstance(m, SessionInfo))
-    with LogWriter(path, session=session, threaded=False, fsync=False) as w:
+    with LogWriter(path, session=session, threaded=False, fsync=False, overwrite=True) as w:
         for topic, t, msg in sorted(triples, key=lambda x: x[1]):
             if not isinstance(msg, SessionInfo):
                 w.write(topic, msg, t)
@@ -50,13 +50,14 @@ def real(out: Path) -> None:
     from kflog.record import learn_sim_skill, record_demonstrations
     from kflog.sim.teachers import PAPER_PERTURBATIONS
 
-    (result,) = record_demonstrations(TASK, "expert", 1, 0, out / "rec")
+    (result,) = record_demonstrations(TASK, "expert", 1, 0, out / "rec", overwrite=True)
     shutil.move(result.path, out / "demo.mcap")
     skill = learn_sim_skill(TASK, seed=0)
     perturbation = dict(PAPER_PERTURBATIONS[TASK])
     for method, name in (("bo-pi2", "bo_pi2"), ("pi2-es-cov", "pi2_es_cov")):
         r = improve(
-            skill, TASK, perturbation, method, seed=0, out=str(out / f"{name}.mcap"), progress=False
+            skill, TASK, perturbation, method, seed=0, out=str(out / f"{name}.mcap"),
+            progress=False, overwrite=True,
         )
         print(
             f"{method}: success={r.success} episodes={r.episodes} "

@@ -7,12 +7,15 @@
 #    sessions written with LogWriter);
 # 3. serves each view with `kflog view --web` (Rerun's web viewer from the pip package, on
 #    localhost, no network) and drives headless /usr/bin/chromium with playwright-core.
+#
+# Environment: SYNTHETIC=1 uses the synthetic sessions (quick); KEEP_LOGS=1 reuses the logs
+# already in the scratch dir; SCRATCH and OUT move the scratch dir and the images.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$PWD
 PY=${PY:-$ROOT/.venv/bin/python}
-SCRATCH=$ROOT/.cache/screenshots
-OUT=$ROOT/docs/img
+SCRATCH=${SCRATCH:-$ROOT/.cache/screenshots}
+OUT=${OUT:-$ROOT/docs/img}
 WAIT_S=${WAIT_S:-40}
 mkdir -p "$SCRATCH" "$OUT"
 
@@ -28,8 +31,13 @@ if [ ! -d "$SCRATCH/node_modules/playwright-core" ]; then
         && npm install --silent --no-audit --no-fund playwright-core >/dev/null)
 fi
 
-echo "screenshots: writing the logs"
-"$PY" scripts/screenshot_logs.py "$SCRATCH" ${SYNTHETIC:+--synthetic}
+if [ -n "${KEEP_LOGS:-}" ] && [ -f "$SCRATCH/demo.mcap" ] && [ -f "$SCRATCH/bo_pi2.mcap" ] \
+        && [ -f "$SCRATCH/pi2_es_cov.mcap" ]; then
+    echo "screenshots: reusing the logs in $SCRATCH"
+else
+    echo "screenshots: writing the logs"
+    "$PY" scripts/screenshot_logs.py "$SCRATCH" ${SYNTHETIC:+--synthetic}
+fi
 declare -A LOGS=(
     [demo]="$SCRATCH/demo.mcap"
     [repair]="$SCRATCH/bo_pi2.mcap"
@@ -43,6 +51,7 @@ trap '[ -n "$pid" ] && kill "$pid" 2>/dev/null || true' EXIT
 for view in demo repair compare; do
     web=$((9190 + RANDOM % 400)); grpc=$((web + 400))
     log=$SCRATCH/view_$view.log
+    : >"$log"  # before the server starts, so no address of an earlier run is read
     # shellcheck disable=SC2086  # LOGS holds several paths
     "$ROOT/.venv/bin/kflog" view ${LOGS[$view]} --web --web-port "$web" --grpc-port "$grpc" \
         --serve-seconds 600 >"$log" 2>&1 &

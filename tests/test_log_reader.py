@@ -251,7 +251,8 @@ def test_cli_info_reports_session_topics_and_state(multi_chunk_log, tmp_path, ca
     assert cli_main(["info", str(multi_chunk_log)]) == 0
     out = capsys.readouterr().out
     assert "finalised:  yes" in out and "task: t" in out
-    assert "/robot/ee_pose" in out and "120  foxglove.PoseInFrame v1" in out
+    assert any(ln.split()[:4] == ["/robot/ee_pose", "foxglove.PoseInFrame", "v1", "120"]
+               for ln in out.splitlines())
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(multi_chunk_log.read_bytes()[:3000])
     assert cli_main(["info", str(cut)]) == 0
@@ -266,7 +267,7 @@ def test_cli_help_has_example(cmd, capsys):
     with pytest.raises(SystemExit):
         cli_main([cmd, "--help"])
     out = " ".join(capsys.readouterr().out.split())  # argparse wraps the epilog
-    assert "Example: kflog" in out and f"kflog {cmd} demos/" in out
+    assert "examples: kflog" in out and f"kflog {cmd} demos/" in out
 
 
 def test_plain_mcap_reader_decodes_kflog_logs_without_kflog(multi_chunk_log):

@@ -107,7 +107,7 @@ def test_open_writer_flushes_within_the_interval(tmp_path):
             w.write(Topic.EE_POSE, s.EndEffectorPose(pose=_pose(float(i))), i)
         t0 = time.monotonic()
         while True:  # no further writes: only the timer can flush
-            shutil.copyfile(path, snap)  # what a crash right now would leave
+            shutil.copyfile(w.partial_path, snap)  # what a crash right now would leave
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RecoveredLogWarning)
                 r = LogReader(snap)
@@ -162,8 +162,9 @@ def test_sigkill_mid_recording_then_recover_keeps_everything_flushed(tmp_path, c
     time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)
     proc.wait(10)
+    assert not path.exists()  # a crashed log keeps its temporary name
     out = tmp_path / "recovered.mcap"
-    assert cli_main(["recover", str(path), str(out)]) == 0
+    assert cli_main(["recover", f"{path}.partial", str(out)]) == 0
     assert "saved" in capsys.readouterr().out
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -178,7 +179,8 @@ def test_sigterm_and_sigint_finalise_the_file(tmp_path, sig):
     proc, path = _start_child(tmp_path, sig.name)
     proc.send_signal(sig)
     assert proc.wait(10) != 0
-    r = LogReader(path)
+    assert not path.exists()  # finalised, but an interrupted log keeps its .partial name
+    r = LogReader(f"{path}.partial")
     assert r.finalised and len(_poses(r)) >= 50
 
 
@@ -188,7 +190,7 @@ def test_session_written_as_a_message_also_becomes_metadata(tmp_path, session):
         w.write(Topic.SESSION, session, 0)
     r = LogReader(path)
     assert r.session == session and r.topics[Topic.SESSION].count == 1
-    with LogWriter(path, session=session) as w:
+    with LogWriter(path, session=session, overwrite=True) as w:
         w.write(Topic.SESSION, session, 0)  # the constructor already wrote it
     assert LogReader(path).topics[Topic.SESSION].count == 1
 
@@ -227,8 +229,9 @@ def test_signal_finalises_then_chains_to_the_previous_handler(tmp_path):
             if calls:
                 break
             time.sleep(0.01)
-        assert calls == [signal.SIGTERM] and w.closed
-        assert LogReader(path).finalised and _poses(LogReader(path)) == [1.0]
+        assert calls == [signal.SIGTERM] and w.closed and not path.exists()
+        partial = w.partial_path
+        assert LogReader(partial).finalised and _poses(LogReader(partial)) == [1.0]
         assert signal.getsignal(signal.SIGTERM) is not None
     finally:
         signal.signal(signal.SIGTERM, prev)

@@ -29,7 +29,8 @@ def test_recorded_log_reads_back_with_expected_topics_and_counts(tmp_path):
     assert reader.session.teacher == "expert" and reader.session.demo_index == 0
     counts = {t: info.count for t, info in reader.topics.items()}
     m = len(r.labels)
-    assert counts == {Topic.SESSION: 1, Topic.TF: 1, Topic.EE_POSE: r.n_samples,
+    # /tf: world -> object and world -> camera once, object -> panda_hand per sample
+    assert counts == {Topic.SESSION: 1, Topic.TF: 2 + r.n_samples, Topic.EE_POSE: r.n_samples,
                       Topic.OBJECT_CLOUD: r.n_samples, Topic.GROUND_TRUTH: r.n_samples,
                       Topic.KEYFRAME: m, Topic.KEYFRAME_CLOUD: m}
     kfs = list(reader.messages(Topic.KEYFRAME))
@@ -43,7 +44,7 @@ def test_recorded_log_reads_back_with_expected_topics_and_counts(tmp_path):
     gt = {g.log_time_ns: g.message for g in reader.messages(Topic.GROUND_TRUTH)}
     assert set(kf_times) <= set(gt) and all(t % 100_000_000 == 0 for t in gt)
     assert gt[max(gt)].success and gt[kf_times[1]].progress < 0.1
-    (tf,) = [x.message for x in reader.messages(Topic.TF)]
+    (tf,) = [x.message for x in reader.messages(Topic.TF) if x.message.child_frame_id == "object"]
     assert (tf.parent_frame_id, tf.child_frame_id) == ("world", "object")
     assert tf.translation == pytest.approx([0.7, 0.0, 0.0])
     cloud = next(iter(reader.messages(Topic.OBJECT_CLOUD))).message
@@ -66,8 +67,10 @@ def test_same_seed_same_keyframes_via_cli(tmp_path, capsys):
 
 
 def test_cli_rejects_bad_arguments(tmp_path, capsys):
-    assert main(["record", "--task", "close-box-1", "--demos", "0", "--out", str(tmp_path)]) == 1
-    assert "at least 1" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:  # argparse: kflog/app/cli/_types.py
+        main(["record", "--task", "close-box-1", "--demos", "0", "--out", str(tmp_path)])
+    assert exc.value.code == 2
+    assert "argument --demos: must be an integer from 1" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["record", "--task", "no-such-task"])
 

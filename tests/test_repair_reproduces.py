@@ -62,6 +62,11 @@ def test_kflog_rules_reproduce_the_recorded_repair_run(tmp_path, method):
         assert res[key] == value, key
     assert res["rules"] == "kflog"
     assert "rules=kflog" in LogReader(out).session.notes
+    # the evaluation-only metrics (docs/algorithms.md §10.6) agree with the run
+    per = res["task_success_per_episode"]
+    assert per[-1] == res["task_success"]
+    assert res["episodes_to_task_success"] == next((e for e, ok in enumerate(per) if ok), None)
+    assert 0.0 <= res["initial_cumulative_return"] < res["cumulative_return"] <= 250.0
 
 
 @pytest.mark.slow

@@ -12,7 +12,7 @@ from kflog.log import LogReader
 from replay.reexecute import reexecute, rollout_segment
 from replay.rrd_read import read_rrd
 from replay.view import log_files, new_stream
-from schemas import EpisodeSummary, Rollout, SubgoalFailure
+from schemas import EpisodeSummary, Rollout, StepReward, SubgoalFailure
 
 TASK = "close-box-1"
 
@@ -57,7 +57,12 @@ def test_view_of_a_real_improve_log(improve_log, tmp_path):
     ]
     summaries = [m for m in messages if isinstance(m, EpisodeSummary)]
     got = rrd[f"/returns/{s.run}/episode"].series("Scalars:scalars", "episode")
-    np.testing.assert_allclose([v[0] for _, v in got], [e.mean_return for e in summaries])
+    # episode 0 is the perturbed skill: the initial execution's normalised return
+    first = [m for m in messages if isinstance(m, StepReward) and m.episode == 0][-1]
+    assert [e for e, _ in got] == [0] + [e.episode for e in summaries]
+    np.testing.assert_allclose(
+        [v[0] for _, v in got], [250.0 * first.reward] + [e.mean_return for e in summaries]
+    )
     failed = {}
     for f in (m for m in messages if isinstance(m, SubgoalFailure)):
         failed.setdefault(f.episode, set()).update({f.subgoal.start_state, f.subgoal.end_state})

@@ -71,7 +71,7 @@ def test_round_trip_is_exact(tmp_path, fitted):
 
 def _edit(tmp_path, fitted, change) -> str:
     path = tmp_path / "skill.json"
-    save_skill(path, _skill(tmp_path, fitted))
+    save_skill(path, _skill(tmp_path, fitted), overwrite=True)  # called once per change
     raw = json.loads(path.read_text())
     change(raw)
     bad = tmp_path / "bad.json"

@@ -37,21 +37,24 @@ def main(argv: list[str] | None = None) -> int:
 
     args = _parse(argv)
     out: Path = args.out
+    if out.is_dir() and any(out.iterdir()):  # the demo's own folder: redone, and said so
+        print(f"replacing the files of an earlier demo in {out}/", flush=True)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     _step(f"1/5 record {N_DEMOS} expert demonstrations of {args.task} -> {out}/demos/")
     logs = pipeline.record_demonstrations(task=args.task, teacher="expert", n_demos=N_DEMOS,
-                                          seed=args.seed, out_dir=out / "demos")
+                                          seed=args.seed, out_dir=out / "demos",
+                                          overwrite=True)
     _step("2/5 learn the skill (goal features + DBN)")
     from kflog.learn import format_summary
 
     summary = pipeline.learn_skill_from_logs(logs, out=out / "skill.json",
                                              learn_log=out / "learn.mcap",
-                                             random_state=args.seed)
+                                             random_state=args.seed, overwrite=True)
     print(format_summary(summary))
     _step("3/5 execute the learned skill")
     check = pipeline.check_skill(out / "skill.json", task=args.task, seed=args.seed,
-                                 log_path=out / "execute.mcap")
+                                 log_path=out / "execute.mcap", overwrite=True)
     print(f"learned skill success: {check['success']} (progress {check['progress']:.2f})")
     results = {}
     for i, method in enumerate(("bo-pi2", "pi2-es-cov")):
@@ -60,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
         results[method] = r = pipeline.repair_skill(
             skill_path=out / "skill.json", task=args.task, method=method, seed=args.seed,
             perturb="paper", out=out / f"{method}.mcap", max_episodes=args.max_episodes,
-            progress=True)
+            progress=True, overwrite=True)
         print(f"{method}: success {r['success']}, {r['episodes']} episodes, return "
               f"{r['final_return']:.0f}/250, {time.perf_counter() - t:.0f} s")
     _step("comparison (same skill, same perturbation, same seed)")

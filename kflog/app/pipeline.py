@@ -16,50 +16,63 @@ from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH
 def record_demonstrations(
     *, task: str, teacher: str, n_demos: int, seed: int, out_dir: str | Path,
     width: int = CAMERA_WIDTH, height: int = CAMERA_HEIGHT, progress: bool = True,
-    redo_failed: int = 0,
+    redo_failed: int = 0, overwrite: bool = False,
 ) -> list[Path]:
     """Record ``n_demos`` demonstrations in simulation; return their log paths.
 
-    ``redo_failed``: see :func:`kflog.record.record_demonstrations`.
+    ``redo_failed``, ``overwrite``: see :func:`kflog.record.record_demonstrations`.
     """
-    from tqdm import tqdm
-
+    from kflog.progress_bar import progress_bar
     from kflog.record import record_demonstrations as _record
     from kflog.sim import CameraConfig
 
-    with tqdm(total=n_demos, desc=f"record {task}", unit="demo", disable=not progress) as bar:
+    with progress_bar(enabled=None if progress else False, total=n_demos,
+                      desc=f"record {task}", unit="demo") as bar:
         results = _record(task, teacher, n_demos, seed, out_dir,
                           camera=CameraConfig(width=width, height=height),
-                          on_demo=lambda _r: bar.update(1), redo_failed=redo_failed)
+                          on_demo=lambda _r: bar.update(1), redo_failed=redo_failed,
+                          overwrite=overwrite)
     return [r.path for r in results]
 
 
 def learn_skill_from_logs(
     logs: Sequence[str | Path], *, out: str | Path, learn_log: str | Path | None = None,
-    random_state: int = 0, n_goal_states: int | str = "auto",
+    random_state: int = 0, n_goal_states: int | str = "auto", overwrite: bool = False,
 ):
-    """Learn a skill from demonstration logs, save it to ``out``; return the summary."""
+    """Learn a skill from demonstration logs, save it to ``out``; return the summary.
+
+    An existing ``out`` or ``learn_log`` raises InputError (before learning) unless
+    ``overwrite``.
+    """
+    from kflog._files import check_new
     from kflog.demos import read_demonstrations
     from kflog.learn import learn_skill, write_learn_log
     from kflog.skill import save_skill
 
+    check_new(out, overwrite=overwrite, what="skill file")
+    if learn_log is not None:
+        check_new(learn_log, overwrite=overwrite, what="log")
     demos = read_demonstrations(logs)
     skill, summary = learn_skill(demos, n_goal_states=n_goal_states, random_state=random_state)
     Path(out).parent.mkdir(parents=True, exist_ok=True)
-    save_skill(out, skill)
+    save_skill(out, skill, overwrite=overwrite)
     if learn_log is not None:
-        write_learn_log(learn_log, skill, demos, summary)
+        write_learn_log(learn_log, skill, demos, summary, overwrite=overwrite)
     return summary
 
 
 def check_skill(skill_path: str | Path, *, task: str, seed: int, width: int = CAMERA_WIDTH,
-                height: int = CAMERA_HEIGHT, log_path: str | Path | None = None) -> dict:
-    """Execute an unperturbed skill once; return success, progress and failed sub-goals."""
+                height: int = CAMERA_HEIGHT, log_path: str | Path | None = None,
+                overwrite: bool = False) -> dict:
+    """Execute an unperturbed skill once; return success, progress and failed sub-goals.
+
+    An existing ``log_path`` raises InputError unless ``overwrite``.
+    """
     from kflog.execute import execute_skill
     from kflog.skill import load_skill
 
     r = execute_skill(load_skill(skill_path), task=task, seed=seed, width=width, height=height,
-                      log_path=log_path)
+                      log_path=log_path, overwrite=overwrite)
     return {"success": r.success, "progress": r.progress,
             "failed_pairs": [list(p) for p in r.assessment.pairs]}
 
@@ -68,17 +81,19 @@ def repair_skill(
     *, skill_path: str | Path, task: str, method: str, seed: int, perturb: str = "paper",
     out: str | Path | None = None, width: int = CAMERA_WIDTH, height: int = CAMERA_HEIGHT,
     max_episodes: int | None = None, rules: str | None = None, reset: str = "snapshot",
-    progress: bool = False,
+    progress: bool = False, overwrite: bool = False, settings: dict[str, float] | None = None,
 ) -> dict:
     """Perturb and repair a skill with one method; return the result as a JSON-able dict.
+
+    An existing ``out`` raises InputError unless ``overwrite``.
 
     The dict has the fields documented in :data:`kflog.app.experiment.report.RESULT_FIELDS`.
     ``max_episodes`` (the episode budget per sub-goal) defaults to ``SearchConfig``'s;
     ``rules`` names the loop's rule preset (``learners.policy_search.RULES``; default
-    ``DEFAULT_RULES``); ``reset`` how rollouts reach their window (``--reset``).
+    ``DEFAULT_RULES``); ``reset`` how rollouts reach their window (``--reset``);
+    ``settings`` the method's settings
+    (:data:`kflog.app.experiment.config.METHOD_SETTINGS`; unset ones keep the defaults).
     """
-    import dataclasses
-
     import numpy as np
 
     from kflog.execution import parse_perturbations
@@ -86,16 +101,15 @@ def repair_skill(
     from kflog.sim import CameraConfig
     from kflog.sim.teachers import PAPER_PERTURBATIONS
     from kflog.skill import load_skill
-    from learners.policy_search import DEFAULT_RULES, SearchConfig, rules_preset
 
     perturbations = parse_perturbations(perturb, dict(PAPER_PERTURBATIONS.get(task, [])))
-    config = SearchConfig(rules=rules_preset(rules or DEFAULT_RULES))
-    if max_episodes is not None:
-        config = dataclasses.replace(config, max_episodes=max_episodes)
+    config, candidates, alpha = search_settings(rules=rules, max_episodes=max_episodes,
+                                                settings=settings)
     r = improve(load_skill(skill_path), task, perturbations, method, seed,
                 out=None if out is None else str(out),
                 camera=CameraConfig(width=width, height=height), config=config,
-                progress=progress, reset=reset)
+                n_candidates=None if candidates is None else int(candidates), alpha=alpha,
+                progress=progress, reset=reset, overwrite=overwrite)
     d = r.to_json()
     d.update(
         success=bool(r.task_success), subgoal_success=bool(r.success),
@@ -104,6 +118,41 @@ def repair_skill(
         returns_per_episode=_episode_returns(out) if out is not None else [],
     )
     return json.loads(json.dumps(d, default=float))
+
+
+def search_settings(*, rules: str | None = None, max_episodes: int | None = None,
+                    settings: dict[str, float] | None = None):
+    """The repair's ``SearchConfig`` and BO-PI2's (candidates, alpha) for a sweep's settings.
+
+    Parameters
+    ----------
+    rules : str, optional
+        Rule preset (default ``DEFAULT_RULES``).
+    max_episodes : int, optional
+        Episode budget per sub-goal (default ``SearchConfig``'s).
+    settings : dict, optional
+        A method's settings (:data:`kflog.app.experiment.config.METHOD_SETTINGS`).
+
+    Returns
+    -------
+    config : learners.policy_search.SearchConfig
+    candidates : int or None
+    alpha : float or None
+        None: the library default.
+    """
+    import dataclasses
+
+    from learners.policy_search import DEFAULT_RULES, SearchConfig, rules_preset
+
+    config = SearchConfig(rules=rules_preset(rules or DEFAULT_RULES))
+    if max_episodes is not None:
+        config = dataclasses.replace(config, max_episodes=max_episodes)
+    rest = dict(settings or {})
+    candidates, alpha = rest.pop("candidates", None), rest.pop("alpha", None)
+    if "rollouts_per_episode" in rest:
+        rest["rollouts_per_episode"] = int(rest["rollouts_per_episode"])
+    return (dataclasses.replace(config, **rest),
+            None if candidates is None else int(candidates), alpha)
 
 
 def _episode_returns(log: str | Path) -> list[float]:

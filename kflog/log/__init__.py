@@ -14,7 +14,7 @@ from kflog.log._codecs import Encoder, encoder_for
 from kflog.log._proto import file_descriptor_set, message_class
 from kflog.log.reader import LogMessage, LogReader, RecoveredLogWarning, TopicInfo
 from kflog.log.recover import RecoverReport, recover
-from kflog.log.writer import SCHEMA_VERSION_KEY, LogWriter
+from kflog.log.writer import SCHEMA_VERSION_KEY, LogWriter, observe_writers
 
 __all__ = [
     "SCHEMA_VERSION_KEY",
@@ -28,5 +28,6 @@ __all__ = [
     "encoder_for",
     "file_descriptor_set",
     "message_class",
+    "observe_writers",
     "recover",
 ]

@@ -82,7 +82,10 @@ def build_index(path: Path) -> FileIndex:
         size = path.stat().st_size
         fh = open(path, "rb")  # noqa: SIM115
     except OSError as exc:
-        raise LogFormatError(path, None, f"cannot open: {exc}") from exc
+        partial = path.with_name(path.name + ".partial")
+        hint = (f"; {partial} is the log of an interrupted run (read it, or `kflog recover "
+                f"{partial}`)" if not path.exists() and partial.exists() else "")
+        raise LogFormatError(path, None, f"cannot open: {exc}{hint}") from exc
     with fh:
         if fh.read(len(MAGIC)) != MAGIC:
             _fail(path, 0, "not an MCAP file (bad magic)")

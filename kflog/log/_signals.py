@@ -1,5 +1,8 @@
 """SIGINT/SIGTERM finalise every open LogWriter, then chain to the previous handler.
 
+A log finalised by a signal keeps its ``NAME.partial`` name (the run was interrupted);
+one still open at a normal interpreter exit is renamed to ``NAME``.
+
 Handlers are installed when the first writer opens (only from the main thread, the
 only place Python allows it) and the previous ones are restored when the last
 writer closes, unless someone else replaced ours in between. Writers still open when
@@ -18,7 +21,7 @@ from typing import Any, Protocol
 
 
 class _Closable(Protocol):
-    def _close_from_signal(self) -> None: ...
+    def _close_from_signal(self, complete: bool = False) -> None: ...
 
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -66,7 +69,7 @@ def _uninstall() -> None:
 @atexit.register
 def _close_all_at_exit() -> None:
     for w in list(_open):
-        w._close_from_signal()
+        w._close_from_signal(complete=True)
 
 
 def register(writer: _Closable) -> None:

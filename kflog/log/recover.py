@@ -1,8 +1,14 @@
-"""``recover``: rewrite a truncated (or any) kflog log as a valid, indexed MCAP file."""
+"""``recover``: rewrite a truncated (or any) kflog log as a valid, indexed MCAP file.
+
+A log whose run was interrupted is left as ``NAME.partial`` (see ``LogWriter``):
+``recover("NAME.partial")`` writes ``NAME`` and then removes the ``.partial``, whose every
+complete record is now in ``NAME`` (its incomplete tail, if any, could not be decoded).
+"""
 
 from __future__ import annotations
 
 import io
+import os
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -13,6 +19,7 @@ from mcap.writer import LIBRARY_IDENTIFIER, CompressionType
 from mcap.writer import Writer as McapWriter
 
 from kflog import __version__
+from kflog._files import check_new, final_path, publish
 from kflog.constants import MCAP_PROFILE
 from kflog.errors import InputError
 from kflog.log import _index
@@ -37,6 +44,8 @@ class RecoverReport:
         True if the source was already a valid log (then nothing is lost).
     metadata : int
         Metadata records copied. ``attachments`` likewise.
+    removed_input : bool
+        True if the source was a ``NAME.partial`` recovered to ``NAME`` and removed.
     """
 
     in_path: Path
@@ -47,41 +56,78 @@ class RecoverReport:
     was_finalised: bool = False
     metadata: int = 0
     attachments: int = 0
+    removed_input: bool = False
 
 
-def recover(in_path: str | Path, out_path: str | Path) -> RecoverReport:
+def recover(in_path: str | Path, out_path: str | Path | None = None, *,
+            overwrite: bool = False, keep_partial: bool = False) -> RecoverReport:
     """Copy every complete record of ``in_path`` into a new, finalised ``out_path``.
 
     Schemas, channels, messages (bytes unchanged, file order), metadata and
     attachments are copied; the new file gets chunk and message indexes, statistics
     and a footer, so any MCAP tool reads it.
 
+    Parameters
+    ----------
+    in_path : str or Path
+        The log to recover, e.g. ``NAME.partial`` left by a crashed recording.
+    out_path : str or Path, optional
+        Default for ``NAME.partial``: ``NAME``; required for any other input.
+    overwrite : bool
+        Replace an existing ``out_path`` (otherwise InputError).
+    keep_partial : bool
+        Keep ``NAME.partial`` after recovering it to ``NAME`` (by default it is removed,
+        and only then, once ``NAME`` is written and synced).
+
     Raises
     ------
     LogFormatError
         If ``in_path`` is not MCAP or a complete record in it is corrupt.
     InputError
-        If ``out_path`` is ``in_path`` or cannot be written.
+        If ``out_path`` is ``in_path``, exists (without ``overwrite``) or cannot be
+        written, or is missing for an input that is not a ``.partial``.
     """
-    in_path, out_path = Path(in_path), Path(out_path)
+    in_path = Path(in_path)
+    if out_path is None:
+        out_path = final_path(in_path)
+        if out_path is None:
+            raise InputError(f"{in_path}: give the output file (only a NAME.partial log "
+                             "recovers to NAME by default)")
+    out_path = Path(out_path)
     if out_path.exists() and out_path.resolve() == in_path.resolve():
         raise InputError(f"recover needs a new output file (got {out_path} for both)")
+    check_new(out_path, overwrite=overwrite, what="log")
+    tmp = out_path.with_name(out_path.name + ".recovering")  # not NAME.partial: the input
+    if tmp.exists() and tmp.resolve() == in_path.resolve():
+        raise InputError(f"recover would write {tmp}, its own input: choose another output")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RecoveredLogWarning)
         reader = LogReader(in_path)
     index = reader._index
     try:
-        out = open(out_path, "wb")  # noqa: SIM115
+        out = open(tmp, "wb")  # noqa: SIM115
     except OSError as exc:
-        raise InputError(f"cannot create {out_path}: {exc}") from exc
-    with out:
-        w = McapWriter(out, chunk_size=4 << 20, compression=CompressionType.ZSTD)
-        w.start(profile=MCAP_PROFILE, library=f"kflog/{__version__} recover {LIBRARY_IDENTIFIER}")
-        for m in index.metadata:
-            w.add_metadata(m.name, m.metadata)
-        n_attach = _copy_attachments(index, w)
-        topics = _copy_messages(reader, w)
-        w.finish()
+        raise InputError(f"cannot create {tmp}: {exc}") from exc
+    try:
+        with out:
+            w = McapWriter(out, chunk_size=4 << 20, compression=CompressionType.ZSTD)
+            w.start(profile=MCAP_PROFILE,
+                    library=f"kflog/{__version__} recover {LIBRARY_IDENTIFIER}")
+            for m in index.metadata:
+                w.add_metadata(m.name, m.metadata)
+            n_attach = _copy_attachments(index, w)
+            topics = _copy_messages(reader, w)
+            w.finish()
+            out.flush()
+            os.fsync(out.fileno())
+        publish(tmp, out_path, overwrite=overwrite, what="log")
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    removed = False
+    if not keep_partial and final_path(in_path) == out_path:
+        in_path.unlink()
+        removed = True
     return RecoverReport(
         in_path=in_path,
         out_path=out_path,
@@ -91,6 +137,7 @@ def recover(in_path: str | Path, out_path: str | Path) -> RecoverReport:
         was_finalised=index.finalised,
         metadata=len(index.metadata),
         attachments=n_attach,
+        removed_input=removed,
     )
 
 

@@ -8,17 +8,25 @@ and as the first message on ``/kflog/session`` at log time 0. Channel metadata h
 
 Crash safety: the chunk in progress is closed and handed to the OS at least every
 ``flush_interval_s`` seconds and every ``flush_bytes`` bytes, so a crash loses at most
-that much. Encoding to protobuf happens on the caller's thread (the message is copied,
-so the caller may reuse its arrays); chunking, compression and file I/O happen on a
+that much. The file is written as ``NAME.partial`` next to ``NAME`` and renamed to
+``NAME`` when the writer is closed normally; a log interrupted by a crash, a signal or an
+exception stays ``NAME.partial`` (finalised unless the process was killed), which
+``kflog recover NAME.partial`` turns into ``NAME``. An existing log is never replaced
+unless ``overwrite`` is true.
+
+Encoding to protobuf happens on the caller's thread (the message is copied, so the
+caller may reuse its arrays); chunking, compression and file I/O happen on a
 background thread when ``threaded`` is true (the default).
 """
 
 from __future__ import annotations
 
 import collections
+import contextlib
 import os
 import threading
 import time
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -28,6 +36,7 @@ from mcap.writer import LIBRARY_IDENTIFIER
 
 import schemas as s
 from kflog import __version__
+from kflog._files import check_new, partial_path, publish
 from kflog.constants import MCAP_PROFILE, SESSION_METADATA, Topic
 from kflog.errors import InputError, KflogError, TopicSchemaError
 from kflog.log import _signals
@@ -39,6 +48,26 @@ SCHEMA_VERSION_KEY = "kflog.schema_version"
 _MAX_TIME = 2**64 - 1
 _IDLE_SLEEP_S = 0.002
 
+#: Called with ``(topic, message, log_time_ns)`` after each successful ``write``; an
+#: observer with a callable ``on_close`` attribute also gets ``on_close()`` at close.
+Observer = Callable[[str, s.KflogMessage, int], None]
+#: Process-wide observer factories (see :func:`observe_writers`).
+_OBSERVER_FACTORIES: list[Callable[[LogWriter], Observer | None]] = []
+
+
+@contextlib.contextmanager
+def observe_writers(factory: Callable[[LogWriter], Observer | None]) -> Iterator[None]:
+    """Attach ``factory(writer)``'s observer to every LogWriter created inside the block.
+
+    This is how ``--live`` reaches the writers that ``record``, ``execute`` and
+    ``improve`` create deep inside kflog; ``factory`` may return None to skip a writer.
+    """
+    _OBSERVER_FACTORIES.append(factory)
+    try:
+        yield
+    finally:
+        _OBSERVER_FACTORIES.remove(factory)
+
 
 class LogWriter:
     """Write kflog messages to an MCAP file; a context manager that finalises on exit.
@@ -46,7 +75,8 @@ class LogWriter:
     Parameters
     ----------
     path : str or Path
-        File to create (overwritten if it exists).
+        The log to create. It is written as ``path.partial`` (see :attr:`partial_path`)
+        and renamed to ``path`` by a normal :meth:`close`.
     session : SessionInfo, optional
         Who and what the log is about; written as metadata and on ``Topic.SESSION`` at
         time 0. (Writing a SessionInfo on ``Topic.SESSION`` later does the same; the
@@ -75,6 +105,14 @@ class LogWriter:
     fsync : bool
         Also ``os.fsync`` at every flush, so a power cut (not only a crash of this
         process) loses at most ``flush_interval_s`` of data.
+    overwrite : bool
+        Replace an existing ``path`` (and a ``path.partial`` left by an interrupted run).
+        Without it (the default) either raises InputError naming the file.
+    observers : sequence of callable
+        Each is called as ``observer(topic, message, log_time_ns)`` after every write
+        (and ``observer.on_close()``, when present, at close); an observer that raises is
+        dropped and counted in :attr:`observer_errors`, so it never breaks writing.
+        Observers run on the caller's thread: they must be quick (``replay.live`` queues).
 
     Examples
     --------
@@ -94,17 +132,29 @@ class LogWriter:
         compression_level: int = 1,
         max_queue_bytes: int = 64 << 20,
         fsync: bool = True,
+        overwrite: bool = False,
+        observers: Sequence[Observer] = (),
     ) -> None:
         self.path = Path(path)
+        self._observers = list(observers)
+        self.observer_errors = 0
+        self._overwrite = overwrite
+        self._partial = partial_path(self.path)
         self._threaded = threaded
         self._flush_interval_s = flush_interval_s
         self._flush_bytes = flush_bytes
         self._max_queue_bytes = max_queue_bytes
         self._fsync = fsync
+        check_new(self.path, overwrite=overwrite, what="log")
+        if not overwrite and self._partial.exists():
+            raise InputError(
+                f"{self._partial}: an interrupted log is in the way; recover it with `kflog "
+                f"recover {self._partial}`, remove it, or pass --overwrite to replace it"
+            )
         try:
-            self._fh = open(self.path, "wb")  # noqa: SIM115 - closed in close()
-        except OSError as exc:
-            raise InputError(f"cannot create log {self.path}: {exc}") from exc
+            self._fh = open(self._partial, "wb" if overwrite else "xb")  # noqa: SIM115
+        except OSError as exc:  # closed in close()
+            raise InputError(f"cannot create log {self._partial}: {exc}") from exc
         self._mcap = ChunkedMcapWriter(
             self._fh,
             chunk_bytes=flush_bytes,
@@ -123,6 +173,7 @@ class LogWriter:
         self._closed = False
         self._in_write = False
         self._close_requested = False
+        self._published = False
         self._error: BaseException | None = None
         self._thread: threading.Thread | None = None
         self._session: s.SessionInfo | None = None
@@ -133,8 +184,33 @@ class LogWriter:
             )
             self._thread.start()
         _signals.register(self)
+        for factory in list(_OBSERVER_FACTORIES):
+            self._observe(factory, self)
         if session is not None:
             self.write(Topic.SESSION, session, 0)
+
+    def _observe(self, factory: Callable[..., Any], *args: Any) -> Any:
+        """Call an observer (or a factory, which adds its observer); never raises."""
+        try:
+            out = factory(*args)
+        except Exception:  # an observer must never break writing
+            self.observer_errors += 1
+            if factory in self._observers:
+                self._observers.remove(factory)
+            return None
+        if factory in _OBSERVER_FACTORIES and out is not None:
+            self._observers.append(out)
+        return out
+
+    @property
+    def partial_path(self) -> Path:
+        """The file being written, ``path.partial``; renamed to ``path`` by :meth:`close`."""
+        return self._partial
+
+    @property
+    def published(self) -> bool:
+        """True once a normal :meth:`close` has renamed the log to :attr:`path`."""
+        return self._published
 
     @property
     def session(self) -> s.SessionInfo | None:
@@ -169,8 +245,10 @@ class LogWriter:
                 self._write_locked(topic, message, model, log_time_ns)
             finally:
                 self._in_write = False
+        for observer in list(self._observers):
+            self._observe(observer, topic, message, log_time_ns)
         if self._close_requested:
-            self.close()
+            self.close(complete=False)
 
     def _check_args(self, topic: str, message: object, log_time_ns: object) -> type:
         model = type(message)
@@ -219,8 +297,50 @@ class LogWriter:
         channel_id = self._new_channel(topic, model, encoder) if known is None else known[1]
         self._submit(("message", channel_id, log_time_ns, data), len(data))
 
-    def close(self) -> None:
-        """Finalise the file (index, summary, footer). Calling it again does nothing."""
+    def flush(self, timeout_s: float = 10.0) -> None:
+        """Hand everything written so far to the OS (and fsync); block until done.
+
+        The background thread flushes on its own every ``flush_interval_s``, but it can
+        only run when the caller's thread lets go of the GIL: a caller that next spends
+        seconds in C code holding it (pybullet rendering a 640x480 frame holds it ~0.5 s)
+        calls this first, so what it wrote is on disk before it goes quiet. Does nothing
+        once closed. In threaded mode it waits at most ``timeout_s``.
+        """
+        if self._closed:
+            return
+        self._check_open()
+        if self._thread is None:
+            with self._lock:
+                self._guarded(self._maybe_flush, True)
+            self._check_open()
+            return
+        done = threading.Event()
+        with self._lock:
+            self._ops.append(("flush", done))
+        deadline = time.monotonic() + timeout_s
+        while not done.wait(0.01):
+            if not self._thread.is_alive() or time.monotonic() > deadline:
+                break
+        self._check_open()
+
+    def close(self, *, complete: bool = True) -> None:
+        """Finalise the file (index, summary, footer). Calling it again does nothing.
+
+        Parameters
+        ----------
+        complete : bool
+            Rename ``path.partial`` to ``path`` (the default). False keeps the finalised
+            file as ``path.partial``: the log of an interrupted run (a signal, an
+            exception in the ``with`` block), which ``kflog recover`` can rename.
+
+        Raises
+        ------
+        KflogError
+            If writing failed (what was written stays in ``path.partial``).
+        InputError
+            If ``path`` appeared meanwhile and ``overwrite`` is false (the log stays in
+            ``path.partial``).
+        """
         if self._closed:
             return
         self._closed = True
@@ -233,8 +353,16 @@ class LogWriter:
         finally:
             self._fh.close()
             _signals.unregister(self)
+            for observer in list(self._observers):
+                on_close = getattr(observer, "on_close", None)
+                if callable(on_close):
+                    self._observe(on_close)
         if self._error is not None:
-            raise KflogError(f"writing {self.path} failed: {self._error}") from self._error
+            raise KflogError(f"writing {self.path} failed (what was written is in "
+                             f"{self._partial}): {self._error}") from self._error
+        if complete:
+            publish(self._partial, self.path, overwrite=self._overwrite, what="log")
+            self._published = True
 
     @property
     def closed(self) -> bool:
@@ -250,7 +378,7 @@ class LogWriter:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
-        self.close()
+        self.close(complete=exc_type is None)
 
     # -- internals --------------------------------------------------------------------
     def _check_open(self) -> None:
@@ -295,6 +423,12 @@ class LogWriter:
         elif kind == "schema":
             schema = Schema(id=op[1], name=op[2], encoding="protobuf", data=op[3])
             self._mcap.register_schema(schema)
+        elif kind == "flush":
+            try:
+                self._maybe_flush(force=True)
+            finally:
+                op[1].set()
+            return
         else:
             self._mcap.register_channel(
                 Channel(id=op[1], topic=op[2], message_encoding="protobuf", schema_id=op[3],
@@ -303,10 +437,11 @@ class LogWriter:
         self._written += size
         self._maybe_flush()
 
-    def _maybe_flush(self) -> None:
-        """Write finished chunks; every ``flush_interval_s``, flush everything (and fsync)."""
+    def _maybe_flush(self, force: bool = False) -> None:
+        """Write finished chunks; every ``flush_interval_s`` (or ``force``), flush
+        everything (and fsync)."""
         self._mcap.write_done()
-        if time.monotonic() - self._last_flush < self._flush_interval_s:
+        if not force and time.monotonic() - self._last_flush < self._flush_interval_s:
             return
         if self._mcap.pending_messages:
             self._mcap.flush()
@@ -343,14 +478,15 @@ class LogWriter:
         except BaseException as exc:
             self._error = exc
 
-    def _close_from_signal(self) -> None:
-        """Called by the SIGINT/SIGTERM handler on the main thread."""
+    def _close_from_signal(self, complete: bool = False) -> None:
+        """Called by the SIGINT/SIGTERM handler on the main thread (the log stays
+        ``.partial``) and at interpreter exit (``complete``: renamed)."""
         if self._closed:
             return
         if self._in_write and self._thread is None:
             self._close_requested = True  # write() finishes its record, then closes
             return
         try:
-            self.close()
+            self.close(complete=complete)
         except KflogError:
             pass  # already recorded; the handler must not raise in the caller's frame

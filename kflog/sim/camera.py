@@ -11,7 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet
 
 from kflog.constants import (
     CAMERA_HEIGHT,
@@ -19,6 +18,7 @@ from kflog.constants import (
     RECORD_CAMERA_HEIGHT,
     RECORD_CAMERA_WIDTH,
 )
+from kflog.sim._pybullet import pybullet
 from kflog.sim.world import BulletClient
 
 

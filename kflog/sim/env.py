@@ -6,12 +6,14 @@ Observations are in the OBJECT frame: ``{"ee_pose": (7,), "cloud": (n, 3) float3
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from kflog.robot import Execution
+from kflog.errors import InputError
+from kflog.robot import Execution, Workspace
 from kflog.sim._geometry import (
     angle_between,
     interpolate,
@@ -34,6 +36,15 @@ DWELL_S = 0.1
 #: Sampling rate of the execution streams (Hz).
 SAMPLE_HZ = 10
 _STEPS_PER_SAMPLE = PHYSICS_HZ // SAMPLE_HZ
+#: The simulated Panda's workspace, an axis-aligned box in the WORLD frame (m; robot base
+#: at the origin, table top z = 0): within the arm's 0.855 m reach around its shoulder,
+#: not behind the base, at most 5 cm below the table top. Every commanded tool position
+#: must lie in it (``PandaTaskEnv.workspace`` gives it in the object frame).
+WORKSPACE_WORLD_LOWER = (-0.3, -0.8, -0.05)
+WORKSPACE_WORLD_UPPER = (1.0, 0.8, 1.2)
+#: Longest motion one ``execute`` call may take (simulated s), and most poses per call.
+MAX_CALL_S = 120.0
+MAX_POSES_PER_CALL = 1000
 
 
 @dataclass(frozen=True)
@@ -41,6 +52,19 @@ class EnvState:
     """A snapshot of the environment (robot, object, motor targets)."""
 
     world: WorldState
+
+
+def task_workspace(task: TaskSpec) -> Workspace:
+    """The world workspace box in the object frame of ``task`` (the box around its corners).
+
+    ``WORKSPACE_WORLD_LOWER`` / ``_UPPER`` moved into the object frame; for an object
+    turned about z it is the axis-aligned box around the turned corners.
+    """
+    lo, hi = np.asarray(WORKSPACE_WORLD_LOWER), np.asarray(WORKSPACE_WORLD_UPPER)
+    corners = np.array([[(lo, hi)[b >> i & 1][i] for i in range(3)] for b in range(8)])
+    c = transform_points(np.linalg.inv(task.world_T_object), corners)
+    return Workspace(tuple(c.min(axis=0).tolist()), tuple(c.max(axis=0).tolist()),
+                     max_poses=MAX_POSES_PER_CALL, max_call_s=MAX_CALL_S)
 
 
 def _smooth(s: np.ndarray) -> np.ndarray:
@@ -108,6 +132,11 @@ class PandaTaskEnv:
     def to_object(self, pose: np.ndarray) -> np.ndarray:
         """World-frame pose (7,) -> object-frame pose (7,)."""
         return matrix_to_pose(self.object_T_world @ pose_to_matrix(pose))
+
+    @property
+    def workspace(self) -> Workspace:
+        """The simulated Panda's workspace in this task's object frame (:func:`task_workspace`)."""
+        return task_workspace(self.task)
 
     @property
     def object_pose_world(self) -> np.ndarray:
@@ -222,7 +251,12 @@ class PandaTaskEnv:
 
     # ------------------------------------------------------------------ acting
     def execute(self, poses: np.ndarray, *, capture_clouds: bool = True,
-                capture_keyframe_clouds: bool = True) -> Execution:
+                capture_keyframe_clouds: bool = True,
+                on_sample: Callable[[int, np.ndarray, ObjectGroundTruth, np.ndarray | None],
+                                    None] | None = None,
+                on_keyframe: Callable[[int, int, np.ndarray, np.ndarray | None], None]
+                | None = None,
+                ) -> Execution:
         """Move the tool through keyframe ``poses`` (K, 7) in the object frame.
 
         From the current pose, each segment is a straight line (position linear,
@@ -238,10 +272,17 @@ class PandaTaskEnv:
             Capture the object cloud at every 10 Hz sample (the slow part).
         capture_keyframe_clouds : bool
             Capture the object cloud at each keyframe instant.
+        on_sample : callable, optional
+            Called with each 10 Hz sample as it is taken: ``(t_ns, ee_pose (7,),
+            ground_truth, cloud (n, 3) or None)`` (streaming a recording to disk).
+        on_keyframe : callable, optional
+            Called as each keyframe is reached: ``(k, sample_index, commanded pose (7,),
+            cloud (n, 3) or None)``, after the ``on_sample`` of that sample.
         """
         poses = np.array(poses, dtype=float).reshape(-1, 7)
+        self.check_motion(poses)
         poses[:, 3:] /= np.linalg.norm(poses[:, 3:], axis=1, keepdims=True)
-        rec = _Recorder(self, capture_clouds)
+        rec = _Recorder(self, capture_clouds, on_sample)
         rec.sample()
         start = self.ee_pose()
         kf_idx, kf_clouds, kf_pose = [], [], []
@@ -251,6 +292,9 @@ class PandaTaskEnv:
             kf_pose.append(rec.ee[-1])
             if capture_keyframe_clouds:
                 kf_clouds.append(rec.clouds[-1] if capture_clouds else self.object_cloud())
+            if on_keyframe is not None:
+                on_keyframe(len(kf_idx) - 1, kf_idx[-1], goal,
+                            kf_clouds[-1] if capture_keyframe_clouds else None)
             start = goal
         return Execution(
             t_ns=np.asarray(rec.t, dtype=np.int64), ee_pose=np.asarray(rec.ee),
@@ -258,12 +302,39 @@ class PandaTaskEnv:
             keyframe_sample=np.asarray(kf_idx, dtype=np.int64), keyframe_clouds=kf_clouds,
             keyframe_ee_pose=np.asarray(kf_pose).reshape(-1, 7), commanded=poses)
 
+    def check_motion(self, poses: np.ndarray) -> None:
+        """Refuse, before any motion, poses (K, 7) this robot must not be given.
+
+        Raises
+        ------
+        InputError
+            A non-finite value or zero quaternion, a position outside :attr:`workspace`,
+            more than ``MAX_POSES_PER_CALL`` poses, or a motion longer than ``MAX_CALL_S``.
+        """
+        poses = np.asarray(poses, dtype=float).reshape(-1, 7)
+        ws = self.workspace
+        if len(poses) > ws.max_poses:
+            raise InputError(f"{self.name}: one motion may have at most {ws.max_poses} poses "
+                             f"(got {len(poses)})")
+        for k, pose in enumerate(poses):
+            if not np.all(np.isfinite(pose)) or np.linalg.norm(pose[3:]) < 1e-6:
+                raise InputError(f"{self.name}: commanded pose {k + 1} {pose.tolist()} needs "
+                                 "finite values and a non-zero quaternion")
+            if not ws.contains(pose[:3])[0]:
+                raise InputError(f"{self.name}: commanded pose {k + 1} at position "
+                                 f"{np.round(pose[:3], 4).tolist()} m is outside the "
+                                 f"workspace ({ws.describe()}); nothing was moved")
+        start, steps = self.ee_pose(), 0
+        for goal in poses:
+            steps += _segment_steps(start, goal)[1]
+            start = goal
+        if steps / PHYSICS_HZ > ws.max_call_s:
+            raise InputError(f"{self.name}: the motion would take {steps / PHYSICS_HZ:.1f} s, "
+                             f"more than the {ws.max_call_s:g} s one call may take; nothing "
+                             "was moved")
+
     def _follow(self, start: np.ndarray, goal: np.ndarray, rec: _Recorder) -> None:
-        dist = float(np.linalg.norm(goal[:3] - start[:3]))
-        ang = angle_between(start[3:], goal[3:])
-        move_s = max(dist / LINEAR_SPEED, ang / ANGULAR_SPEED, 0.2)
-        n_move = int(np.ceil(move_s * SAMPLE_HZ)) * _STEPS_PER_SAMPLE
-        n_total = n_move + int(round(DWELL_S * SAMPLE_HZ)) * _STEPS_PER_SAMPLE
+        n_move, n_total = _segment_steps(start, goal)
         s = _smooth(np.arange(1, n_total + 1) / n_move)
         path = transform_poses(self.world_T_object, interpolate(start, goal, s))
         for i in range(n_total):
@@ -294,12 +365,24 @@ class PandaTaskEnv:
         self.close()
 
 
+def _segment_steps(start: np.ndarray, goal: np.ndarray) -> tuple[int, int]:
+    """Physics steps of one segment (7,) -> (7,): moving, and moving plus the dwell."""
+    dist = float(np.linalg.norm(goal[:3] - start[:3]))
+    ang = angle_between(start[3:], goal[3:])
+    move_s = max(dist / LINEAR_SPEED, ang / ANGULAR_SPEED, 0.2)
+    n_move = int(np.ceil(move_s * SAMPLE_HZ)) * _STEPS_PER_SAMPLE
+    return n_move, n_move + int(round(DWELL_S * SAMPLE_HZ)) * _STEPS_PER_SAMPLE
+
+
 class _Recorder:
     """Collects the 10 Hz samples of one execution."""
 
-    def __init__(self, env: PandaTaskEnv, capture_clouds: bool) -> None:
+    def __init__(self, env: PandaTaskEnv, capture_clouds: bool,
+                 on_sample: Callable[[int, np.ndarray, ObjectGroundTruth, np.ndarray | None],
+                                     None] | None = None) -> None:
         self.env = env
         self.capture = capture_clouds
+        self.on_sample = on_sample
         self.t: list[int] = []
         self.ee: list[np.ndarray] = []
         self.gt: list[ObjectGroundTruth] = []
@@ -311,6 +394,9 @@ class _Recorder:
         self.gt.append(self.env.ground_truth())
         if self.capture:
             self.clouds.append(self.env.object_cloud())
+        if self.on_sample is not None:
+            self.on_sample(self.t[-1], self.ee[-1], self.gt[-1],
+                           self.clouds[-1] if self.capture else None)
 
 
-__all__ = ["EnvState", "PandaTaskEnv"]
+__all__ = ["EnvState", "PandaTaskEnv", "task_workspace"]

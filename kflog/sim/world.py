@@ -15,10 +15,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pybullet
-import pybullet_data
 
 from kflog.sim._geometry import matrix_to_pose, pose_to_matrix, quat_z_axis
+from kflog.sim._pybullet import pybullet, pybullet_data
 from kflog.sim.tasks import TCP_OFFSET, TaskSpec
 
 #: Physics rate (Hz). Contacts of the closed fingers on lids and handles are stable here.

@@ -98,4 +98,65 @@ def first_occurrences(states: np.ndarray) -> np.ndarray:
     return np.sort(idx)
 
 
-__all__ = ["categorical", "first_occurrences", "no_revisit", "sample_paths"]
+def ends_in(paths: np.ndarray, lengths: np.ndarray, n_goal: int,
+            final_states: np.ndarray) -> np.ndarray:
+    """True for paths whose last goal state is one of ``final_states``.
+
+    Parameters
+    ----------
+    paths : int array of shape (n, L), joint states z = a * n_goal + g, -1 padded
+    lengths : int array of shape (n,)
+    n_goal : int
+    final_states : int array of shape (n_final,)
+
+    Returns
+    -------
+    bool array of shape (n,)
+    """
+    last = paths[np.arange(len(paths)), np.maximum(lengths - 1, 0)] % n_goal
+    return np.isin(last, np.asarray(final_states, dtype=int)) & (lengths > 0)
+
+
+def select_path(paths: np.ndarray, lengths: np.ndarray, log_prob: np.ndarray, n_goal: int,
+                final_states: np.ndarray | None = None) -> tuple[int, bool, bool]:
+    """The sampled path a trajectory is made of (docs/algorithms.md §3 and §11).
+
+    The most probable path that ended (finite ``log_prob``) and never revisits an
+    action state; with ``final_states`` the path must also end in a final goal state
+    whenever some such path was sampled. First path on ties.
+
+    Parameters
+    ----------
+    paths : int array of shape (n, L), -1 padded joint states
+    lengths : int array of shape (n,)
+    log_prob : array of shape (n,)
+    n_goal : int
+    final_states : int array of shape (n_final,), optional
+        None: no constraint on the last goal state (the rule before §11).
+
+    Returns
+    -------
+    best : int
+        Row of ``paths``.
+    valid : bool
+        Some sampled path avoids revisits (otherwise dedupe ``paths[best]``).
+    reaches_final : bool
+        The chosen path ends in ``final_states`` (True without ``final_states``).
+    """
+    a_paths = np.where(paths >= 0, paths // n_goal, -1)
+    ok = no_revisit(a_paths, lengths) & np.isfinite(log_prob)
+    reaches = True
+    if final_states is not None:
+        in_f = ok & ends_in(paths, lengths, n_goal, final_states)
+        reaches = bool(in_f.any())
+        if reaches:
+            ok = in_f
+    pool = ok if ok.any() else np.isfinite(log_prob)
+    if not pool.any():
+        pool = np.ones(len(paths), dtype=bool)
+    best = int(np.argmax(np.where(pool, log_prob, -np.inf)))
+    return best, bool(ok.any()), reaches
+
+
+__all__ = ["categorical", "ends_in", "first_occurrences", "no_revisit", "sample_paths",
+           "select_path"]

@@ -10,6 +10,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
+from sklearn.utils.validation import check_is_fitted
 
 from learners.dbn import _kernels as k
 
@@ -66,6 +67,7 @@ class GoalFilter:
         transmat: np.ndarray | None = None,
         startprob: np.ndarray | None = None,
     ) -> None:
+        check_is_fitted(model)
         self.model = model
         p = model.goal_transmat() if transmat is None else np.asarray(transmat, dtype=float)
         s = model.startprob_goal_ if startprob is None else np.asarray(startprob, dtype=float)

@@ -11,12 +11,14 @@ from collections.abc import Sequence
 from typing import Literal
 
 import numpy as np
+from sklearn.base import BaseEstimator
+from sklearn.utils.validation import check_is_fitted
 from threadpoolctl import threadpool_limits
 
 from learners import quaternion as quat
 from learners.dbn import _gaussian as gauss
 from learners.dbn import _kernels as k
-from learners.dbn._generate import first_occurrences, no_revisit, sample_paths
+from learners.dbn._generate import first_occurrences, sample_paths, select_path
 from learners.dbn._init import (
     count_params,
     mixture_labels,
@@ -38,8 +40,18 @@ PARAM_NAMES = (
 )
 
 
-class KeyframeDBN:
-    """Two-chain keyframe DBN (action chain a, goal chain g), scikit-learn style.
+class KeyframeDBN(BaseEstimator):
+    """Two-chain keyframe DBN (action chain a, goal chain g), a scikit-learn estimator.
+
+    ``__init__`` only stores the hyper-parameters (``get_params``, ``set_params`` and
+    ``sklearn.base.clone`` work as for any estimator); they are checked by :meth:`fit`.
+    Fitted attributes end with ``_``. Every method that needs a fitted model raises
+    ``sklearn.exceptions.NotFittedError`` before :meth:`fit` (or :meth:`from_arrays`).
+    Unlike most estimators, ``X`` is a list of demonstrations, not one array, so
+    scikit-learn's model selection (``cross_val_score``, ``GridSearchCV``) splits demos::
+
+        from sklearn.model_selection import cross_val_score
+        cross_val_score(KeyframeDBN(n_goal_states=2, random_state=0), demos, cv=3)
 
     Parameters
     ----------
@@ -90,13 +102,19 @@ class KeyframeDBN:
         self.goal_state_range = goal_state_range
         self.random_state = random_state
 
+    def __sklearn_is_fitted__(self) -> bool:
+        """True once :meth:`fit` has finished (or the model came from :meth:`from_arrays`)."""
+        return hasattr(self, "goal_occupancy_")
+
     # ------------------------------------------------------------------ fitting
-    def fit(self, demos: Sequence[Demo]) -> KeyframeDBN:
+    def fit(self, demos: Sequence[Demo], y: None = None) -> KeyframeDBN:
         """Learn the DBN from demonstrations by EM.
 
         Parameters
         ----------
         demos : list of (X, Y), X of shape (m_i, 7), Y of shape (m_i, d), m_i >= 2
+        y : None
+            Ignored (scikit-learn's unsupervised ``fit(X, y=None)`` convention).
 
         Returns
         -------
@@ -141,7 +159,7 @@ class KeyframeDBN:
         runs = [self._fit_one(batch, init, goal) for init in (temporal, act)]
         # keep the EM run with the higher log-likelihood (first on ties)
         params, self.monitor_ = max(runs, key=lambda r: r[1].history[-1])
-        self._set_params(params)
+        self._set_arrays(params)
         stats, ll = self._estep(batch)
         self.goal_occupancy_ = stats["occupancy"].reshape(self.n_action_states_, -1)
         self.log_likelihood_ = ll
@@ -173,14 +191,14 @@ class KeyframeDBN:
                               l_g, self.pseudo_count)
         params.update(means_action=means_a[oa], covars_action=covars_a[oa],
                       means_goal=means_g[og], covars_goal=covars_g[og])
-        self._set_params(params)
+        self._set_arrays(params)
         monitor = ConvergenceMonitor(self.tol, self.n_iter)
         while True:
             stats, ll = self._estep(batch)
             if monitor.report(ll):
                 break
             self._mstep(stats, batch)
-        return self._get_params(), monitor
+        return self._get_arrays(), monitor
 
     def _estep(self, batch: SequenceBatch) -> tuple[dict[str, np.ndarray], float]:
         """Forward-backward on the joint chain; returns sufficient statistics and log P.
@@ -233,17 +251,20 @@ class KeyframeDBN:
             self.means_goal_, self.covars_goal_)
 
     # ------------------------------------------------------------- parameters
-    def _set_params(self, p: dict[str, np.ndarray]) -> None:
+    def _set_arrays(self, p: dict[str, np.ndarray]) -> None:
+        """Set fitted arrays from a dict (names with or without the trailing ``_``)."""
         for name, value in p.items():
             setattr(self, name.rstrip("_") + "_", np.array(value, dtype=float))
         self.n_action_states_ = len(self.startprob_action_)
         self.n_goal_states_ = len(self.startprob_goal_)
 
-    def _get_params(self) -> dict[str, np.ndarray]:
+    def _get_arrays(self) -> dict[str, np.ndarray]:
+        """The nine EM-fitted arrays (copies), keyed by attribute name."""
         return {n: np.array(getattr(self, n)) for n in PARAM_NAMES[:9]}
 
     def n_parameters(self) -> int:
         """Number of free parameters (for BIC)."""
+        check_is_fitted(self)
         l_a, l_g = self.n_action_states_, self.n_goal_states_
         d = self.means_goal_.shape[1]
         ct = self.covariance_type
@@ -255,23 +276,31 @@ class KeyframeDBN:
 
     def joint_transmat(self) -> np.ndarray:
         """Row-stochastic A(z, z') = T_a[a,g,a'] T_g[a,g,g'], shape (S, S), S = l_A l_G."""
+        check_is_fitted(self)
+        return self._joint_transmat()
+
+    def _joint_transmat(self) -> np.ndarray:
         a = self.transmat_action_[:, :, :, None] * self.transmat_goal_[:, :, None, :]
         s = self.n_action_states_ * self.n_goal_states_
         return a.reshape(s, s)
 
     def joint_startprob(self) -> np.ndarray:
         """pi(z) = pi_a(a) pi_g(g), shape (S,)."""
+        check_is_fitted(self)
+        return self._joint_startprob()
+
+    def _joint_startprob(self) -> np.ndarray:
         return np.outer(self.startprob_action_, self.startprob_goal_).reshape(-1)
 
     def _log_joint(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         tau = self.terminal_.reshape(-1)
-        log_trans = k.safe_log(self.joint_transmat()) + k.safe_log(1.0 - tau)[:, None]
-        return k.safe_log(self.joint_startprob()), log_trans, k.safe_log(tau)
+        log_trans = k.safe_log(self._joint_transmat()) + k.safe_log(1.0 - tau)[:, None]
+        return k.safe_log(self._joint_startprob()), log_trans, k.safe_log(tau)
 
     def _log_frameprob(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """log b(x, y | z), shape (N, S): action and goal log densities added."""
-        la = self.action_log_likelihood(x, aligned=True)
-        lg = self.goal_log_likelihood(y)
+        la = self._action_ll(x)
+        lg = self._goal_ll(y)
         return (la[:, :, None] + lg[:, None, :]).reshape(len(x), -1)
 
     def _align(self, x: np.ndarray) -> np.ndarray:
@@ -281,6 +310,7 @@ class KeyframeDBN:
 
     def align_actions(self, x: np.ndarray) -> np.ndarray:
         """Normalise and hemisphere-align the quaternions of poses (shape (m, 7)) as in fit."""
+        check_is_fitted(self)
         return self._align(np.atleast_2d(x))
 
     def set_action_mean(self, state: int, mean: np.ndarray) -> None:
@@ -291,6 +321,7 @@ class KeyframeDBN:
         state : int in [0, l_A)
         mean : array of shape (7,); the quaternion is normalised and hemisphere-aligned.
         """
+        check_is_fitted(self)
         if not 0 <= state < self.n_action_states_:
             raise ValueError(f"action state must be in [0, {self.n_action_states_}) (got {state})")
         self.means_action_[state] = self._align(np.asarray(mean, dtype=float).reshape(1, 7))[0]
@@ -303,6 +334,7 @@ class KeyframeDBN:
         dict: each name in PARAM_NAMES -> float array; "covariance_type" -> str;
         "reg_covar", "pseudo_count", "log_likelihood" -> float.
         """
+        check_is_fitted(self)
         out: dict = {n: np.array(getattr(self, n), dtype=float) for n in PARAM_NAMES}
         out.update(covariance_type=self.covariance_type, reg_covar=float(self.reg_covar),
                    pseudo_count=float(self.pseudo_count),
@@ -315,7 +347,7 @@ class KeyframeDBN:
         model = cls(covariance_type=params["covariance_type"],
                     reg_covar=float(params["reg_covar"]),
                     pseudo_count=float(params.get("pseudo_count", 1e-2)))
-        model._set_params({n: params[n] for n in PARAM_NAMES})
+        model._set_arrays({n: params[n] for n in PARAM_NAMES})
         model.n_goal_states = model.n_goal_states_
         model.n_action_states = model.n_action_states_
         model.log_likelihood_ = float(params.get("log_likelihood", np.nan))
@@ -323,22 +355,38 @@ class KeyframeDBN:
 
     # -------------------------------------------------------------- inference
     def _check(self, x: np.ndarray, y: np.ndarray, index: int = 0) -> tuple[np.ndarray, ...]:
+        check_is_fitted(self)
         x, y = check_sequence(x, y, index, self.means_goal_.shape[1], min_keyframes=1)
         return self._align(x), y
 
     def action_log_likelihood(self, x: np.ndarray, aligned: bool = False) -> np.ndarray:
         """log N(x_t; mu_a, S_a), shape (m, l_A), for poses x of shape (m, 7)."""
-        x = x if aligned else self._align(np.atleast_2d(x))
+        check_is_fitted(self)
+        return self._action_ll(x if aligned else self._align(np.atleast_2d(x)))
+
+    def _action_ll(self, x: np.ndarray) -> np.ndarray:
         return gauss.log_density(x, self.means_action_, self.covars_action_,
                                  self.covariance_type)
 
     def goal_log_likelihood(self, y: np.ndarray) -> np.ndarray:
         """log N(y_t; mu_g, S_g), shape (m, l_G), for goal features y of shape (m, d)."""
+        check_is_fitted(self)
+        return self._goal_ll(y)
+
+    def _goal_ll(self, y: np.ndarray) -> np.ndarray:
         return gauss.log_density(np.atleast_2d(np.asarray(y, dtype=float)), self.means_goal_,
                                  self.covars_goal_, self.covariance_type)
 
-    def score(self, demos: Sequence[Demo]) -> float:
-        """Total log-likelihood of the demonstrations (terminal term included)."""
+    def score(self, demos: Sequence[Demo], y: None = None) -> float:
+        """Total log-likelihood of the demonstrations (terminal term included).
+
+        Parameters
+        ----------
+        demos : list of (X, Y), X of shape (m_i, 7), Y of shape (m_i, d), m_i >= 1
+        y : None
+            Ignored (scikit-learn convention).
+        """
+        check_is_fitted(self)
         xs, ys = check_demos(demos, self.means_goal_.shape[1], min_keyframes=1)
         return self._estep(SequenceBatch([self._align(x) for x in xs], ys))[1]
 
@@ -383,6 +431,7 @@ class KeyframeDBN:
         -------
         array of shape (l_G, l_G), row-stochastic.
         """
+        check_is_fitted(self)
         occ = self.goal_occupancy_ + 1e-12
         w = occ / occ.sum(axis=0, keepdims=True)  # (l_A, l_G): w(a | g)
         p = np.einsum("ag,agh->gh", w, self.transmat_goal_)
@@ -406,6 +455,7 @@ class KeyframeDBN:
         -------
         array of shape (n, l_G), rows summing to one.
         """
+        check_is_fitted(self)
         f = GoalFilter(self, transmat, startprob)
         return np.stack([f.update(row) for row in np.atleast_2d(y)])
 
@@ -431,10 +481,11 @@ class KeyframeDBN:
         y : array of shape (m, d)
         action_states, goal_states : int arrays of shape (m,)
         """
+        check_is_fitted(self)
         rng = np.random.default_rng(random_state)
         tau = np.zeros(self.terminal_.size) if n_keyframes else self.terminal_.reshape(-1)
         length = n_keyframes or max_keyframes
-        paths, lengths, _ = sample_paths(self.joint_startprob(), self.joint_transmat(), tau, 1,
+        paths, lengths, _ = sample_paths(self._joint_startprob(), self._joint_transmat(), tau, 1,
                                          length, rng)
         z = paths[0, : lengths[0]]
         a, g = z // self.n_goal_states_, z % self.n_goal_states_
@@ -445,36 +496,35 @@ class KeyframeDBN:
         return x, y, a, g
 
     def generate_trajectory(
-        self, random_state: int | np.random.Generator | None = None, n_paths: int = 2000
+        self, random_state: int | np.random.Generator | None = None, n_paths: int = 2000,
+        final_states: np.ndarray | None = None,
     ) -> Trajectory:
         """Keyframe trajectory: most probable sampled path that never revisits an action state.
 
         docs/algorithms.md §3: sample ``n_paths`` joint paths, drop those revisiting an
         action state, keep the most probable (first one on ties). If none is valid,
         the most probable ended path is used with repeated action states removed, and
-        ``valid`` is False. Deterministic for a seed.
+        ``valid`` is False. Deterministic for a seed. With ``final_states`` (int array of
+        goal states) the path must end in one of them when a sampled valid path does
+        (docs/algorithms.md §11).
 
         Returns
         -------
         Trajectory
         """
+        check_is_fitted(self)
         rng = np.random.default_rng(random_state)
         l_g = self.n_goal_states_
         paths, lengths, lp = sample_paths(
-            self.joint_startprob(), self.joint_transmat(), self.terminal_.reshape(-1), n_paths,
+            self._joint_startprob(), self._joint_transmat(), self.terminal_.reshape(-1), n_paths,
             self.n_action_states_ + 1, rng)
-        a_paths = np.where(paths >= 0, paths // l_g, -1)
-        ok = no_revisit(a_paths, lengths) & np.isfinite(lp)
-        pool = ok if ok.any() else np.isfinite(lp)
-        if not pool.any():
-            pool = np.ones(n_paths, dtype=bool)
-        best = int(np.argmax(np.where(pool, lp, -np.inf)))
+        best, valid, _ = select_path(paths, lengths, lp, l_g, final_states)
         z = paths[best, : lengths[best]]
-        if not ok.any():
+        if not valid:
             z = z[first_occurrences(z // l_g)]
         a, g = z // l_g, z % l_g
         return Trajectory(quat.normalize_poses(self.means_action_[a]), a, g, float(lp[best]),
-                          bool(ok.any()))
+                          valid)
 
 
 __all__ = ["ConvergenceMonitor", "GoalFilter", "KeyframeDBN", "Posteriors", "Trajectory"]

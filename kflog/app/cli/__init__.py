@@ -3,17 +3,77 @@
 A subcommand module defines ``register(subparsers) -> None`` that adds its parser and
 sets ``func`` (a callable taking the parsed ``argparse.Namespace`` and returning an
 exit code). Modules are discovered, so adding a command never touches this file.
+
+Every parser is given :class:`HelpFormatter` after registration: each option's help
+ends with its default, and multi-line epilogs (the examples) are printed as written.
+Every line indented by two spaces under an epilog's ``examples:`` heading is a command
+that runs as printed (``tests/test_cli_help_examples.py`` runs them all, command after
+command, in one temporary folder).
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import importlib
 import pkgutil
 import sys
+from typing import Any
 
 from kflog import __version__
 from kflog.errors import KflogError
+
+
+def _shown_default(value: Any) -> str | None:
+    """How ``value`` reads as a default in help, or None when it is not shown."""
+    if value is None or value is False or value is argparse.SUPPRESS:
+        return None
+    if isinstance(value, (list, tuple)):
+        return " ".join(str(v) for v in value) if value else None
+    text = str(value)
+    return text or None
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Help that shows every option's default; text with line breaks is kept as written.
+
+    An option whose default is neither None nor False (nor empty) gets
+    ``(default: X)`` appended, unless its help already mentions a default. A description
+    or epilog with no line break is wrapped to the terminal; one with line breaks (the
+    examples) is printed as written, as ``RawDescriptionHelpFormatter`` does.
+    """
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        if "\n" in text.strip():
+            return super()._fill_text(text, width, indent)
+        return argparse.HelpFormatter._fill_text(self, text, width, indent)
+
+    def _format_action(self, action: argparse.Action) -> str:
+        suffix = self._default_suffix(action) if action.help is None else ""
+        if suffix:
+            action = copy.copy(action)
+            action.help = suffix.strip()
+        return super()._format_action(action)
+
+    def _default_suffix(self, action: argparse.Action) -> str:
+        if action.option_strings == [] and action.nargs not in ("?", "*"):
+            return ""  # a required positional has no default
+        shown = _shown_default(action.default)
+        if shown is None or "default" in (action.help or "").lower():
+            return ""
+        return f" (default: {shown})".replace("%", "%%")
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        return (action.help or "") + self._default_suffix(action)
+
+
+def _use_formatter(parser: argparse.ArgumentParser) -> None:
+    """Give ``parser`` and every subparser under it :class:`HelpFormatter`."""
+    parser.formatter_class = HelpFormatter
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in set(action.choices.values()):
+                _use_formatter(sub)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -21,13 +81,16 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="kflog",
         description="Record, learn and repair keyframe skills; inspect them in Rerun.",
-        epilog="Example: kflog record --task close-box-1 --demos 6 --seed 0 --out demos/",
+        epilog="examples:\n"
+        "  kflog record --task close-box-1 --teacher expert --demos 6 --seed 0 --out demos/\n"
+        "  kflog record --help   # a command's options and runnable examples\n",
     )
     parser.add_argument("--version", action="version", version=f"kflog {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
         if info.name.startswith("cmd_"):
             importlib.import_module(f"{__name__}.{info.name}").register(sub)
+    _use_formatter(parser)
     return parser
 
 

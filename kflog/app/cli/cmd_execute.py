@@ -6,14 +6,20 @@ import argparse
 import json
 from pathlib import Path
 
+from kflog.app.cli import _types as ty
+from kflog.app.cli._live import add_live_argument, live_session
 from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH
+from kflog.errors import InputError
 from kflog.execution import PERTURB_HELP
 
 EXAMPLE = """\
-example:
-  kflog execute skill.json --task close-box-1 --log exec.mcap
+examples:
+  kflog record --task close-box-1 --teacher expert --demos 6 --seed 0 --out demos/
+  kflog learn demos/*.mcap --out skill.json
+  kflog execute skill.json --log exec.mcap      # on the skill's task (close-box-1)
   kflog execute skill.json --perturb paper      # the paper's failure-inducing offsets
   kflog execute skill.json --perturb '3:0,0,0.09' --json   # keyframe 3 (counted from 1)
+  kflog execute skill.json --perturb random --seed 1   # paper magnitudes, random directions
 """
 
 
@@ -27,31 +33,45 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("skill", type=Path, help="skill file (.json) from kflog learn")
     p.add_argument("--task", default=None, help="task (default: the skill's)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=ty.seed, default=0)
     p.add_argument("--perturb", default="none", help=PERTURB_HELP + " (default: none)")
     p.add_argument("--log", type=Path, default=None, help="execution log to write (.mcap)")
-    p.add_argument("--width", type=int, default=CAMERA_WIDTH,
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing --log (default: refuse)")
+    p.add_argument("--width", type=ty.int_in(1, ty.MAX_CAMERA_PX), default=CAMERA_WIDTH,
                    help=f"camera width in pixels (default {CAMERA_WIDTH})")
-    p.add_argument("--height", type=int, default=CAMERA_HEIGHT,
+    p.add_argument("--height", type=ty.int_in(1, ty.MAX_CAMERA_PX), default=CAMERA_HEIGHT,
                    help=f"camera height in pixels (default {CAMERA_HEIGHT})")
     p.add_argument("--json", action="store_true",
                    help="print the result as one JSON object (task_success, progress, pairs, "
                         "return, keyframes), named as kflog improve --json's initial fields")
+    add_live_argument(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Execute and print the report; exit 0 on success, 3 when the task failed."""
     from kflog.execute import execute_skill, format_result
-    from kflog.execution import parse_perturbations
-    from kflog.sim.teachers import PAPER_PERTURBATIONS
+    from kflog.perturbation import resolve
     from kflog.skill import load_skill
 
     skill = load_skill(args.skill)
     task = args.task or skill.task
-    paper = dict(PAPER_PERTURBATIONS.get(task, []))
-    result = execute_skill(skill, task=task, seed=args.seed, width=args.width,
-                           height=args.height, perturbations=parse_perturbations(
-                               args.perturb, paper), log_path=args.log)
-    print(json.dumps(result.to_json()) if args.json else format_result(result))
+    offsets, drawn = resolve(args.perturb, task, skill, args.seed, width=args.width,
+                             height=args.height)
+    if args.live is not None and args.log is None:
+        raise InputError("--live streams the log as it is written: give --log LOG.mcap")
+    with live_session(args):  # --live streams the --log as it is written
+        result = execute_skill(skill, task=task, seed=args.seed, width=args.width,
+                               height=args.height, perturbations=offsets, log_path=args.log,
+                               overwrite=args.overwrite)
+    if args.json:
+        out = result.to_json()
+        if drawn is not None:
+            out["perturbation"] = drawn.to_json()
+        print(json.dumps(out))
+    else:
+        if drawn is not None:
+            print(drawn.describe())
+        print(format_result(result))
     return 0 if result.success else 3

@@ -6,9 +6,11 @@ import argparse
 import shlex
 from pathlib import Path
 
+from kflog.app.cli import _types as ty
+
 EXAMPLE = """\
 examples:
-  kflog record --task close-box-1 --demos 1 --seed 0 --out demos/
+  kflog record --task close-box-1 --teacher expert --demos 6 --seed 0 --out demos/
   kflog export ros2 demos/close-box-1_expert_s0_d00.mcap --out bags/demo0
   kflog export ros2 demos/close-box-1_expert_s0_d00.mcap --out bags/demo0_db3 \\
       --storage sqlite3 --keyframes joy --joy-button 4 --organised
@@ -55,7 +57,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    default="pose", help="keyframe messages on /keyframe: the keyframe pose as "
                    "geometry_msgs/PoseStamped (default), std_msgs/Header, std_msgs/Empty or "
                    "std_msgs/Bool; or sensor_msgs/Joy button presses on /joy")
-    r.add_argument("--joy-button", type=int, default=0, metavar="N",
+    r.add_argument("--joy-button", type=ty.int_in(0, 1023), default=0, metavar="N",
                    help="the Joy button pressed at each keyframe (default 0)")
     r.add_argument("--cloud-layout", choices=sorted(CLOUD_LAYOUTS), default="xyzrgb",
                    help="PointCloud2 fields (default xyzrgb: x y z rgb, 16 bytes a point)")

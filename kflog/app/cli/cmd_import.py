@@ -5,14 +5,17 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from kflog.app.cli import _types as ty
+
 EXAMPLE = """\
 examples (a bag exported from the simulation, so it runs without ROS):
-  kflog record --task close-box-1 --demos 1 --seed 0 --out demos/
+  kflog record --task close-box-1 --teacher expert --demos 6 --seed 0 --out demos/
   kflog export ros2 demos/close-box-1_expert_s0_d00.mcap --out bags/demo0
-  kflog import ros2 bags/demo0 --out imported/ --task close-box-1 \\
+  kflog export ros2 demos/close-box-1_expert_s0_d01.mcap --out bags/demo1
+  kflog import ros2 bags/demo0 bags/demo1 --out imported/ --task close-box-1 \\
       --cloud-topic /camera/camera/depth/color/points --keyframe-topic /keyframe \\
       --ee-frame fr3_hand_tcp --object-frame tag36h11:0
-  kflog learn imported/*.mcap --out skill.json
+  kflog learn imported/*.mcap --out imported.json
 
 Each BAG is one demonstration: a rosbag2 folder (metadata.yaml + .mcap or .db3 files),
 or a single .mcap or .db3 file. One log per bag is written to --out, named after the bag.
@@ -55,7 +58,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    "object's tf tree)")
     r.add_argument("--ee-topic", metavar="TOPIC",
                    help="geometry_msgs/msg/PoseStamped topic of the end effector, instead of tf")
-    r.add_argument("--keyframe-button", type=int, metavar="N",
+    r.add_argument("--keyframe-button", type=ty.int_in(0, 1023), metavar="N",
                    help="the Joy button (0-based) whose press (0 -> 1) marks a keyframe")
     r.add_argument("--config", type=Path, metavar="FILE",
                    help="JSON or YAML: crop box, fixed object pose, segmentation, "

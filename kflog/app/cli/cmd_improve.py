@@ -7,6 +7,8 @@ import json
 import math
 import sys
 
+from kflog.app.cli import _types as ty
+from kflog.app.cli._live import add_live_argument, live_session
 from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH
 from kflog.errors import InputError
 from kflog.execution import PERTURB_HELP
@@ -14,6 +16,29 @@ from kflog.robot import RESET_MODES
 from learners.policy_search import ALPHA, DEFAULT_RULES, N_CANDIDATES, RULES, SearchConfig
 
 _DEFAULTS = SearchConfig()
+METHODS = ("bo-pi2", "pi2-es-cov")
+
+EXAMPLE = """\
+examples:
+  kflog record --task close-box-1 --teacher expert --demos 6 --seed 0 --out demos/
+  kflog learn demos/*.mcap --out skill.json
+  kflog improve --skill skill.json --perturb paper --method bo-pi2 --seed 0 --out bo.mcap
+  kflog improve --skill skill.json --perturb paper --method pi2-es-cov --seed 0 --out pi2.mcap \\
+      --json
+  kflog improve --skill skill.json --perturb '4:0,0,0.06' --max-episodes 0 --out check.mcap
+
+The task is the skill's. On a robot, add --robot MODULE:CLASS (your class implementing
+kflog.robot.ResettableRobot, built as CLASS(task=TASK)); its rollouts reach their window
+by --reset replay.
+"""
+
+
+def method_name(text: str) -> str:
+    """A policy-search method name: 'bo-pi2' or 'pi2-es-cov' ('bo_pi2' is read as 'bo-pi2')."""
+    name = text.strip().lower().replace("_", "-")
+    if name not in METHODS:
+        raise argparse.ArgumentTypeError(f"must be one of {', '.join(METHODS)} (got {text!r})")
+    return name
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -27,18 +52,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "(--robot), logging every rollout, reward, belief, update, failure, episode "
             "summary and model snapshot to an MCAP file."
         ),
-        epilog=("Example: kflog improve --skill skill.json --task close-box-1 --perturb paper "
-                "--method bo-pi2 --seed 0 --out run.mcap --json\n"
-                "On a robot: kflog improve --skill skill.json --task my-task --perturb none "
-                "--robot mylab.panda:RealPanda --reset replay --out real.mcap"),
+        epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--skill", required=True, help="skill file (JSON) from kflog learn")
-    p.add_argument("--task", required=True,
-                   help="the skill's task: a simulation task (e.g. close-box-1), or with "
-                        "--robot any task the skill was learned for")
+    p.add_argument("--task", default=None,
+                   help="the task (default: the skill's); another task than the skill's is "
+                        "refused, as by kflog execute")
     p.add_argument("--perturb", default="paper", help=PERTURB_HELP + " (default: paper)")
-    p.add_argument("--method", choices=["bo-pi2", "pi2-es-cov"], default="bo-pi2",
+    p.add_argument("--method", type=method_name, choices=METHODS, default="bo-pi2",
                    help="policy search method (default bo-pi2)")
     p.add_argument("--rules", choices=sorted(RULES), default=DEFAULT_RULES,
                    help="the loop's rules: 'kflog' (upstream states, flat-episode holding, "
@@ -54,24 +76,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="run on this robot instead of the built-in simulation: a class "
                         "implementing kflog.robot.ResettableRobot, built as CLASS(task=TASK) "
                         "(--width and --height are the simulation's and do not apply)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the environment and sampler "
+    p.add_argument("--seed", type=ty.seed, default=0, help="seed of the environment and sampler "
                    "(default 0)")
     p.add_argument("--out", required=True, help="MCAP log to write")
-    p.add_argument("--rollouts", type=int, default=None,
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing --out log (default: refuse)")
+    p.add_argument("--rollouts", type=ty.int_in(1, 1000), default=None,
                    help=f"rollouts per episode K (default {_DEFAULTS.rollouts_per_episode})")
-    p.add_argument("--max-episodes", type=int, default=None,
+    p.add_argument("--max-episodes", type=ty.int_in(0, 10_000), default=None,
                    help=f"episode budget per sub-goal (default {_DEFAULTS.max_episodes}; 0 "
                         "only executes and assesses the perturbed skill)")
-    p.add_argument("--candidates", type=int, default=None,
+    p.add_argument("--candidates", type=ty.int_in(1, ty.MAX_COUNT), default=None,
                    help=f"BO-PI2 UCB candidates N (default {N_CANDIDATES})")
-    p.add_argument("--alpha", type=float, default=None,
+    p.add_argument("--alpha", type=ty.nonneg_float, default=None,
                    help=f"BO-PI2 UCB weight (default {ALPHA})")
-    p.add_argument("--width", type=int, default=CAMERA_WIDTH,
+    p.add_argument("--width", type=ty.int_in(1, ty.MAX_CAMERA_PX), default=CAMERA_WIDTH,
                    help=f"camera width in pixels (default {CAMERA_WIDTH})")
-    p.add_argument("--height", type=int, default=CAMERA_HEIGHT,
+    p.add_argument("--height", type=ty.int_in(1, ty.MAX_CAMERA_PX), default=CAMERA_HEIGHT,
                    help=f"camera height in pixels (default {CAMERA_HEIGHT})")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    add_live_argument(p)
     p.set_defaults(func=run)
 
 
@@ -83,13 +108,28 @@ def run(args: argparse.Namespace) -> int:
     from kflog.improve import improve
     from kflog.sim.camera import CameraConfig
     from kflog.sim.tasks import TASKS
+    from kflog.skill import load_skill
     from learners.policy_search import rules_preset
 
+    skill_task = load_skill(args.skill).task
+    if args.task is not None and args.task != skill_task:
+        raise InputError(f"{args.skill}: the skill was learned for {skill_task!r}, not "
+                         f"{args.task!r} (leave out --task to use the skill's)")
+    args.task = skill_task
     if args.robot is None and args.task not in TASKS:
-        raise InputError(f"--task {args.task!r} is not a simulation task ({', '.join(TASKS)}); "
-                         "to repair on your own robot give --robot MODULE:CLASS")
-    paper = dict(TASKS[args.task].perturbations) if args.task in TASKS else None
-    perturbations = parse_perturbations(args.perturb, paper)
+        raise InputError(f"{args.skill}: the skill's task {args.task!r} is not a simulation "
+                         f"task ({', '.join(TASKS)}); to repair on your own robot give "
+                         "--robot MODULE:CLASS")
+    if args.perturb.strip() == "random":
+        from kflog.perturbation import resolve
+
+        perturbations, drawn = resolve(args.perturb, args.task, load_skill(args.skill),
+                                       args.seed, width=args.width, height=args.height,
+                                       robot=args.robot is not None)
+        print(drawn.describe(), file=sys.stderr)
+    else:
+        paper = dict(TASKS[args.task].perturbations) if args.task in TASKS else None
+        perturbations, drawn = parse_perturbations(args.perturb, paper), None
     reset = args.reset or ("replay" if args.robot is not None else RESET_MODES[0])
     cfg = SearchConfig(rules=rules_preset(args.rules))
     if args.rollouts is not None:
@@ -105,6 +145,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--candidates must be >= 1 (got {args.candidates})")
     if args.alpha is not None and not (math.isfinite(args.alpha) and args.alpha >= 0):
         raise InputError(f"--alpha must be a finite number >= 0 (got {args.alpha})")
+    if args.live is not None and args.out is None:
+        raise InputError("--live streams the log as it is written: give --out LOG.mcap")
     robot = None
     if args.robot is not None:
         from kflog.robot import load_robot
@@ -112,17 +154,22 @@ def run(args: argparse.Namespace) -> int:
         robot = load_robot(args.robot, args.task)  # improve() refuses snapshot resets
         # on a robot that cannot snapshot before it writes anything; closed below
     try:
-        result = improve(args.skill, args.task, perturbations, args.method, args.seed,
-                         out=args.out, camera=CameraConfig(width=args.width, height=args.height),
-                         config=cfg, n_candidates=args.candidates, alpha=args.alpha,
-                         progress=not args.no_progress and sys.stderr.isatty(),
-                         reset=reset, robot=robot)
+        with live_session(args, label=args.method):  # the run label of `kflog view`
+            result = improve(args.skill, args.task, perturbations, args.method, args.seed,
+                             out=args.out,
+                             camera=CameraConfig(width=args.width, height=args.height),
+                             config=cfg, n_candidates=args.candidates, alpha=args.alpha,
+                             progress=not args.no_progress and sys.stderr.isatty(),
+                             reset=reset, robot=robot, overwrite=args.overwrite)
     finally:
         close = getattr(robot, "close", None)
         if callable(close):
             close()
     if args.json:
-        print(json.dumps(result.to_json()))
+        out = result.to_json()
+        if drawn is not None:
+            out["perturbation"] = drawn.to_json()
+        print(json.dumps(out))
     else:
         verdict = "repaired" if result.success else "NOT repaired"
         print(f"{args.method} ({args.rules} rules, {reset} resets) on {args.task} "

@@ -3,15 +3,27 @@
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+from kflog.app.cli import _types as ty
 from kflog.errors import InputError
 
+if TYPE_CHECKING:
+    from kflog.learn import LearnSummary
+    from kflog.skill import Skill
+
 EXAMPLE = """\
-example:
+examples:
   kflog record --task close-box-1 --teacher expert --demos 6 --seed 0 --out demos/
-  kflog learn demos/*.mcap --out skill.json
-  kflog learn demos/*.mcap --out skill.json --goal-states 4 --learn-log learn.mcap
+  kflog learn demos/*.mcap --out skill.json            # also writes skill.learn.mcap
+  kflog learn demos/*.mcap --out skill4.json --goal-states 4 --learn-log learn4.mcap
+  kflog learn demos/*.mcap --out kept.json --keep-flagged --json   # one JSON object
+
+A demonstration that ends where most do not, or whose likelihood is an outlier, is
+flagged, named and dropped (the skill is refitted on the rest when at least 2 remain);
+--keep-flagged keeps it in the fit (docs/algorithms.md §11).
 """
 
 
@@ -42,25 +54,57 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="number of goal states l_G, or 'auto' (BIC; default)")
     p.add_argument("--learn-log", type=Path, default=None,
                    help="learn log to write (default: next to --out, <name>.learn.mcap)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--seed", type=ty.seed, default=0, help="random seed (default 0)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing skill file or learn log (default: refuse)")
+    p.add_argument("--keep-flagged", action="store_true",
+                   help="keep flagged demonstrations in the fit (default: drop them)")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object (flagged_demos, states, output paths)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Learn and save the skill."""
+    from kflog._files import check_new
     from kflog.demos import read_demonstrations
     from kflog.learn import format_summary, learn_skill, write_learn_log
     from kflog.skill import save_skill
 
     if args.out.suffix != ".json":
         raise InputError(f"--out must be a .json skill file (got {args.out})")
-    demos = read_demonstrations(args.logs)
-    skill, summary = learn_skill(demos, n_goal_states=args.goal_states, random_state=args.seed)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    save_skill(args.out, skill)
+    ty.unique_paths(args.logs, "demonstration logs")
     learn_log = args.learn_log or args.out.with_suffix(".learn.mcap")
-    write_learn_log(learn_log, skill, demos, summary)
-    print(f"learned {skill.task} from {len(demos)} demonstrations")
+    check_new(args.out, overwrite=args.overwrite, what="skill file")  # before learning
+    check_new(learn_log, overwrite=args.overwrite, what="log")
+    demos = read_demonstrations(args.logs)
+    skill, summary = learn_skill(demos, n_goal_states=args.goal_states, random_state=args.seed,
+                                 keep_flagged=args.keep_flagged)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    save_skill(args.out, skill, overwrite=args.overwrite)
+    write_learn_log(learn_log, skill, demos, summary, overwrite=args.overwrite)
+    if args.json:
+        print(json.dumps(learn_report(skill, summary, args.out, learn_log)))
+        return 0
+    print(f"learned {skill.task} from {len(skill.demos)} of {len(demos)} demonstrations")
     print(format_summary(summary))
     print(f"skill: {args.out}\nlearn log: {learn_log}")
     return 0
+
+
+def learn_report(skill: Skill, summary: LearnSummary, out: Path, learn_log: Path) -> dict:
+    """The ``--json`` object: counts, states, flagged demonstrations, output paths."""
+    return {
+        "task": skill.task,
+        "n_demos": summary.n_demos,
+        "n_used": len(skill.demos),
+        "used": [d.file for d in skill.demos],
+        "n_action_states": summary.n_action_states,
+        "n_goal_states": summary.n_goal_states,
+        "final_goal_states": list(summary.final_goal_states),
+        "trajectory_goal_states": [int(g) for g in summary.trajectory_goal_states],
+        "log_likelihood": summary.log_likelihood,
+        "flagged_demos": [f.model_dump() for f in summary.flagged],
+        "skill": str(out),
+        "learn_log": str(learn_log),
+    }

@@ -6,13 +6,20 @@ import argparse
 import warnings
 from pathlib import Path
 
+from kflog.app.cli import _types as ty
+from kflog.app.cli._live import add_live_argument
 from kflog.errors import InputError
 
-EXAMPLE = """examples:
-  kflog record --task close-box-1 --demos 1 --seed 0 --out demos/
-  kflog replay demos/close-box-1_expert_s0_d00.mcap --in-sim
+EXAMPLE = """\
+examples:
+  kflog record --task close-box-1 --teacher expert --demos 6 --seed 0 --out demos/
   kflog replay demos/close-box-1_expert_s0_d00.mcap --in-sim --check   # exit 3 if it differs
-  kflog replay bo.mcap --in-sim --episode 2 --rollout 1 --save replay.rrd   # an improve log
+  kflog learn demos/*.mcap --out skill.json
+  kflog improve --skill skill.json --perturb paper --method bo-pi2 --seed 0 --out bo.mcap
+  kflog replay bo.mcap --in-sim --episode 1 --rollout 0 --save replay.rrd   # a rollout
+
+Episodes are numbered from 1 and rollouts within an episode from 0, as the improve
+log numbers them.
 """
 
 #: Exit code of ``--check`` when the replayed outcome differs from the logged one.
@@ -38,9 +45,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         required=True,
         help="re-execute in the built-in simulation (the only target so far)",
     )
-    p.add_argument("--episode", type=int, default=None, help="episode of the rollout to replay")
-    p.add_argument("--rollout", type=int, default=None, help="rollout index within --episode")
-    p.add_argument("--seed", type=int, default=None, help="override the session's seed")
+    p.add_argument("--episode", type=ty.nonneg_int, default=None,
+                   help="episode of the rollout to replay")
+    p.add_argument("--rollout", type=ty.nonneg_int, default=None,
+                   help="rollout index within --episode")
+    p.add_argument("--seed", type=ty.seed, default=None, help="override the session's seed")
     p.add_argument(
         "--save",
         type=Path,
@@ -53,6 +62,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help=f"exit with code {EXIT_MISMATCH} if the outcome differs from the log",
     )
+    add_live_argument(p)
     p.set_defaults(func=run)
 
 
@@ -83,14 +93,46 @@ def run(args: argparse.Namespace) -> int:
     from replay.reexecute import reexecute
 
     seg = _segment(args)
+    live = _live_start(args) if args.live is not None else None
     print(f"re-executing {seg.source} of {args.log} in the simulation ...", flush=True)
     report = reexecute(seg)
+    if live is not None:
+        _live_end(args, live, report)
     print(report.format())
     if args.save is not None:
         _save(args, report)
     if args.check and report.outcome_matches is False:
         return EXIT_MISMATCH
     return 0
+
+
+def _live_start(args: argparse.Namespace):  # -> (LiveTarget, RunSummary)
+    """--live: the log is shown at once; the re-execution joins it when it ends."""
+    import sys
+
+    from replay.live import SERVE, open_target
+    from replay.view import log_files
+
+    opened = open_target(args.live)
+    where = f"web viewer at {opened.url}" if opened.kind == SERVE else opened.url or opened.kind
+    print(f"live: {where}", file=sys.stderr, flush=True)
+    viewed = log_files(opened.rec, [args.log])
+    return opened, viewed[0].summary
+
+
+def _live_end(args: argparse.Namespace, live, report) -> None:
+    from kflog.app.cli._live import _linger
+    from replay.blueprint import build_blueprint
+    from replay.live import SERVE
+    from replay.log_to_rerun import log_session
+
+    opened, summary = live
+    replayed = log_session(opened.rec, report.messages(), run="replayed", label="replayed")
+    opened.rec.send_blueprint(build_blueprint([summary, replayed]))
+    opened.rec.flush(timeout_sec=5.0)
+    if opened.kind == SERVE:
+        _linger(args.live_linger, opened.url)
+    opened.close()
 
 
 def _save(args: argparse.Namespace, report) -> None:
@@ -106,5 +148,5 @@ def _save(args: argparse.Namespace, report) -> None:
     rec.flush()
     rec.disconnect()
     print(
-        f"saved {args.save}: the log as '{viewed[0].summary.run}', the re-execution as 'replayed'"
+        f"saved {args.save}: the log as '{viewed[0].summary.label}', the re-execution as 'replayed'"
     )

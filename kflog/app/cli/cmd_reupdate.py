@@ -18,7 +18,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "parameters and step rewards alone; exit 0 when all means, covariances and "
             "weights are reproduced bit for bit, 1 otherwise."
         ),
-        epilog="Example: kflog reupdate run.mcap --json",
+        epilog="examples:\n"
+        "  kflog improve --skill skill.json --perturb paper --method bo-pi2 --seed 0 "
+        "--out bo.mcap\n"
+        "  kflog reupdate bo.mcap --json\n",
     )
     p.add_argument("log", help="MCAP log written by kflog improve")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")

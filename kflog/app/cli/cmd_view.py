@@ -7,13 +7,29 @@ import sys
 import time
 import urllib.parse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+from kflog.app.cli import _types as ty
 from kflog.errors import InputError
 
-EXAMPLE = """examples:
-  kflog view demos/demo_000.mcap --save demo.rrd
-  kflog view runs/bo_pi2.mcap runs/pi2_es_cov.mcap --web      # compare the methods
-  kflog view runs/bo_pi2.mcap --spawn
+if TYPE_CHECKING:
+    from rerun import RecordingStream
+
+    from replay.view import ViewerServer
+
+EXAMPLE = """\
+examples:
+  kflog record --task close-box-1 --teacher expert --demos 6 --seed 0 --out demos/
+  kflog view demos/close-box-1_expert_s0_d00.mcap --save demo.rrd   # then: rerun demo.rrd
+  kflog learn demos/*.mcap --out skill.json
+  kflog improve --skill skill.json --perturb paper --method bo-pi2 --seed 0 --out bo.mcap
+  kflog improve --skill skill.json --perturb paper --method pi2-es-cov --seed 0 --out pi2.mcap \\
+      --json
+  kflog view bo.mcap pi2.mcap --save compare.rrd                    # compare the methods
+
+Instead of --save, --web serves the web viewer (on 127.0.0.1; --bind 0.0.0.0 opens it to
+the network, with a warning) and --spawn starts the native viewer, e.g.
+kflog view bo.mcap pi2.mcap --web.
 """
 
 
@@ -30,13 +46,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("logs", nargs="+", type=Path, metavar="LOG", help="MCAP log file(s)")
     out = p.add_mutually_exclusive_group()
     out.add_argument("--save", type=Path, metavar="OUT.rrd", help="write a Rerun .rrd file")
-    out.add_argument("--web", action="store_true", help="serve the web viewer on localhost")
+    out.add_argument("--web", action="store_true",
+                     help="serve the web viewer (on 127.0.0.1 unless --bind is given)")
     out.add_argument("--spawn", action="store_true", help="spawn the native Rerun viewer")
-    p.add_argument("--web-port", type=int, default=9090, help="web viewer port (default 9090)")
-    p.add_argument("--grpc-port", type=int, default=9876, help="gRPC port for --web")
+    p.add_argument("--web-port", type=ty.port, default=9090, help="web viewer port (default 9090)")
+    p.add_argument("--grpc-port", type=ty.port, default=9876,
+                   help="gRPC (data) port of --web and --spawn (default 9876)")
+    p.add_argument("--bind", default="127.0.0.1", metavar="ADDR",
+                   help="address the --web and --spawn servers listen on (default 127.0.0.1: "
+                        "this machine only; a warning is printed for any other address, the "
+                        "servers have no authentication). They are started with the rerun "
+                        "binary's --bind, as rerun-sdk's serve_grpc/serve_web_viewer cannot bind")
     p.add_argument(
         "--serve-seconds",
-        type=float,
+        type=ty.positive_float,
         default=None,
         help="with --web, stop after this many seconds (default: until Ctrl-C)",
     )
@@ -54,30 +77,57 @@ def _check(args: argparse.Namespace) -> Path | None:
     return args.save
 
 
-def web_address(web_port: int, grpc_uri: str) -> str:
-    """The URL that opens the local web viewer connected to ``grpc_uri``.
+def web_address(web_port: int, grpc_uri: str, host: str = "localhost") -> str:
+    """The URL that opens the web viewer on ``host`` connected to ``grpc_uri``.
 
     >>> web_address(9090, "rerun+http://127.0.0.1:9876/proxy")
     'http://localhost:9090/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A9876%2Fproxy'
     """
-    return f"http://localhost:{web_port}/?url={urllib.parse.quote(grpc_uri, safe='')}"
+    host = f"[{host}]" if ":" in host else host
+    return f"http://{host}:{web_port}/?url={urllib.parse.quote(grpc_uri, safe='')}"
+
+
+def check_bind(bind: str) -> None:
+    """Warn (stderr) when ``bind`` is not a loopback address: the servers are then open to
+    the network, without authentication."""
+    from replay.view import is_loopback
+
+    if not is_loopback(bind):
+        print(f"kflog view: warning: --bind {bind} is not a loopback address: the viewer's "
+              "servers (no authentication) are reachable from the network", file=sys.stderr)
 
 
 def run(args: argparse.Namespace) -> int:
     """Log the files to the chosen output."""
-    import rerun as rr
-
-    from replay.view import log_files, new_stream
+    from replay.view import is_loopback, new_stream, serve_web, spawn_viewer
 
     save = _check(args)
     rec = new_stream()
-    uri = None
-    if save is not None:
-        rec.save(save)
-    elif args.spawn:
-        rec.spawn()
-    else:
-        uri = rec.serve_grpc(grpc_port=args.grpc_port)
+    server = None
+    if save is None:
+        check_bind(args.bind)
+    try:
+        if save is not None:
+            rec.save(save)
+        elif args.spawn:
+            spawn_viewer(rec, bind=args.bind, port=args.grpc_port)
+        else:
+            server = serve_web(rec, bind=args.bind, grpc_port=args.grpc_port,
+                               web_port=args.web_port)
+    except (OSError, RuntimeError) as exc:
+        raise InputError(f"cannot start the Rerun viewer on {args.bind} ({exc})") from exc
+    try:
+        _log_and_serve(args, rec, save, server, is_loopback(args.bind))
+    finally:
+        if server is not None:
+            server.close()
+    return 0
+
+
+def _log_and_serve(args: argparse.Namespace, rec: RecordingStream, save: Path | None,
+                   server: ViewerServer | None, local: bool) -> None:
+    from replay.view import log_files
+
     start = time.perf_counter()
     viewed = log_files(rec, args.logs, progress=lambda s: print(s, file=sys.stderr))
     rec.flush()
@@ -96,11 +146,11 @@ def run(args: argparse.Namespace) -> int:
     if save is not None:
         rec.disconnect()
         print(f"saved {save}; open it with: rerun {save}")
-    elif uri is not None:
-        rr.serve_web_viewer(web_port=args.web_port, open_browser=False, connect_to=uri)
-        print(f"web viewer: {web_address(args.web_port, uri)}  (Ctrl-C to stop)", flush=True)
+    elif server is not None:
+        host = "localhost" if local else server.host
+        print(f"web viewer: {web_address(server.web_port, server.grpc_uri, host)}  "
+              "(Ctrl-C to stop)", flush=True)
         _wait(args.serve_seconds)
-    return 0
 
 
 def _wait(seconds: float | None) -> None:

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Literal
 
 from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH, N_DEMOS
+from kflog.perturbation import PROTOCOLS
 from kflog.robot import RESET_MODES
 
 Suite = Literal["expert", "naive"]
@@ -27,6 +28,17 @@ RULE_PRESETS: tuple[str, ...] = ("kflog", "paper")
 #: whole trajectory as one call. Configs saved before the field existed are version 1,
 #: so a sweep started then is not resumed with the other check.
 EXECUTION_VERSION = 2
+#: Settings a sweep may choose for each method, with their types (docs/algorithms.md
+#: §10.7): the exploration (``position_std``, ``quaternion_std``), PI2's temperature
+#: ``h`` and the rollouts per episode ``rollouts_per_episode`` (K) of
+#: ``learners.policy_search.SearchConfig``, and BO-PI2's UCB weight ``alpha`` and
+#: ``candidates`` (N). Unset ones keep the library defaults.
+METHOD_SETTINGS: dict[str, type] = {
+    "position_std": float, "quaternion_std": float, "h": float,
+    "rollouts_per_episode": int, "alpha": float, "candidates": int,
+}
+#: Settings only BO-PI2's sampler has.
+BO_ONLY_SETTINGS = ("alpha", "candidates")
 #: Fields of configs saved by earlier versions, read and ignored (``extra``: never used).
 _RETIRED_FIELDS = ("extra",)
 
@@ -74,6 +86,15 @@ class ExperimentConfig:
     reset : {"snapshot", "replay"}
         How rollouts reach their window (``kflog.robot.RESET_MODES``): restore a
         simulator snapshot, or reset the scene and re-execute the mean skill.
+    method_settings : dict of str to dict of str to number
+        Per method, the settings of :data:`METHOD_SETTINGS` it runs with (e.g.
+        ``{"pi2-es-cov": {"h": 5.0}}``); empty: the library defaults for both.
+    perturbation : {"paper", "random"}
+        How the expert suite perturbs a case's skill (``kflog.perturbation.PROTOCOLS``,
+        docs/algorithms.md §10.4): the paper's fixed offsets, or their magnitudes in
+        random directions drawn from the case seed until the skill fails. Configs saved
+        before it existed load as "paper", which they ran. The naive suite is never
+        perturbed.
     """
 
     suite: Suite = "expert"
@@ -88,8 +109,14 @@ class ExperimentConfig:
     rules: str = RULE_PRESETS[0]
     execution: int = EXECUTION_VERSION
     reset: str = RESET_MODES[0]
+    perturbation: str = PROTOCOLS[0]
+    method_settings: dict[str, dict[str, float]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        check_method_settings(self.method_settings)
+        if self.perturbation not in PROTOCOLS:
+            raise ValueError(f"ExperimentConfig.perturbation must be one of {PROTOCOLS} "
+                             f"(got {self.perturbation!r})")
         if self.rules not in RULE_PRESETS:
             raise ValueError(f"ExperimentConfig.rules must be one of {RULE_PRESETS} "
                              f"(got {self.rules!r})")
@@ -111,6 +138,31 @@ class ExperimentConfig:
         for k in ("tasks", "seeds", "methods"):
             d[k] = tuple(d[k])
         return cls(**d)
+
+
+def check_method_settings(settings: dict[str, dict[str, float]]) -> None:
+    """Refuse unknown methods or settings and values out of range (ValueError)."""
+    import math
+
+    for method, values in settings.items():
+        if method not in METHODS:
+            raise ValueError(f"method_settings: unknown method {method!r} "
+                             f"(one of {', '.join(METHODS)})")
+        for name, value in values.items():
+            if name not in METHOD_SETTINGS:
+                raise ValueError(f"method_settings.{method}: unknown setting {name!r} "
+                                 f"(one of {', '.join(METHOD_SETTINGS)})")
+            if name in BO_ONLY_SETTINGS and method != "bo-pi2":
+                raise ValueError(f"method_settings.{method}.{name}: only bo-pi2 has {name}")
+            kind = METHOD_SETTINGS[name]
+            if isinstance(value, bool) or not isinstance(value, int | float) or (
+                    kind is int and not float(value).is_integer()):
+                raise ValueError(f"method_settings.{method}.{name}: expected "
+                                 f"{kind.__name__}, got {value!r}")
+            low_ok = value >= 0 if name == "alpha" else value > 0
+            if not (math.isfinite(value) and low_ok):
+                raise ValueError(f"method_settings.{method}.{name}: must be finite and "
+                                 f"{'>= 0' if name == 'alpha' else '> 0'} (got {value!r})")
 
 
 @dataclass(frozen=True)

@@ -20,8 +20,22 @@ from kflog.app.experiment.stats import Interval, mean_ci, wilson
 RESULT_FIELDS = {
     "success": "skill success after repair: the simulator's physical test (bool)",
     "subgoal_success": "the method's own test: the sub-goal assessment finds no failure (bool)",
-    "episodes": "episodes used: until success, or the budget when never successful",
-    "final_return": "return of the final mean skill, normalised to [0, 250]",
+    "episodes": "episodes the method ran before it stopped: its own end test passed (the "
+                "sub-goal assessment, or kflog's goal-return stop), or every failed sub-goal "
+                "used its budget or was left; 0 when the perturbed skill already passes the "
+                "method's test (docs/algorithms.md §10.6)",
+    "episodes_to_task_success": "evaluation only: the first episode after which the mean "
+                                "skill passes the simulator's physical test (0: before any "
+                                "update); null when it never does",
+    "task_success_per_episode": "the physical test of the mean skill after each episode, "
+                                "from episode 0 (list of bool)",
+    "final_return": "return of the final mean skill, 250 r_T (the last step's reward), "
+                    "normalised to [0, 250]",
+    "initial_return": "return of the perturbed skill before any update, 250 r_T",
+    "cumulative_return": "the paper's cumulative reward of the final mean skill: "
+                         "250 * mean_t r_t, in [0, 250]",
+    "initial_cumulative_return": "the same of the perturbed skill before any update",
+    "perturb": "the perturbation, as --perturb text ('paper', 'none' or K:dx,dy,dz;...)",
     "returns_per_episode": "return of the mean skill after each episode (list)",
     "euclidean_displacement_cm": "distance of the updated means from their initial values (cm)",
     "angular_displacement_deg": "angle between the updated and initial orientations (deg)",
@@ -54,10 +68,20 @@ def summarise(runs: list[dict]) -> dict[str, dict[str, Interval]]:
         "assessed": wilson(sum(assessed), len(assessed)),
         "return": mean_ci([r["final_return"] for r in runs]),
         "episodes": mean_ci([r["episodes"] for r in runs]),
+        "cumulative": mean_ci([r.get("cumulative_return", np.nan) for r in runs]),
+        "to_success": _to_success(runs),
         "euc": mean_ci([r.get("euclidean_displacement_cm", np.nan) for r in runs]),
         "ang": mean_ci([r.get("angular_displacement_deg", np.nan) for r in runs]),
         "wall": mean_ci([r.get("wall_seconds", np.nan) for r in runs]),
     }
+
+
+def _to_success(runs: list[dict]) -> Interval:
+    """Mean episodes to physical success over the runs that reach it (NaN when none or
+    when the runs predate the field)."""
+    vals = [r["episodes_to_task_success"] for r in runs
+            if r.get("episodes_to_task_success") is not None]
+    return mean_ci(vals) if vals else mean_ci([np.nan])
 
 
 def _group(runs: list[dict]) -> dict[tuple[str, str], list[dict]]:
@@ -79,9 +103,10 @@ def _paper(suite: str, task: str, method: str) -> tuple[float, float, float] | N
 def results_table(suite: str, runs: list[dict], tasks: list[str]) -> str:
     """Markdown table of our numbers (95% CI) beside the paper's."""
     groups = _group(runs)
-    head = ("| task | method | n | success % | paper | assessed % | return | paper "
-            "| term. episodes | paper | euc. cm | ang. deg |\n"
-            "|---|---|---|---|---|---|---|---|---|---|---|---|\n")
+    head = ("| task | method | n | success % | paper | assessed % | return 250 r_T "
+            "| cum. return | paper | episodes (method's stop) | paper "
+            "| episodes to phys. success | euc. cm | ang. deg |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
     rows = []
     for task in [*tasks, "all"]:
         for method in METHODS:
@@ -94,7 +119,8 @@ def results_table(suite: str, runs: list[dict], tasks: list[str]) -> str:
             rows.append(
                 f"| {task} | {method} | {len(g)} | {s['success'].fmt(100, 0)} | {ps[0]} | "
                 f"{s['assessed'].fmt(100, 0)} | "
-                f"{s['return'].fmt(1, 0)} | {ps[1]} | {s['episodes'].fmt(1, 1)} | {ps[2]} | "
+                f"{s['return'].fmt(1, 0)} | {s['cumulative'].fmt(1, 0)} | {ps[1]} | "
+                f"{s['episodes'].fmt(1, 1)} | {ps[2]} | {s['to_success'].fmt(1, 1)} | "
                 f"{s['euc'].fmt(1, 1)} | {s['ang'].fmt(1, 1)} |"
             )
     return head + "\n".join(rows) + "\n"
@@ -128,51 +154,95 @@ def head_to_head(runs: list[dict]) -> str:
             f"BO-PI2 ahead on {win}, tied on {tie}, behind on {loss} cases.\n")
 
 
-def plot_returns(runs: list[dict], tasks: list[str], path: Path) -> None:
-    """Return of the mean skill per episode, mean and one std per method (paper Fig. 4)."""
+def _curve(run: dict, with_start: bool) -> list[float]:
+    """Mean-skill return per episode, from episode 0 (the perturbed skill) ``with_start``."""
+    after = [float(v) for v in run.get("returns_per_episode") or []]
+    return ([float(run["initial_return"])] if with_start else []) + after
+
+
+def returns_figure(runs: list[dict], tasks: list[str]):
+    """The figure of :func:`plot_returns` (a ``matplotlib.figure.Figure``, not saved).
+
+    Per task, the mean and one standard deviation over seeds of each method's mean-skill
+    return per episode, episode 0 being the perturbed skill. The band is clipped to the
+    return's range [0, ``RETURN_SCALE``] and episodes are integer ticks.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
+
+    from learners.reward import RETURN_SCALE
 
     groups = _group(runs)
     fig, axes = plt.subplots(1, len(tasks), figsize=(4 * len(tasks), 3.2), squeeze=False)
     for ax, task in zip(axes[0], tasks, strict=True):
         for method in METHODS:
-            curves = [r["returns_per_episode"] for r in groups.get((task, method), [])
-                      if r.get("returns_per_episode")]
+            group = groups.get((task, method), [])
+            with_start = all(r.get("initial_return") is not None for r in group)
+            curves = [c for r in group if (c := _curve(r, with_start))]
             if not curves:
                 continue
             n = max(len(c) for c in curves)
             # a run that stopped early keeps its last return (it is done)
             arr = np.array([c + [c[-1]] * (n - len(c)) for c in curves], dtype=float)
-            x = np.arange(1, n + 1)
+            x = np.arange(n) + (0 if with_start else 1)
             m, s = arr.mean(0), arr.std(0)
-            ax.plot(x, m, label=method)
-            ax.fill_between(x, m - s, m + s, alpha=0.25)
+            (line,) = ax.plot(x, m, label=method, marker="o", markersize=3)
+            lo, hi = np.clip(m - s, 0.0, RETURN_SCALE), np.clip(m + s, 0.0, RETURN_SCALE)
+            ax.fill_between(x, lo, hi, alpha=0.25, color=line.get_color())
         ax.set_title(task)
-        ax.set_xlabel("episode")
-        ax.set_ylabel("return [0, 250]")
-        ax.legend()
+        ax.set_xlabel("episode (0: perturbed skill)")
+        ax.set_ylabel(f"return [0, {RETURN_SCALE:g}]")
+        ax.set_ylim(-0.03 * RETURN_SCALE, 1.05 * RETURN_SCALE)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend()
     fig.tight_layout()
+    return fig
+
+
+def plot_returns(runs: list[dict], tasks: list[str], path: Path) -> None:
+    """Return of the mean skill per episode, mean and one std per method (paper Fig. 4)."""
+    import matplotlib.pyplot as plt
+
+    fig = returns_figure(runs, tasks)
     fig.savefig(path, dpi=100)
     plt.close(fig)
 
 
+def _segments_text(segments: list[float] | None) -> str:
+    """`` (3 invocations: 10 + 20 + 5 s)`` for a resumed sweep, else nothing."""
+    if not segments or len(segments) < 2:
+        return ""
+    return f" ({len(segments)} invocations: {' + '.join(f'{s:.0f}' for s in segments)} s)"
+
+
 def write_report(out: Path, config: ExperimentConfig, command: str, wall_seconds: float,
-                 crashed: list[str]) -> Path:
-    """Write results.md, results.json and the plot; return the path of results.md."""
+                 crashed: list[str], wall_segments: list[float] | None = None) -> Path:
+    """Write results.md, results.json and the plot; return the path of results.md.
+
+    ``wall_seconds`` is the sweep's total wall time; ``wall_segments``, when given, that of
+    each invocation that worked on ``out`` (a resumed sweep has several; they sum to it).
+    """
     runs, cases = load_runs(out, config.suite)
     tasks = [t for t in config.tasks if any(r["task"] == t for r in runs)] or list(config.tasks)
     if runs:
         plot_returns(runs, tasks, out / f"returns_{config.suite}.png")
     excluded = [c for c in cases if c.get("excluded")]
     md = [f"# kflog results: {config.suite} suite\n\n",
-          f"Command: `{command}`  \nRules: {config.rules}; reset: {config.reset}; episode "
-          f"budget per sub-goal: {config.max_episodes}  \nWall time: {wall_seconds:.0f} s  \n"
+          f"Command: `{command}`  \nRules: {config.rules}; reset: {config.reset}; "
+          f"perturbation: {config.perturbation if config.suite == 'expert' else 'none'}; episode "
+          f"budget per sub-goal: {config.max_episodes}  \nWall time: {wall_seconds:.0f} s"
+          f"{_segments_text(wall_segments)}  \n"
           f"Runs: {len(runs)}; cases excluded: {len(excluded)}; crashed: {len(crashed)}\n\n",
           "Ours: simulation, 95% confidence intervals in brackets; success is the simulator's "
           "physical test, assessed is the method's own test (the sub-goal assessment). "
+          "Return is 250 r_T of the final mean skill, cum. return the paper's cumulative "
+          "reward (250 mean_t r_t); episodes are those the method ran until its own stop, "
+          "episodes to phys. success the first episode after which the physical test passes "
+          "(mean over the runs that reach it; evaluation only). "
           "Paper: real robot, 5 repeats.\n\n",
           results_table(config.suite, runs, tasks), "\n", head_to_head(runs)]
     if runs:
@@ -186,8 +256,9 @@ def write_report(out: Path, config: ExperimentConfig, command: str, wall_seconds
     (out / "results.md").write_text("".join(md))
     summary = {
         "suite": config.suite, "rules": config.rules, "reset": config.reset,
+        "perturbation": config.perturbation,
         "max_episodes": config.max_episodes,
-        "command": command, "wall_seconds": wall_seconds,
+        "command": command, "wall_seconds": wall_seconds, "wall_segments": wall_segments,
         "fields": RESULT_FIELDS, "runs": runs, "cases": cases, "crashed": crashed,
     }
     (out / "results.json").write_text(json.dumps(summary, indent=2, sort_keys=True))

@@ -3,7 +3,12 @@
 Every case runs in its own worker process (``python -m kflog.app.experiment.worker``), so a
 crash, even a segfault in the simulator, is reported and does not stop the others. A
 case's method is finished once its ``<method>.json`` exists; re-running the same command
-skips finished work. ``--backend ray`` runs the same worker function as Ray tasks.
+skips finished work. ``--backend ray`` runs the same worker function as Ray tasks, which
+send their files back to the driver (:mod:`kflog.app.experiment.remote`), so a cluster needs
+no shared filesystem.
+
+Safety (:mod:`kflog.app.experiment.safety`): a lock refuses a second run on the same
+results directory, workers die with the sweep, and every invocation's wall time is kept.
 """
 
 from __future__ import annotations
@@ -13,15 +18,21 @@ import os
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ThreadPoolExecutor, as_completed
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 
-from tqdm import tqdm
-
 from kflog.app.experiment.config import JOBS, Backend, Case, ExperimentConfig
+from kflog.app.experiment.safety import (
+    PARENT_ENV,
+    WallClock,
+    reap_descendants_with_us,
+    sweep_lock,
+)
 from kflog.errors import InputError
+from kflog.progress_bar import progress_bar
 
 
 @dataclass(frozen=True)
@@ -49,6 +60,8 @@ def is_finished(case: Case, config: ExperimentConfig, out: Path) -> bool:
                 return True
         except json.JSONDecodeError:
             return False
+    else:
+        return False  # not even prepared (a sweep of no method only prepares the cases)
     return all((d / f"{m}.json").exists() for m in config.methods)
 
 
@@ -87,6 +100,7 @@ def worker_env(jobs: int) -> dict[str, str]:
     env = dict(os.environ)
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         env.setdefault(var, threads)
+    env[PARENT_ENV] = str(os.getpid())  # the worker dies with this process (safety.py)
     return env
 
 
@@ -106,29 +120,118 @@ def _run_subprocess(case: Case, out: Path, jobs: int) -> CaseOutcome:
     return CaseOutcome(case, "done", dt)
 
 
-def _run_ray(cases: list[Case], out: Path, on_done: Callable[[CaseOutcome], None]) -> None:
+#: Environment variable Ray reads at import: "0" makes a node started by ``ray.init`` use
+#: the loopback address (its servers then listen on 127.0.0.1 only; ray 2.61 otherwise
+#: picks the machine's address and listens on every interface).
+_RAY_LOOPBACK_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
+
+
+#: Watcher that kills the local Ray node's processes if this process is killed.
+_ray_reaper: subprocess.Popen | None = None
+
+
+def _is_loopback_address(address: str) -> bool:
+    host = address.split("://")[-1].rsplit(":", 1)[0].strip("[]")
+    return host in ("localhost", "127.0.0.1", "::1") or host.startswith("127.")
+
+
+@contextmanager
+def _ray_keeps_loopback() -> Iterator[None]:
+    """While ``ray.init`` runs, keep 127.0.0.1 as it is.
+
+    ray 2.61 on Linux replaces a loopback node address (``_node_ip_address``, or the
+    host of ``address``) with the machine's network address unless its private switch
+    ``ray_constants.ENABLE_RAY_CLUSTER`` (what :data:`_RAY_LOOPBACK_ENV` sets at import)
+    is off; ray may be imported already, so the switch is turned off here.
+    """
+    from ray._private import ray_constants
+
+    saved = getattr(ray_constants, "ENABLE_RAY_CLUSTER", None)
+    if saved is not None:
+        ray_constants.ENABLE_RAY_CLUSTER = False
+    try:
+        yield
+    finally:
+        if saved is not None:
+            ray_constants.ENABLE_RAY_CLUSTER = saved
+
+
+def start_ray(address: str | None, jobs: int) -> bool:
+    """Connect to the cluster at ``address``, or start a local node on 127.0.0.1.
+
+    Returns True when this call initialised Ray (so the sweep shuts it down at the end).
+    """
+    if "ray" not in sys.modules and (address is None or _is_loopback_address(address)):
+        os.environ.setdefault(_RAY_LOOPBACK_ENV, "0")
     try:
         import ray
     except ImportError as exc:  # pragma: no cover - depends on the optional extra
         msg = "--backend ray needs the optional extra: pip install 'kflog[ray]'"
         raise InputError(msg) from exc
-    from kflog.app.experiment.worker import run_case_safely
+    if ray.is_initialized():
+        return False
+    if address is not None:
+        keep = _ray_keeps_loopback() if _is_loopback_address(address) else nullcontext()
+        try:
+            with keep:
+                ray.init(address=address, include_dashboard=False, log_to_driver=False)
+        except (ConnectionError, RuntimeError, ValueError) as exc:
+            raise InputError(f"--ray-address {address}: cannot join the Ray cluster "
+                             f"({exc})") from exc
+        return True
+    with _ray_keeps_loopback():
+        ray.init(_node_ip_address="127.0.0.1", include_dashboard=False, log_to_driver=False,
+                 num_cpus=max(1, jobs))
+    global _ray_reaper
+    _ray_reaper = reap_descendants_with_us()  # the node's processes die with the sweep
+    gcs = ray.get_runtime_context().gcs_address
+    if not gcs.startswith("127.0.0.1:"):
+        print(f"warning: the local Ray node listens on {gcs}, not only on 127.0.0.1 (this "
+              "version of ray ignored the loopback address)", file=sys.stderr)
+    return True
 
-    if not ray.is_initialized():
-        ray.init(include_dashboard=False, log_to_driver=False)
-    remote = ray.remote(run_case_safely)
-    pending = {remote.remote(str(out), c.suite, c.task, c.seed): c for c in cases}
-    t0 = time.perf_counter()
-    while pending:
-        done, _ = ray.wait(list(pending), num_returns=1)
-        for ref in done:
-            case = pending.pop(ref)
-            try:
-                err = ray.get(ref)
-                status = "crashed" if err else "done"
-            except Exception as exc:  # noqa: BLE001 - a crashed task is reported, not raised
-                status, err = "crashed", repr(exc)
-            on_done(CaseOutcome(case, status, time.perf_counter() - t0, err or ""))
+
+def _run_ray(cases: list[Case], out: Path, on_done: Callable[[CaseOutcome], None], *,
+             address: str | None = None, jobs: int = JOBS) -> None:
+    started = start_ray(address, jobs)
+    import ray
+
+    from kflog.app.experiment.remote import pack_case, run_case_remote, unpack_case
+
+    try:
+        config_json = (out / "config.json").read_text()
+        remote = ray.remote(run_case_remote)
+        pending = {remote.remote(config_json, c.suite, c.task, c.seed, pack_case(c, out)): c
+                   for c in cases}
+        t0 = time.perf_counter()
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            for ref in done:
+                case = pending.pop(ref)
+                try:
+                    result = ray.get(ref)
+                    unpack_case(case, out, result["files"])
+                    err = result["error"]
+                    status = "crashed" if err else "done"
+                except Exception as exc:  # noqa: BLE001 - a crashed task is reported, not raised
+                    status, err = "crashed", repr(exc)
+                if err:
+                    log = case.directory(out) / "worker.log"
+                    tail = err.strip().splitlines()[-1:] or [""]
+                    err = f"{tail[0]} (see {log})" if log.exists() else err
+                on_done(CaseOutcome(case, status, time.perf_counter() - t0, err or ""))
+    finally:
+        if started:
+            ray.shutdown()
+            _stop_reaper()
+
+
+def _stop_reaper() -> None:
+    global _ray_reaper
+    if _ray_reaper is not None:
+        _ray_reaper.kill()
+        _ray_reaper.wait()
+        _ray_reaper = None
 
 
 def run_sweep(
@@ -138,27 +241,39 @@ def run_sweep(
     jobs: int = JOBS,
     backend: Backend = "local",
     progress: bool = True,
+    ray_address: str | None = None,
 ) -> list[CaseOutcome]:
     """Run every unfinished case of ``config``, writing results below ``out``.
 
-    Returns the outcome of each case (finished ones as ``skipped``).
+    Holds ``out``'s lock and records this invocation's wall time in
+    ``out/wall_times.json`` (:mod:`kflog.app.experiment.safety`). ``ray_address`` joins an
+    existing Ray cluster (``--backend ray``); without it a local node is started on
+    127.0.0.1. Returns the outcome of each case (finished ones as ``skipped``).
     """
+    with sweep_lock(out), WallClock(out) as clock:
+        return _sweep(config, out, jobs=jobs, backend=backend, progress=progress,
+                      ray_address=ray_address, clock=clock)
+
+
+def _sweep(config: ExperimentConfig, out: Path, *, jobs: int, backend: Backend,
+           progress: bool, ray_address: str | None, clock: WallClock) -> list[CaseOutcome]:
     prepare_output(config, out)
     all_cases = cases_of(config)
     todo = [c for c in all_cases if not is_finished(c, config, out)]
     outcomes = [CaseOutcome(c, "skipped", 0.0) for c in all_cases if c not in todo]
-    bar = tqdm(total=len(all_cases), initial=len(outcomes), desc="sweep", unit="case",
-               disable=not progress)
+    bar = progress_bar(enabled=None if progress else False, total=len(all_cases),
+                       initial=len(outcomes), desc="sweep", unit="case")
 
     def done(o: CaseOutcome) -> None:
         outcomes.append(o)
         bar.set_postfix_str(f"{o.case.name} {o.status} {o.seconds:.0f}s")
         bar.update(1)
+        clock.tick()
         if o.status == "crashed":
-            tqdm.write(f"case {o.case.name} crashed: {o.detail}")
+            bar.write(f"case {o.case.name} crashed: {o.detail}")
 
     if backend == "ray":
-        _run_ray(todo, out, done)
+        _run_ray(todo, out, done, address=ray_address, jobs=jobs)
     else:
         _run_local(todo, out, jobs, done)
     bar.close()

@@ -1,0 +1,166 @@
+"""Choose each method's settings, and the shared rules, by one documented sweep (issue 16).
+
+The protocol (docs/algorithms.md §10.7):
+
+1. Tuning cases: the expert suite on seeds no reported table uses (default 800-801), on
+   close-box-1, open-box-2 and open-drawer (close-box-2's expert skills fail the skill
+   check under the shared executor, so it has no case), with the given perturbation
+   protocol (default: the paper's). The demonstrations and skill of a case are made once
+   and shared by every configuration (the case folder is copied), so configurations
+   differ only in the repair.
+2. Per method, one setting at a time: each value of its grid (the library default times
+   0.5, 1 and 2; K in 4, 6, 8), the others at their defaults. BO-PI2 has two settings
+   more (UCB alpha, candidates N). The chosen value of a setting is the one with the
+   highest physical success, then the fewest episodes to physical success, then the
+   fewest episodes; ties keep the default.
+3. Shared rules: both methods, each with its chosen settings, under ``--rules kflog``
+   and ``--rules paper``; the preset with the higher success summed over both methods
+   (then fewer episodes) is the shared one.
+
+Writes ``OUT/tuning.json`` (every run's raw result, the grids and the choices) and
+prints markdown tables. Example (about 1 h on 2 cores)::
+
+    .venv/bin/python benchmarks/tune_methods.py --out tuning/ --jobs 2
+    .venv/bin/python benchmarks/tune_methods.py --out tuning/ --report-only
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+from pathlib import Path
+
+from kflog.app.experiment import ExperimentConfig, run_sweep
+from kflog.app.experiment.config import METHODS
+from kflog.app.experiment.report import load_runs
+from kflog.app.experiment.stats import mean_ci, wilson
+
+#: Multipliers of a float setting's default tried by the sweep.
+SCALES = (0.5, 1.0, 2.0)
+#: Rollouts per episode K tried.
+K_VALUES = (4, 6, 8)
+
+
+def defaults() -> dict[str, dict[str, float]]:
+    """The library defaults of every method's settings."""
+    from learners.policy_search import ALPHA, N_CANDIDATES, SearchConfig
+
+    c = SearchConfig()
+    shared = {"position_std": c.position_std, "h": c.h,
+              "rollouts_per_episode": c.rollouts_per_episode}
+    return {"bo-pi2": {**shared, "alpha": ALPHA, "candidates": N_CANDIDATES},
+            "pi2-es-cov": dict(shared)}
+
+
+def grid(name: str, default: float) -> list[float]:
+    """Values of one setting the sweep tries."""
+    if name == "rollouts_per_episode":
+        return [float(k) for k in K_VALUES]
+    if name == "candidates":
+        return [float(max(1, round(default * s))) for s in SCALES]
+    return [default * s for s in SCALES]
+
+
+def score(runs: list[dict]) -> tuple[float, float, float]:
+    """(success rate, -mean episodes to physical success, -mean episodes): higher is better."""
+    if not runs:
+        return (-1.0, 0.0, 0.0)
+    ok = sum(bool(r["success"]) for r in runs) / len(runs)
+    to = [r["episodes_to_task_success"] for r in runs
+          if r.get("episodes_to_task_success") is not None]
+    budget = max(float(r["episodes"]) for r in runs) + 1
+    to_mean = sum(to) / len(to) if to else budget
+    return (ok, -to_mean, -sum(r["episodes"] for r in runs) / len(runs))
+
+
+def copy_cases(src: Path, dst: Path) -> None:
+    """Share the cases prepared in the sweep folder ``src`` with the one in ``dst``: their
+    case.json and skill.json (a case with a case.json is not prepared again)."""
+    for case_dir in sorted(src.glob("runs/*/*/s*")):
+        to = dst / case_dir.relative_to(src)
+        if not (to / "case.json").exists():
+            to.mkdir(parents=True, exist_ok=True)
+            for f in ("case.json", "skill.json"):
+                shutil.copy2(case_dir / f, to / f)
+
+
+def _run(base: Path, name: str, config: ExperimentConfig, jobs: int) -> list[dict]:
+    """Run one configuration in ``base/name`` (sharing the prepared cases); its runs."""
+    out = base / name
+    copy_cases(base / "_cases", out)
+    run_sweep(config, out, jobs=jobs, progress=True)
+    return load_runs(out, config.suite)[0]
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--seeds", type=int, nargs="+", default=[800, 801])
+    p.add_argument("--tasks", nargs="+", default=["close-box-1", "open-box-2", "open-drawer"])
+    p.add_argument("--perturbation", choices=["paper", "random"], default="paper")
+    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--report-only", action="store_true", help="tabulate finished runs only")
+    args = p.parse_args()
+    base = ExperimentConfig(suite="expert", tasks=tuple(args.tasks), seeds=tuple(args.seeds),
+                            perturbation=args.perturbation)
+    if not args.report_only:  # demos, skill, check and perturbation of every case, once
+        run_sweep(ExperimentConfig(**{**vars(base), "methods": ()}), args.out / "_cases",
+                  jobs=args.jobs, progress=True)
+    results: dict = {"seeds": args.seeds, "tasks": args.tasks,
+                     "perturbation": args.perturbation, "scales": SCALES, "k_values": K_VALUES,
+                     "settings": {}, "chosen": {}, "rules": {}}
+    chosen: dict[str, dict[str, float]] = {}
+    print("| method | setting | value | runs | success % | episodes to phys. success "
+          "| episodes |\n|---|---|---|---|---|---|---|")
+    for method, settings in defaults().items():
+        chosen[method] = {}
+        for name, default in settings.items():
+            best, best_score = default, None
+            for value in grid(name, default):
+                # the default value of every setting is one run: the method's defaults
+                tag = f"{method}/defaults" if value == default else f"{method}/{name}={value:g}"
+                values = {} if value == default else {method: {name: value}}
+                config = ExperimentConfig(**{**vars(base), "methods": (method,),
+                                             "method_settings": values})
+                if tag in results["settings"]:
+                    runs = results["settings"][tag]
+                elif args.report_only:
+                    runs = load_runs(args.out / tag, "expert")[0]
+                else:
+                    runs = _run(args.out, tag, config, args.jobs)
+                sc = score(runs)
+                results["settings"][tag] = runs
+                ok = wilson(sum(bool(r["success"]) for r in runs), len(runs))
+                to = mean_ci([r.get("episodes_to_task_success") or float("nan") for r in runs])
+                ep = mean_ci([r["episodes"] for r in runs])
+                print(f"| {method} | {name} | {value:g} | {len(runs)} | {ok.fmt(100, 0)} | "
+                      f"{to.fmt(1, 1)} | {ep.fmt(1, 1)} |")
+                if best_score is None or sc > best_score or (sc == best_score
+                                                             and value == default):
+                    best, best_score = value, sc
+            chosen[method][name] = best
+    results["chosen"] = chosen
+    print("\n| rules | method | runs | success % | episodes |\n|---|---|---|---|---|")
+    totals = {}
+    for rules in ("kflog", "paper"):
+        tag = f"rules={rules}"
+        config = ExperimentConfig(**{**vars(base), "methods": METHODS, "rules": rules,
+                                     "method_settings": chosen})
+        runs = (load_runs(args.out / tag, "expert")[0] if args.report_only
+                else _run(args.out, tag, config, args.jobs))
+        results["rules"][rules] = runs
+        totals[rules] = (sum(bool(r["success"]) for r in runs),
+                         -sum(r["episodes"] for r in runs))
+        for method in METHODS:
+            rs = [r for r in runs if r["method"] == method]
+            ok = wilson(sum(bool(r["success"]) for r in rs), len(rs))
+            print(f"| {rules} | {method} | {len(rs)} | {ok.fmt(100, 0)} | "
+                  f"{mean_ci([r['episodes'] for r in rs]).fmt(1, 1)} |")
+    results["shared_rules"] = max(totals, key=lambda k: (totals[k], k == "kflog"))
+    print(f"\nchosen settings: {json.dumps(chosen)}; shared rules: {results['shared_rules']}")
+    (args.out / "tuning.json").write_text(json.dumps(results, indent=2, sort_keys=True))
+
+
+if __name__ == "__main__":
+    main()

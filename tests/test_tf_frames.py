@@ -1,0 +1,187 @@
+"""Every kind of kflog log carries /tf, so Foxglove can place every message.
+
+The logs (demonstration, learn, execute, improve) are written small in tmp_path by the
+real pipeline and decoded with plain ``mcap`` + ``mcap_protobuf``, not kflog's reader.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+
+from kflog.sim import TCP_OFFSET
+from kflog.sim.camera import CameraConfig
+
+CAMERA = CameraConfig(width=40, height=30)
+TASK = "close-box-1"
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    from kflog.demos import read_demonstration
+    from kflog.execute import execute_skill
+    from kflog.improve import improve
+    from kflog.learn import learn_skill, write_learn_log
+    from kflog.record import record_demonstrations
+    from kflog.sim.teachers import PAPER_PERTURBATIONS
+    from learners.policy_search import SearchConfig
+
+    d = tmp_path_factory.mktemp("tf")
+    recorded = record_demonstrations(TASK, "expert", 3, 0, d / "demos", camera=CAMERA)
+    demos = [read_demonstration(r.path) for r in recorded]
+    skill, summary = learn_skill(demos, n_goal_states=3)
+    write_learn_log(d / "learn.mcap", skill, demos, summary)
+    execute_skill(skill, seed=0, width=CAMERA.width, height=CAMERA.height,
+                  log_path=d / "execute.mcap")
+    improve(skill, TASK, dict(PAPER_PERTURBATIONS[TASK]), "bo-pi2", 0,
+            out=str(d / "improve.mcap"), camera=CAMERA, progress=False,
+            config=SearchConfig(rollouts_per_episode=2, max_episodes=1))
+    return {"demonstration": recorded[0].path, "learn": d / "learn.mcap",
+            "execute": d / "execute.mcap", "improve": d / "improve.mcap"}
+
+
+def decode(path: Path) -> list[tuple[str, int, object]]:
+    """(topic, log time, protobuf message) of every message, by plain mcap."""
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        return [(ch.topic, m.log_time, pb) for _, ch, m, pb in reader.iter_decoded_messages()]
+
+
+def root_of(frame: str, parent: dict[str, str]) -> str:
+    seen = {frame}
+    while frame in parent:
+        frame = parent[frame]
+        assert frame not in seen, f"/tf has a cycle through {frame}"
+        seen.add(frame)
+    return frame
+
+
+@pytest.mark.parametrize("kind", ["demonstration", "learn", "execute", "improve"])
+def test_every_frame_id_resolves_through_tf_to_one_root(logs, kind):
+    messages = decode(logs[kind])
+    parent: dict[str, str] = {}
+    used: dict[str, set[str]] = defaultdict(set)
+    for topic, _, pb in messages:
+        if topic == "/tf":
+            assert pb.DESCRIPTOR.full_name == "foxglove.FrameTransform"
+            parent.setdefault(pb.child_frame_id, pb.parent_frame_id)
+        elif "frame_id" in pb.DESCRIPTOR.fields_by_name:
+            used[pb.frame_id].add(topic)
+    assert "object" in used, f"{kind}: no message in the object frame ({sorted(used)})"
+    roots = {f: root_of(f, parent) for f in set(used) | set(parent)}
+    assert set(roots.values()) == {"world"}, f"{kind}: frames end at {roots}"
+    assert "object" in parent  # not just an unresolved name that happens to be a root
+
+
+def _transforms(path: Path) -> dict[tuple[str, str], list[tuple[int, object]]]:
+    out: dict[tuple[str, str], list[tuple[int, object]]] = defaultdict(list)
+    for topic, t, pb in decode(path):
+        if topic == "/tf":
+            out[(pb.parent_frame_id, pb.child_frame_id)].append((t, pb))
+    return out
+
+
+def _xyz(v) -> np.ndarray:
+    return np.array([v.x, v.y, v.z])
+
+
+def test_learn_log_places_the_object_where_the_demonstrations_did(logs):
+    demo = _transforms(logs["demonstration"])[("world", "object")][0][1]
+    learn = _transforms(logs["learn"])[("world", "object")][0][1]
+    np.testing.assert_allclose(_xyz(learn.translation), _xyz(demo.translation))
+    assert np.linalg.norm(_xyz(demo.translation)) > 0.1  # the box is not at the origin
+
+
+def test_improve_log_has_the_camera_and_the_hand(logs):
+    tfs = _transforms(logs["improve"])
+    assert len(tfs[("world", "camera")]) == 1
+    hands = tfs[("object", "panda_hand")]
+    ee = [(t, pb) for topic, t, pb in decode(logs["improve"]) if topic == "/robot/ee_pose"]
+    assert len(hands) == len(ee) > 10  # one hand transform per end-effector sample
+    for (th, h), (te, e) in zip(hands[:: len(hands) // 5], ee[:: len(ee) // 5], strict=True):
+        assert th == te
+        # the tool centre point is TCP_OFFSET along the hand's z axis
+        q = h.rotation
+        z = np.array([2 * (q.x * q.z + q.w * q.y), 2 * (q.y * q.z - q.w * q.x),
+                      1 - 2 * (q.x**2 + q.y**2)])
+        tcp = _xyz(h.translation) + TCP_OFFSET * z
+        np.testing.assert_allclose(tcp, _xyz(e.pose.position), atol=1e-6)
+    # the camera looks at the object from where the task puts it (about a metre away)
+    cam = _xyz(tfs[("world", "camera")][0][1].translation)
+    obj = _xyz(tfs[("world", "object")][0][1].translation)
+    assert 0.3 < np.linalg.norm(cam - obj) < 3.0
+
+
+LAYOUT = Path(__file__).resolve().parents[1] / "foxglove" / "kflog_layout.json"
+
+
+def _resolve(pb, path: str) -> object:
+    """Follow a Foxglove message path (``a.b[0]``, ``{field==value}`` filters) into ``pb``;
+    raises when a field is not in the message's schema."""
+    import re
+
+    value = pb
+    for part in [p for p in path.split(".") if p]:
+        m = re.fullmatch(r"(\w+)(?:\[(\d+)\])?", part)
+        assert m, f"unreadable path part {part!r}"
+        name, index = m.group(1), m.group(2)
+        assert name in value.DESCRIPTOR.fields_by_name, (
+            f"{value.DESCRIPTOR.full_name} has no field {name!r}")
+        value = getattr(value, name)
+        if index is not None:
+            # goal_belief[3] of a skill with 3 goal states: the panel shows nothing for it,
+            # so check the element type on the first one
+            value = value[min(int(index), len(value) - 1)] if len(value) else None
+    return value
+
+
+def test_the_foxglove_layout_reads_fields_the_logs_have(logs):
+    import json
+    import re
+
+    layout = json.loads(LAYOUT.read_text())
+    decoded = {k: decode(logs[k]) for k in ("demonstration", "improve")}
+    by_topic: dict[str, list] = defaultdict(list)
+    for messages in decoded.values():
+        for topic, _, pb in messages:
+            by_topic[topic].append(pb)
+    panels = layout["configById"]
+    plots = [c for k, c in panels.items() if k.startswith("Plot!")]
+    assert len(plots) >= 3
+    checked = 0
+    for plot in plots:
+        paths = [p["value"] for p in plot["paths"]]
+        if plot.get("xAxisVal") == "custom":
+            paths.append(plot["xAxisPath"]["value"])
+        for value in paths:
+            m = re.fullmatch(r"(/[\w/]+)(?:\{(\w+)==(\w+)\})?\.(.+)", value)
+            assert m, f"unreadable plot path {value!r}"
+            topic, field, want, rest = m.groups()
+            assert by_topic[topic], f"{value}: no {topic} in the logs"
+            rows = by_topic[topic]
+            if field:
+                assert field in rows[0].DESCRIPTOR.fields_by_name, value
+                rows = [pb for pb in rows if str(getattr(pb, field)).lower() == want.lower()]
+                assert rows, f"{value}: no message passes the filter"
+            got = [_resolve(pb, rest) for pb in rows]
+            assert any(isinstance(v, float | int) and not isinstance(v, bool) for v in got), (
+                f"{value}: no numeric value")
+            checked += 1
+    assert checked >= 10
+    three_d = next(c for k, c in panels.items() if k.startswith("3D!"))
+    frames = {pb.child_frame_id for _, _, pb in decoded["improve"] if hasattr(pb, "child_frame_id")}
+    assert three_d["followTf"] in frames
+    for topic in three_d["topics"]:
+        assert by_topic[topic], f"3D panel topic {topic} is in no log"
+    raw = [c["topicPath"] for k, c in panels.items() if k.startswith("RawMessages!")]
+    assert all(by_topic[t] for t in raw)
+    # every panel of the tree is configured and every configured panel is placed
+    def leaves(node):
+        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
+
+    assert sorted(leaves(layout["layout"])) == sorted(panels)

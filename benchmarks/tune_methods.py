@@ -11,8 +11,11 @@ The protocol (docs/algorithms.md §10.7):
 2. Per method, one setting at a time: each value of its grid (the library default times
    0.5, 1 and 2; K in 4, 6, 8), the others at their defaults. BO-PI2 has two settings
    more (UCB alpha, candidates N). The chosen value of a setting is the one with the
-   highest physical success, then the fewest episodes to physical success, then the
-   fewest episodes; ties keep the default.
+   highest physical success, then the fewest robot executions to physical success, then
+   the fewest executions (an episode is K rollouts and one mean-skill execution, so a
+   larger K is charged for its rollouts). A value other than the default must need at
+   least 10 % fewer executions to physical success, with no lower success; otherwise
+   the default stays (a handful of tuning cases cannot tell smaller gaps from noise).
 3. Shared rules: both methods, each with its chosen settings, under ``--rules kflog``
    and ``--rules paper``; the preset with the higher success summed over both methods
    (then fewer episodes) is the shared one.
@@ -62,16 +65,47 @@ def grid(name: str, default: float) -> list[float]:
     return [default * s for s in SCALES]
 
 
+def executions_per_episode(run: dict) -> int:
+    """Robot executions of one episode of ``run``: its K rollouts and the mean skill."""
+    from learners.policy_search import SearchConfig
+
+    k = run.get("settings", {}).get("rollouts_per_episode",
+                                    SearchConfig().rollouts_per_episode)
+    return int(k) + 1
+
+
 def score(runs: list[dict]) -> tuple[float, float, float]:
-    """(success rate, -mean episodes to physical success, -mean episodes): higher is better."""
+    """(success rate, -mean executions to physical success, -mean executions): higher wins.
+
+    Costs are counted in robot executions (episodes x (K + 1)), not episodes, so that a
+    larger K, which buys fewer episodes with more rollouts each, is not favoured for it.
+    A run that never passes the physical test counts its whole run plus one episode.
+    """
     if not runs:
         return (-1.0, 0.0, 0.0)
     ok = sum(bool(r["success"]) for r in runs) / len(runs)
-    to = [r["episodes_to_task_success"] for r in runs
-          if r.get("episodes_to_task_success") is not None]
-    budget = max(float(r["episodes"]) for r in runs) + 1
-    to_mean = sum(to) / len(to) if to else budget
-    return (ok, -to_mean, -sum(r["episodes"] for r in runs) / len(runs))
+    to = [(r["episodes_to_task_success"] if r.get("episodes_to_task_success") is not None
+           else r["episodes"] + 1) * executions_per_episode(r) for r in runs]
+    used = [r["episodes"] * executions_per_episode(r) for r in runs]
+    return (ok, -sum(to) / len(to), -sum(used) / len(used))
+
+
+#: A value other than the default is chosen only if it needs this fraction fewer
+#: executions to physical success (with no lower success): smaller gaps on a handful of
+#: tuning cases are noise.
+MIN_GAIN = 0.1
+
+
+def choose(default: float, scored: list[tuple[float, tuple[float, float, float]]]) -> float:
+    """The value of one setting the sweep keeps (module docstring, step 2)."""
+    base = dict(scored)[default]
+    best, best_score = default, base
+    for value, sc in scored:
+        better = sc[0] > best_score[0] or (
+            sc[0] == best_score[0] and -sc[1] < (1 - MIN_GAIN) * -base[1] and sc[1] > best_score[1])
+        if value != default and better:
+            best, best_score = value, sc
+    return best
 
 
 def copy_cases(src: Path, dst: Path) -> None:
@@ -112,11 +146,11 @@ def main() -> None:
                      "settings": {}, "chosen": {}, "rules": {}}
     chosen: dict[str, dict[str, float]] = {}
     print("| method | setting | value | runs | success % | episodes to phys. success "
-          "| episodes |\n|---|---|---|---|---|---|---|")
+          "| episodes | executions to phys. success |\n|---|---|---|---|---|---|---|---|")
     for method, settings in defaults().items():
         chosen[method] = {}
         for name, default in settings.items():
-            best, best_score = default, None
+            scored: list[tuple[float, tuple[float, float, float]]] = []
             for value in grid(name, default):
                 # the default value of every setting is one run: the method's defaults
                 tag = f"{method}/defaults" if value == default else f"{method}/{name}={value:g}"
@@ -132,14 +166,13 @@ def main() -> None:
                 sc = score(runs)
                 results["settings"][tag] = runs
                 ok = wilson(sum(bool(r["success"]) for r in runs), len(runs))
-                to = mean_ci([r.get("episodes_to_task_success") or float("nan") for r in runs])
+                to = mean_ci([float("nan") if r.get("episodes_to_task_success") is None
+                              else r["episodes_to_task_success"] for r in runs])
                 ep = mean_ci([r["episodes"] for r in runs])
                 print(f"| {method} | {name} | {value:g} | {len(runs)} | {ok.fmt(100, 0)} | "
-                      f"{to.fmt(1, 1)} | {ep.fmt(1, 1)} |")
-                if best_score is None or sc > best_score or (sc == best_score
-                                                             and value == default):
-                    best, best_score = value, sc
-            chosen[method][name] = best
+                      f"{to.fmt(1, 1)} | {ep.fmt(1, 1)} | {-sc[1]:.1f} |")
+                scored.append((value, sc))
+            chosen[method][name] = choose(default, scored)
     results["chosen"] = chosen
     print("\n| rules | method | runs | success % | episodes |\n|---|---|---|---|---|")
     totals = {}

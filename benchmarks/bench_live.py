@@ -105,9 +105,12 @@ def _record_work(out: Path, demos: int) -> Callable[[], None]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--quick", action="store_true", help="2 rounds of 1 demonstration")
+    ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds (default 3)")
+    ap.add_argument("--demos", type=int, default=2,
+                    help="demonstrations per record workload (default 2)")
     args = ap.parse_args(argv)
-    rounds, demos = (2, 1) if args.quick else (3, 2)
+    rounds, demos = (2, 1) if args.quick else (args.rounds, args.demos)
     results: dict[tuple[str, str], list[Row]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)

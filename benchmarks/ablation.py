@@ -50,6 +50,8 @@ def table(name: str, runs: list[dict]) -> list[str]:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--suite", choices=["expert", "naive"], default="expert",
+                   help="naive: one sweep, kflog's rules, no perturbation (the naive suite)")
     p.add_argument("--first-seed", type=int, default=1000)
     p.add_argument("--seeds", type=int, default=10)
     p.add_argument("--tasks", nargs="+", default=list(ALL_TASKS))
@@ -68,28 +70,31 @@ def main() -> None:
                     for m, vals in tuned.items()}
         settings = {m: v for m, v in settings.items() if v}
     seeds = tuple(range(args.first_seed, args.first_seed + args.seeds))
-    common = dict(suite="expert", tasks=tuple(args.tasks), seeds=seeds,
+    common = dict(suite=args.suite, tasks=tuple(args.tasks), seeds=seeds,
                   method_settings=settings)
+    sweeps = SWEEPS if args.suite == "expert" else [("kflog", "paper")]
     shared = args.out / "_cases"
     if not args.report_only:
         run_sweep(ExperimentConfig(**{**common, "method_settings": {}}, methods=()), shared,
                   jobs=args.jobs)
         if args.prepare_only:
             return
-    summary: dict = {"seeds": list(seeds), "tasks": args.tasks, "settings": settings,
+    summary: dict = {"suite": args.suite, "seeds": list(seeds), "tasks": args.tasks,
+                     "settings": settings,
                      "sweeps": {}}
     lines = ["| sweep (rules, perturbation) | method | runs | success % | assessed % "
              "| episodes (method's stop) | episodes to phys. success | cum. return |",
              "|---|---|---|---|---|---|---|---|"]
     h2h = []
-    for rules, pert in SWEEPS:
-        name = f"rules={rules} perturbation={pert}"
+    for rules, pert in sweeps:
+        name = (f"rules={rules} perturbation={pert}" if args.suite == "expert"
+                else f"naive, rules={rules}")
         out = args.out / f"{rules}_{pert}"
         config = ExperimentConfig(**common, rules=rules, perturbation=pert)
         if not args.report_only:
             copy_cases(shared, out)
             run_sweep(config, out, jobs=args.jobs)
-        runs, cases = load_runs(out, "expert")
+        runs, cases = load_runs(out, args.suite)
         summary["sweeps"][name] = {"rules": rules, "perturbation": pert, "runs": runs,
                                    "cases": cases}
         lines += table(name, runs)

@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 
 from kflog.app.cli import main
@@ -12,10 +13,7 @@ from kflog.log import LogReader
 from kflog.sim.teachers import PAPER_PERTURBATIONS
 from kflog.skill import load_skill
 
-# close-box-2 is not here: executed as the repair executes it (each keyframe from the
-# pose the arm reached), its learned skills of seeds 0-3 end with the lid 48-51% shut;
-# see test_a_learned_skill_that_fails_is_judged_failed
-TASKS = ["close-box-1", "open-box-2", "open-drawer"]
+TASKS = ["close-box-1", "close-box-2", "open-box-2", "open-drawer"]
 
 
 @pytest.mark.parametrize("task", TASKS)
@@ -50,12 +48,16 @@ def test_cli_execute_exit_codes(tmp_path, capsys):
 
 
 def test_a_learned_skill_that_fails_is_judged_failed(tmp_path):
-    # the last segment starts where the press on the lid stopped the arm and no longer
-    # sweeps the lid shut; the sub-goal assessment sees it without the ground truth
+    # close-box-2's behind-lid keyframe 6 cm higher (its fingertips 2 cm below the lid's
+    # edge, the scripted pose until the fix): the hand catches on the edge, the arm stops
+    # short of the pull-over and press poses, and the retreat, starting from where the arm
+    # stopped, leaves the lid about half shut; the sub-goal assessment sees it without
+    # the ground truth (docs/algorithms.md §10.1)
     logs = record_demonstrations(task="close-box-2", teacher="expert", n_demos=6, seed=0,
                                  out_dir=tmp_path / "demos", progress=False)
     learn_skill_from_logs(logs, out=tmp_path / "skill.json", random_state=0)
-    r = execute_skill(load_skill(tmp_path / "skill.json"), seed=0)
+    r = execute_skill(load_skill(tmp_path / "skill.json"), seed=0,
+                      perturbations={1: np.array([0.0, 0.0, 0.06])})
     assert not r.success and r.progress < 0.9
     assert not r.assessment.success and r.assessment.failed_keyframes[-1] == len(r.poses) - 1
 

@@ -50,7 +50,12 @@ def test_rollout_at_the_mean_replays_the_mean_execution(runner):
             # the rollout's last sample is the mean execution's sample at keyframe j_e
             assert runner.last_rollout.ground_truth[-1].progress == pytest.approx(
                 progress_mean, abs=0.02), (pair, state)
-            assert ret == pytest.approx(mean.segment_returns[pair], abs=5.0), (pair, state)
+            # under replay every reset after the first draws a new start state (lid
+            # jitter +-2 deg): on pair (1, 2) one mean execution earned 94.8 where the
+            # rollout and the other mean executions earned 101.7-101.9, at the same
+            # progress (0.335); the regression was up to 215
+            tol = 5.0 if runner.reset == "snapshot" else 10.0
+            assert ret == pytest.approx(mean.segment_returns[pair], abs=tol), (pair, state)
             checked += 1
     assert checked >= 2
 

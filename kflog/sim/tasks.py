@@ -145,7 +145,12 @@ TASKS: dict[str, TaskSpec] = {
         crop_min=(-0.14, -0.16, -0.02),
         crop_max=(0.26, 0.16, 0.32),
     ),
-    # Box 2 (0.20 x 0.26 x 0.12 m), same motion on a bigger lid.
+    # Box 2 (0.20 x 0.26 x 0.12 m), same motion on a bigger lid. Behind the lid the
+    # fingertips go 8 cm below its edge (z = 0.351 at 100 deg), not 2 cm as on Box 1:
+    # the hand body starts ~4.5 cm above the fingertips, and with the fingertips above
+    # z = 0.31 it catches on the edge as the pull starts. The arm then stops ~18 cm short
+    # of the pull-over and ~26 cm short of the press pose (lid still at ~80 deg), and only
+    # a retreat that starts from the commanded press pose (one motion) swept the lid shut.
     "close-box-2": TaskSpec(
         name="close-box-2",
         object_name="box2",
@@ -160,7 +165,7 @@ TASKS: dict[str, TaskSpec] = {
         keyframes=np.array(
             [
                 _kf(0.20, 0.0, 0.42),
-                _kf(0.195, 0.0, 0.33),
+                _kf(0.195, 0.0, 0.27),  # behind the lid, fingertips 8 cm below its edge
                 _kf(-0.005, 0.0, 0.25, -25.0),
                 _kf(-0.04, 0.0, 0.136, -25.0),
                 _kf(-0.08, 0.0, 0.30),

@@ -28,7 +28,7 @@ from kflog.app.experiment.config import ALL_TASKS, METHODS
 from kflog.app.experiment.report import head_to_head, load_runs
 from kflog.app.experiment.stats import mean_ci, wilson
 
-SWEEPS = [(rules, pert) for rules in ("paper", "kflog") for pert in ("paper", "random")]
+SWEEPS = [(rules, pert) for rules in ("kflog", "paper") for pert in ("paper", "random")]
 
 
 def table(name: str, runs: list[dict]) -> list[str]:

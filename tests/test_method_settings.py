@@ -66,3 +66,36 @@ def test_settings_reach_the_search_config_and_the_sampler():
     assert (candidates, alpha) == (7, 0.5)
     base, c0, a0 = search_settings()
     assert base == SearchConfig() and (c0, a0) == (None, None) and ALPHA > 0
+
+
+def test_sweeps_default_to_the_tuned_settings_and_old_configs_to_none(tmp_path):
+    from kflog.app.cli.cmd_experiment import with_tuned
+    from kflog.app.experiment.config import TUNED_SETTINGS
+
+    assert ExperimentConfig().method_settings == TUNED_SETTINGS
+    old = json.loads(ExperimentConfig().to_json())
+    del old["method_settings"]  # a config saved before the field existed ran the defaults
+    assert ExperimentConfig.from_json(json.dumps(old)).method_settings == {}
+    merged = with_tuned({"pi2-es-cov": {"h": 5.0}, "bo-pi2": {"alpha": 2.0}})
+    assert merged == {"pi2-es-cov": {**TUNED_SETTINGS["pi2-es-cov"], "h": 5.0},
+                      "bo-pi2": {"alpha": 2.0}}
+
+
+@pytest.mark.parametrize("method, std", [("pi2-es-cov", 0.08), ("bo-pi2", 0.04)])
+def test_improve_runs_each_method_with_its_tuned_exploration(tmp_path, method, std):
+    from pathlib import Path
+
+    from kflog.app.cli import main
+    from kflog.log import LogReader
+
+    golden = json.loads((Path(__file__).parent / "data" / "repair_558b771.json").read_text())
+    skill = tmp_path / "skill.json"
+    skill.write_text(golden["skill"])
+    out = tmp_path / "run.mcap"
+    assert main(["improve", "--skill", str(skill), "--method", method, "--max-episodes", "0",
+                 "--out", str(out), "--no-progress"]) == 0
+    assert f"position_std={std}" in LogReader(out).session.notes
+    out2 = tmp_path / "run2.mcap"
+    assert main(["improve", "--skill", str(skill), "--method", method, "--max-episodes", "0",
+                 "--position-std", "0.05", "--out", str(out2), "--no-progress"]) == 0
+    assert "position_std=0.05" in LogReader(out2).session.notes

@@ -86,6 +86,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--max-episodes", type=ty.int_in(0, 10_000), default=None,
                    help=f"episode budget per sub-goal (default {_DEFAULTS.max_episodes}; 0 "
                         "only executes and assesses the perturbed skill)")
+    p.add_argument("--position-std", type=ty.float_in(1e-4, 1.0), default=None,
+                   metavar="M",
+                   help="initial exploration std of the positions, m (default: the method's "
+                        "tuned value, 0.04 for bo-pi2 and 0.08 for pi2-es-cov; "
+                        "docs/results/tuning.md)")
     p.add_argument("--candidates", type=ty.int_in(1, ty.MAX_COUNT), default=None,
                    help=f"BO-PI2 UCB candidates N (default {N_CANDIDATES})")
     p.add_argument("--alpha", type=ty.nonneg_float, default=None,
@@ -131,7 +136,13 @@ def run(args: argparse.Namespace) -> int:
         paper = dict(TASKS[args.task].perturbations) if args.task in TASKS else None
         perturbations, drawn = parse_perturbations(args.perturb, paper), None
     reset = args.reset or ("replay" if args.robot is not None else RESET_MODES[0])
+    from kflog.app.experiment.config import TUNED_SETTINGS
+
     cfg = SearchConfig(rules=rules_preset(args.rules))
+    std = args.position_std
+    if std is None:
+        std = TUNED_SETTINGS.get(args.method, {}).get("position_std", cfg.position_std)
+    cfg = replace(cfg, position_std=float(std))
     if args.rollouts is not None:
         if args.rollouts < 1:
             raise InputError(f"--rollouts must be >= 1 (got {args.rollouts})")

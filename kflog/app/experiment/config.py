@@ -37,6 +37,10 @@ METHOD_SETTINGS: dict[str, type] = {
     "position_std": float, "quaternion_std": float, "h": float,
     "rollouts_per_episode": int, "alpha": float, "candidates": int,
 }
+#: Each method's own settings where they differ from the library defaults, as chosen
+#: on the tuning seeds by ``benchmarks/tune_methods.py`` (docs/results/tuning.md): the
+#: default of ``kflog experiment`` and of ``kflog improve``; ``--set`` overrides them.
+TUNED_SETTINGS: dict[str, dict[str, float]] = {"pi2-es-cov": {"position_std": 0.08}}
 #: Settings only BO-PI2's sampler has.
 BO_ONLY_SETTINGS = ("alpha", "candidates")
 #: Fields of configs saved by earlier versions, read and ignored (``extra``: never used).
@@ -87,8 +91,10 @@ class ExperimentConfig:
         How rollouts reach their window (``kflog.robot.RESET_MODES``): restore a
         simulator snapshot, or reset the scene and re-execute the mean skill.
     method_settings : dict of str to dict of str to number
-        Per method, the settings of :data:`METHOD_SETTINGS` it runs with (e.g.
-        ``{"pi2-es-cov": {"h": 5.0}}``); empty: the library defaults for both.
+        Per method, the settings of :data:`METHOD_SETTINGS` it runs with where they
+        differ from the library defaults (e.g. ``{"pi2-es-cov": {"h": 5.0}}``); default
+        :data:`TUNED_SETTINGS`. Configs saved before it existed load as ``{}`` (the
+        library defaults, which they ran), so such a sweep is not resumed with others.
     perturbation : {"paper", "random"}
         How the expert suite perturbs a case's skill (``kflog.perturbation.PROTOCOLS``,
         docs/algorithms.md §10.4): the paper's fixed offsets, or their magnitudes in
@@ -110,7 +116,8 @@ class ExperimentConfig:
     execution: int = EXECUTION_VERSION
     reset: str = RESET_MODES[0]
     perturbation: str = PROTOCOLS[0]
-    method_settings: dict[str, dict[str, float]] = field(default_factory=dict)
+    method_settings: dict[str, dict[str, float]] = field(
+        default_factory=lambda: {m: dict(v) for m, v in TUNED_SETTINGS.items()})
 
     def __post_init__(self) -> None:
         check_method_settings(self.method_settings)
@@ -135,6 +142,7 @@ class ExperimentConfig:
         for k in _RETIRED_FIELDS:
             d.pop(k, None)
         d.setdefault("execution", 1)  # saved before the shared executor
+        d.setdefault("method_settings", {})  # saved before per-method settings
         for k in ("tasks", "seeds", "methods"):
             d[k] = tuple(d[k])
         return cls(**d)

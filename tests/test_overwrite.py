@@ -194,3 +194,35 @@ def test_reading_a_log_that_only_exists_as_partial_points_at_it(tmp_path):
     with pytest.raises(LogFormatError, match="interrupted run") as err:
         LogReader(path)
     assert f"kflog recover {w.partial_path}" in str(err.value)
+
+
+def test_view_save_refuses_an_existing_recording_unless_overwrite(tmp_path, capsys):
+    import synthetic_logs
+
+    log = tmp_path / "demo.mcap"
+    triples = synthetic_logs.demonstration(seed=0, steps_per_segment=3)
+    session = next(m for _, _, m in triples if isinstance(m, s.SessionInfo))
+    with LogWriter(log, session=session) as w:
+        for topic, t, msg in sorted(triples, key=lambda x: x[1]):
+            if not isinstance(msg, s.SessionInfo):
+                w.write(topic, msg, t)
+    rrd = tmp_path / "demo.rrd"
+    rrd.write_bytes(b"a user's recording")
+    assert cli_main(["view", str(log), "--save", str(rrd)]) == 1
+    assert "demo.rrd: recording exists" in capsys.readouterr().err
+    assert rrd.read_bytes() == b"a user's recording"
+    assert cli_main(["view", str(log), "--save", str(rrd), "--overwrite"]) == 0
+    assert rrd.read_bytes() != b"a user's recording"
+
+
+def test_import_ros2_refuses_existing_logs_before_reading_any_bag(tmp_path):
+    from kflog.ros2 import ImportOptions, import_bags
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "demo0.mcap").write_bytes(b"an earlier import")
+    opts = ImportOptions(task="close-box-1", cloud_topic="/points", keyframe_topic="/joy",
+                         object_frame="tag", ee_frame="hand")
+    with pytest.raises(InputError, match="demo0.mcap: log exists"):
+        import_bags([tmp_path / "demo0", tmp_path / "demo1"], out, opts)
+    assert (out / "demo0.mcap").read_bytes() == b"an earlier import"

@@ -474,7 +474,7 @@ def _write(path: Path, session: SessionInfo, rows: list[tuple[int, int, str, Any
 
 def import_bags(bags: Sequence[str | Path], out_dir: str | Path, opts: ImportOptions, *,
                 on_result: Callable[[Path, ImportResult | KflogError], None] | None = None,
-                ) -> list[ImportResult | KflogError]:
+                overwrite: bool = False) -> list[ImportResult | KflogError]:
     """Import several bags (one demonstration each) into ``out_dir``; one bad bag stops none.
 
     Parameters
@@ -485,6 +485,9 @@ def import_bags(bags: Sequence[str | Path], out_dir: str | Path, opts: ImportOpt
     opts : ImportOptions
     on_result : callable, optional
         Called with each bag and its ImportResult or error, as it finishes.
+    overwrite : bool
+        Replace logs that exist in ``out_dir`` (otherwise InputError before any import,
+        naming them).
 
     Returns
     -------
@@ -493,8 +496,8 @@ def import_bags(bags: Sequence[str | Path], out_dir: str | Path, opts: ImportOpt
     Raises
     ------
     InputError
-        Before any import: no bags, two bags with the same log name, or an output folder
-        that cannot be created.
+        Before any import: no bags, two bags with the same log name, an existing log
+        (without ``overwrite``), or an output folder that cannot be created.
     """
     if not bags:
         raise InputError("no bags given")
@@ -507,6 +510,10 @@ def import_bags(bags: Sequence[str | Path], out_dir: str | Path, opts: ImportOpt
                              "one")
         names[n] = str(bag)
     out = Path(out_dir)
+    existing = [str(out / n) for n in names if (out / n).exists()]
+    if existing and not overwrite:
+        raise InputError(f"{', '.join(existing)}: log exists; not overwriting it (pass "
+                         "--overwrite to replace it, or choose another --out)")
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

@@ -41,6 +41,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     r.add_argument("bags", nargs="+", type=Path, metavar="BAG",
                    help="rosbag2 folder, .mcap or .db3 file")
     r.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    r.add_argument("--overwrite", action="store_true",
+                   help="replace logs that exist in --out (default: refuse, naming them)")
     r.add_argument("--task", required=True, metavar="NAME",
                    help="task name; a kflog task (e.g. close-box-1) also gives the crop box")
     r.add_argument("--cloud-topic", required=True, metavar="TOPIC",
@@ -85,7 +87,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"{bag} -> {r.log}  {len(r.poses)} keyframes  {r.n_ee_samples} poses  "
                   f"object points per keyframe {r.cloud_points}")
 
-    results = import_bags(args.bags, args.out, opts, on_result=report)
+    results = import_bags(args.bags, args.out, opts, on_result=report,
+                          overwrite=args.overwrite)
     failed = sum(isinstance(r, Exception) for r in results)
     print(f"{len(results) - failed}/{len(results)} bags imported into {args.out}")
     return 1 if failed else 0

@@ -57,6 +57,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="OUT.rrd",
         help="also save the logged and the replayed paths to a Rerun .rrd",
     )
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing --save file (default: refuse)")
     p.add_argument(
         "--check",
         action="store_true",
@@ -90,9 +92,12 @@ def _segment(args: argparse.Namespace):  # -> replay.reexecute.Segment
 
 def run(args: argparse.Namespace) -> int:
     """Re-execute and print the report."""
+    from kflog._files import check_new
     from replay.reexecute import reexecute
 
     seg = _segment(args)
+    if args.save is not None:  # before the re-execution, not after it
+        check_new(args.save, overwrite=args.overwrite, what="recording")
     live = _live_start(args) if args.live is not None else None
     print(f"re-executing {seg.source} of {args.log} in the simulation ...", flush=True)
     report = reexecute(seg)

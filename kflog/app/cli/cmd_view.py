@@ -46,6 +46,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("logs", nargs="+", type=Path, metavar="LOG", help="MCAP log file(s)")
     out = p.add_mutually_exclusive_group()
     out.add_argument("--save", type=Path, metavar="OUT.rrd", help="write a Rerun .rrd file")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing .rrd (default: refuse)")
     out.add_argument("--web", action="store_true",
                      help="serve the web viewer (on 127.0.0.1 unless --bind is given)")
     out.add_argument("--spawn", action="store_true", help="spawn the native Rerun viewer")
@@ -70,11 +72,16 @@ def _check(args: argparse.Namespace) -> Path | None:
     for log in args.logs:
         if not log.is_file():
             raise InputError(f"log file {log} does not exist (check the path)")
-    if args.save is None and not (args.web or args.spawn):
-        return Path(args.logs[0].stem + ".rrd")
-    if args.save is not None and args.save.suffix != ".rrd":
-        raise InputError(f"--save needs a .rrd path (got {args.save})")
-    return args.save
+    from kflog._files import check_new
+
+    save = args.save
+    if save is None and not (args.web or args.spawn):
+        save = Path(args.logs[0].stem + ".rrd")
+    if save is not None and save.suffix != ".rrd":
+        raise InputError(f"--save needs a .rrd path (got {save})")
+    if save is not None:
+        check_new(save, overwrite=args.overwrite, what="recording")
+    return save
 
 
 def web_address(web_port: int, grpc_uri: str, host: str = "localhost") -> str:

@@ -36,6 +36,7 @@ from pathlib import Path
 from kflog.log import LogWriter, observe_writers
 from kflog.record import record_demonstrations
 from replay.live import LiveSink, open_target
+from replay.view import rerun_executable
 from schemas import SessionInfo
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
@@ -50,7 +51,7 @@ def _free_port() -> int:
 
 def _headless(d: Path) -> tuple[subprocess.Popen, str]:
     port = _free_port()
-    rerun = Path(sys.executable).with_name("rerun")
+    rerun = Path(rerun_executable())  # the binary itself: the .venv/bin wrapper leaves it orphaned
     proc = subprocess.Popen(
         [str(rerun), "--save", str(d / "headless.rrd"), "--port", str(port), "--bind",
          "127.0.0.1"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

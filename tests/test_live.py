@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import socket
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -17,7 +16,7 @@ from kflog.log import LogReader, LogWriter, observe_writers
 from replay.blueprint import choose_layout
 from replay.live import LiveSink, open_target
 from replay.rrd_read import read_rrd
-from replay.view import log_files, new_stream
+from replay.view import log_files, new_stream, rerun_executable
 from schemas import PointCloud, SessionInfo
 
 SESSIONS = {
@@ -91,7 +90,7 @@ def _free_port() -> int:
 
 def test_viewer_going_away_mid_run_fails_nothing(tmp_path: Path) -> None:
     port = _free_port()
-    rerun = Path(sys.executable).with_name("rerun")
+    rerun = Path(rerun_executable())  # the binary itself: the .venv/bin wrapper leaves it orphaned
     proc = subprocess.Popen(
         [str(rerun), "--save", str(tmp_path / "sink.rrd"), "--port", str(port), "--bind",
          "127.0.0.1"],

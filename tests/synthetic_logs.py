@@ -285,3 +285,16 @@ def improve(
             out.append(_failure(t, ep + 1))
         t += STREAM_PERIOD_NS
     return out
+
+
+def write_log(path, triples: list[Triple]):
+    """Write ``triples`` (topic, time, message) to the MCAP log ``path``, in time order, with
+    their SessionInfo as the log's session; return ``path``."""
+    from kflog.log import LogWriter
+
+    session = next(m for _, _, m in triples if isinstance(m, SessionInfo))
+    with LogWriter(path, session=session, threaded=False, fsync=False) as w:
+        for topic, t, msg in sorted(triples, key=lambda x: x[1]):
+            if not isinstance(msg, SessionInfo):
+                w.write(topic, msg, t)
+    return path

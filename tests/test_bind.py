@@ -15,9 +15,7 @@ import pytest
 import synthetic_logs
 
 from kflog.app.cli.cmd_view import check_bind
-from kflog.log import LogWriter
 from replay.view import is_loopback
-from schemas import SessionInfo
 
 LOOPBACK = {"127.0.0.1", "::1", "::ffff:127.0.0.1"}
 
@@ -52,13 +50,7 @@ def _other_address() -> str | None:
 
 
 def _demo_log(path: Path) -> Path:
-    triples = synthetic_logs.demonstration(seed=0)
-    session = next(m for _, _, m in triples if isinstance(m, SessionInfo))
-    with LogWriter(path, session=session, threaded=False, fsync=False) as w:
-        for topic, t, msg in sorted(triples, key=lambda x: x[1]):
-            if not isinstance(msg, SessionInfo):
-                w.write(topic, msg, t)
-    return path
+    return synthetic_logs.write_log(path, synthetic_logs.demonstration(seed=0))
 
 
 def test_the_web_viewer_and_its_grpc_server_listen_on_loopback_only(tmp_path):

@@ -199,13 +199,8 @@ def test_reading_a_log_that_only_exists_as_partial_points_at_it(tmp_path):
 def test_view_save_refuses_an_existing_recording_unless_overwrite(tmp_path, capsys):
     import synthetic_logs
 
-    log = tmp_path / "demo.mcap"
-    triples = synthetic_logs.demonstration(seed=0, steps_per_segment=3)
-    session = next(m for _, _, m in triples if isinstance(m, s.SessionInfo))
-    with LogWriter(log, session=session) as w:
-        for topic, t, msg in sorted(triples, key=lambda x: x[1]):
-            if not isinstance(msg, s.SessionInfo):
-                w.write(topic, msg, t)
+    log = synthetic_logs.write_log(tmp_path / "demo.mcap",
+                                   synthetic_logs.demonstration(seed=0, steps_per_segment=3))
     rrd = tmp_path / "demo.rrd"
     rrd.write_bytes(b"a user's recording")
     assert cli_main(["view", str(log), "--save", str(rrd)]) == 1

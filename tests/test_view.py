@@ -9,20 +9,10 @@ import pytest
 import synthetic_logs
 
 from kflog.app.cli import main
-from kflog.log import LogWriter
 from replay.blueprint import Layout, build_blueprint, choose_layout
 from replay.rrd_read import read_rrd
 from replay.view import log_files, new_stream
-from schemas import PointCloud, Rollout, SessionInfo, SubgoalFailure
-
-
-def write_log(path: Path, triples: list) -> Path:
-    session = next(m for _, _, m in triples if isinstance(m, SessionInfo))
-    with LogWriter(path, session=session, threaded=False, fsync=False) as w:
-        for topic, t, msg in sorted(triples, key=lambda x: x[1]):
-            if not isinstance(msg, SessionInfo):
-                w.write(topic, msg, t)
-    return path
+from schemas import PointCloud, Rollout, SubgoalFailure
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +23,7 @@ def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Path, list
         "bo": synthetic_logs.improve(seed=0, sampler="bo-pi2"),
         "es": synthetic_logs.improve(seed=1, sampler="pi2-es-cov", gain=0.5),
     }
-    return {k: (write_log(d / f"{k}.mcap", v), v) for k, v in sessions.items()}
+    return {k: (synthetic_logs.write_log(d / f"{k}.mcap", v), v) for k, v in sessions.items()}
 
 
 def view_to_rrd(paths: list[Path], out: Path) -> dict:

@@ -186,7 +186,9 @@ def resolve(text: str, task: str, skill, seed: int, *, width: int, height: int,
     from kflog.execution import parse_perturbations
 
     if text.strip() != "random":
-        paper = paper_offsets(task) if text.strip() == "paper" and not robot else None
+        from kflog.sim.tasks import TASKS
+
+        paper = paper_offsets(task) if task in TASKS else None  # for "paper"
         return parse_perturbations(text, paper), None
     if robot:
         raise InputError("--perturb random redraws until the simulator's physical test "

@@ -125,12 +125,7 @@ def run(args: argparse.Namespace) -> int:
     from kflog.app.experiment import ExperimentConfig, run_sweep, write_report
     from kflog.app.experiment.safety import sweep_lock, wall_times
 
-    if args.seeds < 1 or args.jobs < 1:
-        raise InputError(f"--seeds and --jobs must be >= 1 (got {args.seeds}, {args.jobs})")
-    if args.redo_failed_demos < 0:
-        raise InputError(f"--redo-failed-demos must be >= 0 (got {args.redo_failed_demos})")
-    if args.max_episodes is not None and args.max_episodes < 1:
-        raise InputError(f"--max-episodes must be >= 1 (got {args.max_episodes})")
+    # --seeds, --jobs, --redo-failed-demos, --max-episodes: range-checked by their types
     if args.ray_address is not None and args.backend != "ray":
         raise InputError(f"--ray-address {args.ray_address} needs --backend ray")
     config = ExperimentConfig(

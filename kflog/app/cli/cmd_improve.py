@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 
 from kflog.app.cli import _types as ty
@@ -109,53 +108,38 @@ def run(args: argparse.Namespace) -> int:
     """Run ``kflog improve``."""
     from dataclasses import replace
 
-    from kflog.execution import parse_perturbations
+    from kflog.app.experiment.config import TUNED_SETTINGS
     from kflog.improve import improve
+    from kflog.perturbation import resolve
     from kflog.sim.camera import CameraConfig
     from kflog.sim.tasks import TASKS
     from kflog.skill import load_skill
     from learners.policy_search import rules_preset
 
-    skill_task = load_skill(args.skill).task
-    if args.task is not None and args.task != skill_task:
-        raise InputError(f"{args.skill}: the skill was learned for {skill_task!r}, not "
+    skill = load_skill(args.skill)  # once: the task check, random draws and the repair
+    if args.task is not None and args.task != skill.task:
+        raise InputError(f"{args.skill}: the skill was learned for {skill.task!r}, not "
                          f"{args.task!r} (leave out --task to use the skill's)")
-    args.task = skill_task
+    args.task = skill.task
     if args.robot is None and args.task not in TASKS:
         raise InputError(f"{args.skill}: the skill's task {args.task!r} is not a simulation "
                          f"task ({', '.join(TASKS)}); to repair on your own robot give "
                          "--robot MODULE:CLASS")
-    if args.perturb.strip() == "random":
-        from kflog.perturbation import resolve
-
-        perturbations, drawn = resolve(args.perturb, args.task, load_skill(args.skill),
-                                       args.seed, width=args.width, height=args.height,
-                                       robot=args.robot is not None)
+    perturbations, drawn = resolve(args.perturb, args.task, skill, args.seed, width=args.width,
+                                   height=args.height, robot=args.robot is not None)
+    if drawn is not None:
         print(drawn.describe(), file=sys.stderr)
-    else:
-        paper = dict(TASKS[args.task].perturbations) if args.task in TASKS else None
-        perturbations, drawn = parse_perturbations(args.perturb, paper), None
     reset = args.reset or ("replay" if args.robot is not None else RESET_MODES[0])
-    from kflog.app.experiment.config import TUNED_SETTINGS
-
     cfg = SearchConfig(rules=rules_preset(args.rules))
     std = args.position_std
     if std is None:
         std = TUNED_SETTINGS.get(args.method, {}).get("position_std", cfg.position_std)
     cfg = replace(cfg, position_std=float(std))
+    # --rollouts, --max-episodes, --candidates and --alpha are range-checked by their types
     if args.rollouts is not None:
-        if args.rollouts < 1:
-            raise InputError(f"--rollouts must be >= 1 (got {args.rollouts})")
         cfg = replace(cfg, rollouts_per_episode=args.rollouts)
     if args.max_episodes is not None:
-        if args.max_episodes < 0:
-            raise InputError(f"--max-episodes must be >= 0 (got {args.max_episodes}; 0 "
-                             "executes and assesses the perturbed skill without repairing)")
         cfg = replace(cfg, max_episodes=args.max_episodes)
-    if args.candidates is not None and args.candidates < 1:
-        raise InputError(f"--candidates must be >= 1 (got {args.candidates})")
-    if args.alpha is not None and not (math.isfinite(args.alpha) and args.alpha >= 0):
-        raise InputError(f"--alpha must be a finite number >= 0 (got {args.alpha})")
     if args.live is not None and args.out is None:
         raise InputError("--live streams the log as it is written: give --out LOG.mcap")
     robot = None
@@ -166,7 +150,7 @@ def run(args: argparse.Namespace) -> int:
         # on a robot that cannot snapshot before it writes anything; closed below
     try:
         with live_session(args, label=args.method):  # the run label of `kflog view`
-            result = improve(args.skill, args.task, perturbations, args.method, args.seed,
+            result = improve(skill, args.task, perturbations, args.method, args.seed,
                              out=args.out,
                              camera=CameraConfig(width=args.width, height=args.height),
                              config=cfg, n_candidates=args.candidates, alpha=args.alpha,

@@ -25,6 +25,9 @@ prints markdown tables. Example (about 1 h on 2 cores)::
 
     .venv/bin/python benchmarks/tune_methods.py --out tuning/ --jobs 2
     .venv/bin/python benchmarks/tune_methods.py --out tuning/ --report-only
+
+After a change to one method, ``--methods bo-pi2 --keep docs/results/tuning.json``
+tunes that method again and keeps the other's runs and choices (step 3 runs both).
 """
 
 from __future__ import annotations
@@ -135,7 +138,16 @@ def main() -> None:
     p.add_argument("--perturbation", choices=["paper", "random"], default="paper")
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--report-only", action="store_true", help="tabulate finished runs only")
+    p.add_argument("--methods", nargs="+", choices=list(METHODS), default=list(METHODS),
+                   help="tune these methods' settings again (step 2); the others' runs and "
+                        "choices come from --keep")
+    p.add_argument("--keep", type=Path, default=None,
+                   help="an earlier tuning.json: the step-2 runs and choices of the methods "
+                        "not in --methods (step 3 always runs both)")
     args = p.parse_args()
+    kept = json.loads(args.keep.read_text()) if args.keep is not None else None
+    if set(args.methods) != set(METHODS) and kept is None:
+        p.error("--methods without every method needs --keep (the others' choices)")
     base = ExperimentConfig(suite="expert", tasks=tuple(args.tasks), seeds=tuple(args.seeds),
                             perturbation=args.perturbation)
     if not args.report_only:  # demos, skill, check and perturbation of every case, once
@@ -148,6 +160,12 @@ def main() -> None:
     print("| method | setting | value | runs | success % | episodes to phys. success "
           "| episodes | executions to phys. success |\n|---|---|---|---|---|---|---|---|")
     for method, settings in defaults().items():
+        if method not in args.methods:  # kept from an earlier sweep
+            chosen[method] = kept["chosen"][method]
+            results["settings"].update({tag: runs for tag, runs in kept["settings"].items()
+                                        if tag.startswith(f"{method}/")})
+            results.setdefault("kept", {})[method] = str(args.keep)
+            continue
         chosen[method] = {}
         for name, default in settings.items():
             scored: list[tuple[float, tuple[float, float, float]]] = []

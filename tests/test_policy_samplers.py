@@ -9,6 +9,7 @@ from learners.policy_search import (
     gp_predict,
     initial_covariance,
     make_sampler,
+    samplers,
     ucb,
 )
 
@@ -88,3 +89,24 @@ def test_no_candidates_without_data_or_for_pi2_es_cov():
     g = GaussianSampler().propose(_dist(), *_data(), np.random.default_rng(2))
     assert first.candidates is None and first.scores is None
     assert g.candidates is None and g.scores is None
+
+
+
+def test_gp_targets_are_standardised_unless_their_spread_is_below_the_floor(monkeypatch):
+    x, y = _data()  # returns spread over ~100 points: the floor does not act
+    query = _dist().sample(16, np.random.default_rng(4))[:, :3]
+    mu, sd = gp_predict(x, y, query, 0)
+    monkeypatch.setattr(samplers, "TARGET_SCALE_FLOOR", 0.0)
+    mu0, sd0 = gp_predict(x, y, query, 0)
+    np.testing.assert_allclose(mu, mu0, rtol=1e-9)
+    np.testing.assert_allclose(sd, sd0, rtol=1e-9)
+    # a spread of 0.3 points is scaled by the 5-point floor, not blown up to unit variance
+    flat = 200.0 + 0.3 * (y - y.mean()) / y.std()
+    monkeypatch.setattr(samplers, "TARGET_SCALE_FLOOR", 5.0)
+    mu, sd = gp_predict(x, flat, query, 0)
+    monkeypatch.setattr(samplers, "TARGET_SCALE_FLOOR", 0.0)
+    mu0, sd0 = gp_predict(x, flat, query, 0)
+    assert not np.allclose(sd, sd0)
+    # plain standardisation rescales the same shape (std 0.3 against 1 unit of y)
+    mu_std, sd_std = gp_predict(x, 200.0 + (y - y.mean()) / y.std(), query, 0)
+    np.testing.assert_allclose(sd0, 0.3 * sd_std, rtol=1e-6)

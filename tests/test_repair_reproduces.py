@@ -6,6 +6,10 @@ perturbed with the paper's offsets and repaired with each method for at most 8 e
 per sub-goal. It holds the skill file and, per method, the result and every logged
 rollout (sub-goal, updated state, parameters, return) and update (new mean, covariance,
 weights). The run covers held flat episodes, a widened state and an upstream state.
+
+BO-PI2's GP targets have been scaled by at least ``TARGET_SCALE_FLOOR`` return points
+since (docs/algorithms.md §8); the recorded run standardised them plainly, so BO-PI2
+replays it with the floor at 0.
 """
 
 import json
@@ -19,7 +23,7 @@ from kflog.log import LogReader
 from kflog.sim.camera import CameraConfig
 from kflog.sim.tasks import get_task
 from kflog.skill import skill_from_json
-from learners.policy_search import RULES, SearchConfig
+from learners.policy_search import RULES, SearchConfig, samplers
 
 GOLDEN = json.loads((Path(__file__).parent / "data" / "repair_558b771.json").read_text())
 
@@ -42,7 +46,8 @@ def _logged(path: Path) -> tuple[list[dict], list[dict]]:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("method", ["pi2-es-cov", "bo-pi2"])
-def test_kflog_rules_reproduce_the_recorded_repair_run(tmp_path, method):
+def test_kflog_rules_reproduce_the_recorded_repair_run(tmp_path, method, monkeypatch):
+    monkeypatch.setattr(samplers, "TARGET_SCALE_FLOOR", 0.0)
     g = GOLDEN
     skill = skill_from_json(g["skill"], source="repair_558b771.json")
     out = tmp_path / f"{method}.mcap"

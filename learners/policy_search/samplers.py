@@ -100,20 +100,24 @@ class GaussianSampler:
 
 #: Extra random restarts of the GP's marginal-likelihood optimisation.
 GP_RESTARTS = 2
+#: Smallest spread the GP's targets are scaled by (return points on the [0, 250] scale;
+#: the loop's switch threshold): returns that differ by less are treated as equal rather
+#: than blown up to unit variance (docs/algorithms.md §8).
+TARGET_SCALE_FLOOR = 5.0
 
 
 def make_gp(random_state: int, restarts: int = GP_RESTARTS) -> GaussianProcessRegressor:
     """GP on 3-D positions: constant * squared-exponential + white noise.
 
     Length scale starts at 5 cm (the size of the perturbations) within [5 mm, 1 m];
-    hyper-parameters by marginal likelihood (``restarts`` extra random starts);
-    targets normalised.
+    hyper-parameters by marginal likelihood (``restarts`` extra random starts). The
+    targets are given already scaled (:func:`gp_predict`), so the GP does not normalise.
     """
     kernel = ConstantKernel(1.0, (1e-2, 1e2)) * RBF(0.05, (5e-3, 1.0)) + WhiteKernel(
         1e-2, (1e-6, 1.0)
     )
     return GaussianProcessRegressor(
-        kernel=kernel, normalize_y=True, n_restarts_optimizer=restarts,
+        kernel=kernel, normalize_y=False, n_restarts_optimizer=restarts,
         random_state=random_state
     )
 
@@ -124,17 +128,29 @@ def gp_predict(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Fit the GP on (positions (n, 3), returns (n,)) and predict at query (q, 3).
 
+    The returns are centred on their mean and divided by
+    ``max(std, TARGET_SCALE_FLOOR)``. Plain standardisation would turn returns that
+    differ only by float noise (212.2 against 212.2001 on a plateau) into unit-variance
+    targets, and UCB would then follow that noise instead of exploring.
+
     Returns
     -------
     mu, sigma : arrays of shape (q,)
+        In return units.
     """
+    y = np.asarray(returns, dtype=float)
+    centre = float(y.mean())
+    # a floor of 0 is plain standardisation (scikit-learn's normalize_y, the sampler
+    # before the floor; tests/test_repair_reproduces.py replays a run recorded with it)
+    scale = max(float(y.std()), TARGET_SCALE_FLOOR) or 1.0
     gp = make_gp(random_state, restarts)
     with warnings.catch_warnings():
         # a length scale or noise at its bound is expected with a handful of points
         warnings.simplefilter("ignore", ConvergenceWarning)
-        gp.fit(np.asarray(positions, dtype=float), np.asarray(returns, dtype=float))
+        gp.fit(np.asarray(positions, dtype=float), (y - centre) / scale)
     mu, sigma = gp.predict(np.asarray(query, dtype=float), return_std=True)
-    return np.asarray(mu, dtype=float), np.asarray(sigma, dtype=float)
+    return (np.asarray(mu, dtype=float) * scale + centre,
+            np.asarray(sigma, dtype=float) * scale)
 
 
 @dataclass(frozen=True)

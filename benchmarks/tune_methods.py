@@ -16,6 +16,10 @@ The protocol (docs/algorithms.md §10.7):
    larger K is charged for its rollouts). A value other than the default must need at
    least 10 % fewer executions to physical success, with no lower success; otherwise
    the default stays (a handful of tuning cases cannot tell smaller gaps from noise).
+   When more than one setting of a method changed, the changes are run together, and
+   kept together only if the combination passes the same test against the defaults;
+   otherwise only the single change that scored best is kept (settings chosen one at a
+   time on a handful of cases need not add up).
 3. Shared rules: both methods, each with its chosen settings, under ``--rules kflog``
    and ``--rules paper``; the preset with the higher success summed over both methods
    (then fewer episodes) is the shared one.
@@ -130,6 +134,36 @@ def _run(base: Path, name: str, config: ExperimentConfig, jobs: int) -> list[dic
     return load_runs(out, config.suite)[0]
 
 
+def _combined(method: str, picked: dict[str, float], library: dict[str, float],
+              singles: list, base: ExperimentConfig, args: argparse.Namespace,
+              results: dict) -> dict[str, float]:
+    """Step 2b: settings chosen one at a time are kept together only if together they
+    pass the same test against the defaults (module docstring); otherwise the single
+    change that scored best is kept alone."""
+    changed = {k: v for k, v in picked.items() if v != library[k]}
+    if len(changed) <= 1:
+        return picked
+    tag = f"{method}/combined"
+    config = ExperimentConfig(**{**vars(base), "methods": (method,),
+                                 "method_settings": {method: changed}})
+    runs = (load_runs(args.out / tag, "expert")[0] if args.report_only
+            else _run(args.out, tag, config, args.jobs))
+    results["settings"][tag] = runs
+    default_score = score(results["settings"][f"{method}/defaults"])
+    together = score(runs)
+    print(f"| {method} | combined {json.dumps(changed)} | | {len(runs)} | | | | "
+          f"{-together[1]:.1f} |")
+    if choose(0.0, [(0.0, default_score), (1.0, together)]) == 1.0:
+        return picked
+    # the one change with the fewest executions to physical success, alone
+    name, value, _ = max(((n, v, sc) for n, v, scored in singles if v != library[n]
+                          for val, sc in scored if val == v), key=lambda t: t[2])
+    results.setdefault("combination_rejected", {})[method] = {
+        "settings": changed, "executions_to_success": -together[1],
+        "defaults_executions_to_success": -default_score[1], "kept": {name: value}}
+    return {**library, name: value}
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, required=True)
@@ -157,6 +191,7 @@ def main() -> None:
                      "perturbation": args.perturbation, "scales": SCALES, "k_values": K_VALUES,
                      "settings": {}, "chosen": {}, "rules": {}}
     chosen: dict[str, dict[str, float]] = {}
+    best_single: dict[str, list] = {}
     print("| method | setting | value | runs | success % | episodes to phys. success "
           "| episodes | executions to phys. success |\n|---|---|---|---|---|---|---|---|")
     for method, settings in defaults().items():
@@ -191,6 +226,9 @@ def main() -> None:
                       f"{to.fmt(1, 1)} | {ep.fmt(1, 1)} | {-sc[1]:.1f} |")
                 scored.append((value, sc))
             chosen[method][name] = choose(default, scored)
+            best_single.setdefault(method, []).append((name, chosen[method][name], scored))
+        chosen[method] = _combined(method, chosen[method], settings, best_single[method],
+                                   base, args, results)
     results["chosen"] = chosen
     print("\n| rules | method | runs | success % | episodes |\n|---|---|---|---|---|")
     totals = {}

@@ -414,7 +414,8 @@ def improve(
             kind="improve", task=task, seed=seed, software_version=__version__, robot=name,
             object_name=getattr(getattr(env, "task", None), "object_name", None) or task,
             notes=f"method={method} rules={cfg.rules.name} reset={reset} "
-                  f"runner=kflog.improve.RobotRunner robot={name} config={cfg!r}")
+                  f"runner=kflog.improve.RobotRunner robot={name} config={cfg!r} "
+                  f"sampler={sampler!r}")
         check_commanded(ready.means[runner.traj.action_states], robot_workspace(env),
                         "keyframe")  # the perturbed skill, before anything is written
         writer = LogWriter(out, session=info, overwrite=overwrite) if out else None

@@ -78,15 +78,22 @@ def test_sweeps_default_to_the_tuned_settings_and_old_configs_to_none(tmp_path):
     assert ExperimentConfig.from_json(json.dumps(old)).method_settings == {}
     merged = with_tuned({"pi2-es-cov": {"h": 5.0}, "bo-pi2": {"alpha": 2.0}})
     assert merged == {"pi2-es-cov": {**TUNED_SETTINGS["pi2-es-cov"], "h": 5.0},
-                      "bo-pi2": {"alpha": 2.0}}
+                      "bo-pi2": {**TUNED_SETTINGS.get("bo-pi2", {}), "alpha": 2.0}}
 
 
-@pytest.mark.parametrize("method, std", [("pi2-es-cov", 0.08), ("bo-pi2", 0.04)])
-def test_improve_runs_each_method_with_its_tuned_exploration(tmp_path, method, std):
+@pytest.mark.parametrize("method", ["pi2-es-cov", "bo-pi2"])
+def test_improve_runs_each_method_with_its_tuned_settings(tmp_path, method):
     from pathlib import Path
 
     from kflog.app.cli import main
+    from kflog.app.experiment.config import TUNED_SETTINGS
     from kflog.log import LogReader
+    from learners.policy_search import ALPHA, N_CANDIDATES
+
+    tuned = {"position_std": SearchConfig().position_std, "h": SearchConfig().h,
+             **({"alpha": ALPHA, "n_candidates": N_CANDIDATES} if method == "bo-pi2" else {}),
+             **{("n_candidates" if k == "candidates" else k): v
+                for k, v in TUNED_SETTINGS.get(method, {}).items()}}
 
     golden = json.loads((Path(__file__).parent / "data" / "repair_558b771.json").read_text())
     skill = tmp_path / "skill.json"
@@ -94,7 +101,9 @@ def test_improve_runs_each_method_with_its_tuned_exploration(tmp_path, method, s
     out = tmp_path / "run.mcap"
     assert main(["improve", "--skill", str(skill), "--method", method, "--max-episodes", "0",
                  "--out", str(out), "--no-progress"]) == 0
-    assert f"position_std={std}" in LogReader(out).session.notes
+    notes = LogReader(out).session.notes
+    for name, value in tuned.items():  # in the SearchConfig or the sampler logged
+        assert f"{name}={value!r}" in notes, (name, notes)
     out2 = tmp_path / "run2.mcap"
     assert main(["improve", "--skill", str(skill), "--method", method, "--max-episodes", "0",
                  "--position-std", "0.05", "--out", str(out2), "--no-progress"]) == 0

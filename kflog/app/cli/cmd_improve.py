@@ -16,6 +16,21 @@ from learners.policy_search import ALPHA, DEFAULT_RULES, N_CANDIDATES, RULES, Se
 
 _DEFAULTS = SearchConfig()
 METHODS = ("bo-pi2", "pi2-es-cov")
+_LIBRARY = {"position_std": _DEFAULTS.position_std, "h": _DEFAULTS.h,
+            "rollouts_per_episode": _DEFAULTS.rollouts_per_episode,
+            "candidates": N_CANDIDATES, "alpha": ALPHA}
+
+
+def _tuned(name: str, methods: list[str] | None = None) -> str:
+    """The default of one setting per method, as help text (docs/results/tuning.md)."""
+    from kflog.app.experiment.config import TUNED_SETTINGS
+
+    vals = [(m, TUNED_SETTINGS.get(m, {}).get(name, _LIBRARY[name]))
+            for m in (methods or METHODS)]
+    if len(vals) == 1:
+        return f"{vals[0][1]:g}"
+    return " and ".join(f"{v:g} for {m}" for m, v in vals)
+
 
 EXAMPLE = """\
 examples:
@@ -88,12 +103,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--position-std", type=ty.float_in(1e-4, 1.0), default=None,
                    metavar="M",
                    help="initial exploration std of the positions, m (default: the method's "
-                        "tuned value, 0.04 for bo-pi2 and 0.08 for pi2-es-cov; "
-                        "docs/results/tuning.md)")
+                        f"tuned value, {_tuned('position_std')}; docs/results/tuning.md)")
+    p.add_argument("--h", type=ty.float_in(1e-3, 1e3), default=None, metavar="H",
+                   help="PI2 weight temperature h (default: the method's tuned value, "
+                        f"{_tuned('h')})")
     p.add_argument("--candidates", type=ty.int_in(1, ty.MAX_COUNT), default=None,
-                   help=f"BO-PI2 UCB candidates N (default {N_CANDIDATES})")
+                   help=f"BO-PI2 UCB candidates N (default {_tuned('candidates', ['bo-pi2'])})")
     p.add_argument("--alpha", type=ty.nonneg_float, default=None,
-                   help=f"BO-PI2 UCB weight (default {ALPHA})")
+                   help=f"BO-PI2 UCB weight (default {_tuned('alpha', ['bo-pi2'])})")
     p.add_argument("--width", type=ty.int_in(1, ty.MAX_CAMERA_PX), default=CAMERA_WIDTH,
                    help=f"camera width in pixels (default {CAMERA_WIDTH})")
     p.add_argument("--height", type=ty.int_in(1, ty.MAX_CAMERA_PX), default=CAMERA_HEIGHT,
@@ -106,15 +123,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``kflog improve``."""
-    from dataclasses import replace
-
+    from kflog.app import pipeline
     from kflog.app.experiment.config import TUNED_SETTINGS
     from kflog.improve import improve
     from kflog.perturbation import resolve
     from kflog.sim.camera import CameraConfig
     from kflog.sim.tasks import TASKS
     from kflog.skill import load_skill
-    from learners.policy_search import rules_preset
 
     skill = load_skill(args.skill)  # once: the task check, random draws and the repair
     if args.task is not None and args.task != skill.task:
@@ -130,16 +145,17 @@ def run(args: argparse.Namespace) -> int:
     if drawn is not None:
         print(drawn.describe(), file=sys.stderr)
     reset = args.reset or ("replay" if args.robot is not None else RESET_MODES[0])
-    cfg = SearchConfig(rules=rules_preset(args.rules))
-    std = args.position_std
-    if std is None:
-        std = TUNED_SETTINGS.get(args.method, {}).get("position_std", cfg.position_std)
-    cfg = replace(cfg, position_std=float(std))
-    # --rollouts, --max-episodes, --candidates and --alpha are range-checked by their types
-    if args.rollouts is not None:
-        cfg = replace(cfg, rollouts_per_episode=args.rollouts)
-    if args.max_episodes is not None:
-        cfg = replace(cfg, max_episodes=args.max_episodes)
+    # the method's tuned settings, then what the command line sets (range-checked by the
+    # argument types)
+    given = {"position_std": args.position_std, "h": args.h,
+             "rollouts_per_episode": args.rollouts, "candidates": args.candidates,
+             "alpha": args.alpha}
+    settings = {**TUNED_SETTINGS.get(args.method, {}),
+                **{k: v for k, v in given.items() if v is not None}}
+    if args.method != "bo-pi2":
+        settings = {k: v for k, v in settings.items() if k not in ("candidates", "alpha")}
+    cfg, candidates, alpha = pipeline.search_settings(
+        rules=args.rules, max_episodes=args.max_episodes, settings=settings)
     if args.live is not None and args.out is None:
         raise InputError("--live streams the log as it is written: give --out LOG.mcap")
     robot = None
@@ -153,7 +169,7 @@ def run(args: argparse.Namespace) -> int:
             result = improve(skill, args.task, perturbations, args.method, args.seed,
                              out=args.out,
                              camera=CameraConfig(width=args.width, height=args.height),
-                             config=cfg, n_candidates=args.candidates, alpha=args.alpha,
+                             config=cfg, n_candidates=candidates, alpha=alpha,
                              progress=not args.no_progress and sys.stderr.isatty(),
                              reset=reset, robot=robot, overwrite=args.overwrite)
     finally:

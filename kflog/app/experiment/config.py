@@ -40,7 +40,8 @@ METHOD_SETTINGS: dict[str, type] = {
 #: Each method's own settings where they differ from the library defaults, as chosen
 #: on the tuning seeds by ``benchmarks/tune_methods.py`` (docs/results/tuning.md): the
 #: default of ``kflog experiment`` and of ``kflog improve``; ``--set`` overrides them.
-TUNED_SETTINGS: dict[str, dict[str, float]] = {"pi2-es-cov": {"position_std": 0.08}}
+TUNED_SETTINGS: dict[str, dict[str, float]] = {"bo-pi2": {"h": 5.0},
+                                               "pi2-es-cov": {"position_std": 0.08}}
 #: Settings only BO-PI2's sampler has.
 BO_ONLY_SETTINGS = ("alpha", "candidates")
 #: Fields of configs saved by earlier versions, read and ignored (``extra``: never used).

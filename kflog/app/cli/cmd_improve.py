@@ -28,8 +28,8 @@ def _tuned(name: str, methods: list[str] | None = None) -> str:
     vals = [(m, TUNED_SETTINGS.get(m, {}).get(name, _LIBRARY[name]))
             for m in (methods or METHODS)]
     if len(vals) == 1:
-        return f"{vals[0][1]:g}"
-    return " and ".join(f"{v:g} for {m}" for m, v in vals)
+        return str(vals[0][1])
+    return " and ".join(f"{v} for {m}" for m, v in vals)
 
 
 EXAMPLE = """\

@@ -88,7 +88,8 @@ def final_states_from_ends(
     posterior at its last keyframe. With the default one half, a state where a
     minority of the demonstrations end (a failed one: the lid still open) is not
     rewarded. If no state qualifies (the ends are spread), the state with the most
-    mass is final. A state in ``start_states`` (where the demonstrations start) is
+    mass is final, chosen among the states other than ``start_states`` when any of them
+    has mass. A state in ``start_states`` (where the demonstrations start) is
     final only when no other state is: demonstrations that end where they started
     did not change the object (half of them in a tie are not the task).
 
@@ -113,12 +114,16 @@ def final_states_from_ends(
         raise ValueError("end posteriors must have a positive, finite total mass")
     share = mass / total
     final = np.flatnonzero(share >= min_fraction - 1e-12)
+    starts = (np.zeros(0, dtype=int) if start_states is None
+              else np.asarray(start_states, dtype=int))
     if not final.size:
-        final = np.array([int(np.argmax(mass))])
-    if start_states is not None:
-        moved = np.setdiff1d(final, np.asarray(start_states, dtype=int))
-        final = moved if moved.size else final
-    return final
+        # the ends are spread: the state with the most end mass, a state other than the
+        # start if any has mass (less than half the mass is on the start state here)
+        others = np.setdiff1d(np.flatnonzero(mass > 0.0), starts)
+        pool = others if others.size else np.arange(mass.size)
+        final = np.array([int(pool[np.argmax(mass[pool])])])
+    moved = np.setdiff1d(final, starts)
+    return moved if moved.size else final
 
 
 def final_states_from_terminal(

@@ -53,10 +53,18 @@ def test_ties_spread_ends_and_the_start_state():
     assert final_states_from_ends(tie).tolist() == [0, 1]
     # half the demonstrations ended where they started: that half is not the task
     assert final_states_from_ends(tie, start_states=np.array([0])).tolist() == [1]
-    # no state reaches half: the one with most mass; a lone start state stays final
+    # no state reaches half: the one with most mass, but not the start state while
+    # another state has end mass (state 0 holds 1.2 of 3, states 1 and 2 0.9 each)
     spread = np.array([[0.4, 0.3, 0.3], [0.2, 0.5, 0.3], [0.6, 0.1, 0.3]]) / 1.0
     assert final_states_from_ends(spread).tolist() == [0]
-    assert final_states_from_ends(spread, start_states=np.array([0])).tolist() == [0]
+    assert final_states_from_ends(spread, start_states=np.array([0])).tolist() == [1]
+    # naive open-box-2 s1305: two of six end where they started (0), the four that
+    # moved the lid end in three states (1, 2, 3, 3); the start state must not win
+    ends = np.eye(4)[[0, 0, 1, 2, 3, 3]]
+    assert final_states_from_ends(ends, start_states=np.array([0])).tolist() == [3]
+    # all but one end where they started: the start state is final (nothing else is)
+    still = np.eye(3)[[0, 0, 0, 0, 0, 1]]
+    assert final_states_from_ends(still, start_states=np.array([0])).tolist() == [0]
     with pytest.raises(ValueError, match="min_fraction"):
         final_states_from_ends(tie, min_fraction=0.0)
 

@@ -48,8 +48,7 @@ def _commands() -> list[tuple[str, str]]:
             if text.startswith("$ "):
                 text = text[2:]
             # one shell command: up to a comment, a pipe or a command separator
-            text = re.split(r"\s(?:#|\||&&|;)\s?", f" {text}")[0].strip() if " #" in text \
-                or "|" in text or "&&" in text else text
+            text = re.split(r"\s(?:#|\||&&|;)\s?", f" {text}")[0].strip()
             if not text.startswith("kflog "):
                 continue
             # a usage synopsis marks optional parts with [...]; a trailing & backgrounds

@@ -124,7 +124,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run ``kflog improve``."""
     from kflog.app import pipeline
-    from kflog.app.experiment.config import TUNED_SETTINGS
+    from kflog.app.experiment.config import BO_ONLY_SETTINGS, TUNED_SETTINGS
     from kflog.improve import improve
     from kflog.perturbation import resolve
     from kflog.sim.camera import CameraConfig
@@ -153,7 +153,7 @@ def run(args: argparse.Namespace) -> int:
     settings = {**TUNED_SETTINGS.get(args.method, {}),
                 **{k: v for k, v in given.items() if v is not None}}
     if args.method != "bo-pi2":
-        settings = {k: v for k, v in settings.items() if k not in ("candidates", "alpha")}
+        settings = {k: v for k, v in settings.items() if k not in BO_ONLY_SETTINGS}
     cfg, candidates, alpha = pipeline.search_settings(
         rules=args.rules, max_episodes=args.max_episodes, settings=settings)
     if args.live is not None and args.out is None:

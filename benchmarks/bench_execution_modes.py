@@ -1,6 +1,6 @@
 """Learned expert skills executed two ways: as one motion, and as the executor runs them.
 
-Before the shared executor (``kflog/execution.py``), ``kflog execute`` and the
+Before the shared executor (``kflog/execution/executor.py``), ``kflog execute`` and the
 experiment's skill check sent a skill's whole trajectory as one ``execute`` call, while
 the repair ran it one keyframe per chunk, each segment starting from the pose the arm
 reached. Now every execution is chunked. This measures, per task and seed, whether the
@@ -20,7 +20,7 @@ import tempfile
 from pathlib import Path
 
 from kflog.app.pipeline import learn_skill_from_logs, record_demonstrations
-from kflog.execute import execute_skill
+from kflog.execution.execute import execute_skill
 from kflog.sim import PandaTaskEnv, learning_camera
 from kflog.skill import load_skill
 

@@ -41,8 +41,8 @@ PAPER = {
 
 def run_case(task: str, seed: int, width: int, height: int) -> list[dict]:
     """Learn the skill of (task, seed), check it unperturbed, repair it with both methods."""
-    from kflog.improve import improve
     from kflog.record import learn_sim_skill
+    from kflog.repair.improve import improve
     from kflog.sim.camera import CameraConfig
     from kflog.sim.tasks import get_task
 

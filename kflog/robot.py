@@ -164,7 +164,7 @@ class ResettableRobot(Robot, Protocol):
 
     That is all the repair needs with ``--reset replay``: before each rollout the
     scene is reset and the mean skill re-executed up to the rollout's window
-    (:class:`kflog.improve.RobotRunner`). On a real arm ``reset`` asks the person to
+    (:class:`kflog.repair.RobotRunner`). On a real arm ``reset`` asks the person to
     reset the scene (object in its start state, arm at home) and waits; the simulator
     (:class:`kflog.sim.PandaTaskEnv`) puts the arm at home and the object at its start
     joint position, drawn from ``seed``.

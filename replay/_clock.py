@@ -23,7 +23,7 @@ class TimelineLookup:
     """Lookup tables from log time to keyframe, episode and rollout counters.
 
     It reads a written log's times onto the viewer's timelines; ``kflog``'s
-    ``SessionClock`` (kflog/_improve_log.py) is the writing side that places them.
+    ``SessionClock`` (kflog/repair/log.py) is the writing side that places them.
 
     Attributes
     ----------

@@ -1,6 +1,6 @@
 """Read the action emissions out of a skill-file JSON (a ``ModelSnapshot``), defensively.
 
-The skill-file layout belongs to ``schemas/skill.py`` / ``kflog/skill.py``; this module only
+The skill-file layout belongs to ``schemas/skill.py`` / ``kflog/skill/model.py``; this module only
 needs the DBN's action emission means (l_A, 7) and covariances (l_A, 7, 7) (or their diagonals
 (l_A, 7)). It looks for the keys anywhere in the JSON tree so that nesting changes do not
 break the viewer; anything it cannot read yields ``None`` and the caller reports it.

@@ -7,7 +7,7 @@ joint position). The replayed end-effector path is compared sample by sample (bo
 test at the end with the logged ground truth.
 
 A rollout of a sub-goal (s, e) started, in the improve run, from the simulator state
-saved at a keyframe of the latest mean-skill execution (``kflog.improve.RobotRunner``).
+saved at a keyframe of the latest mean-skill execution (``kflog.repair.RobotRunner``).
 Poses are executed by :func:`kflog.execution.run_chunks`, the executor's own path.
 That state is rebuilt here by executing the mean skill's keyframe poses, one by one, up
 to the keyframe the rollout started from: the poses come from the trajectory of the

@@ -15,9 +15,9 @@ import pytest
 
 from kflog.app.cli import main
 from kflog.errors import InputError
-from kflog.execute import execute_skill
 from kflog.execution import check_commanded, run_chunks
-from kflog.improve import RobotRunner
+from kflog.execution.execute import execute_skill
+from kflog.repair import RobotRunner
 from kflog.robot import DEFAULT_WORKSPACE, Execution, Workspace, robot_workspace
 from kflog.sim.env import (
     MAX_CALL_S,
@@ -154,14 +154,14 @@ def test_cli_refuses_huge_perturbations_and_out_of_workspace_skills(tmp_path, ca
 
 
 def test_a_repair_sample_outside_the_workspace_is_clipped_not_fatal(env):
-    from kflog._improve_log import ImproveLog
     from kflog.execution import prepare
+    from kflog.repair import RepairLog
     from learners.policy_search import RolloutContext
     from learners.policy_search.samplers import Proposal
 
     skill = skill_from_json(GOLDEN["skill"], source="repair_558b771.json")
     ready = prepare(skill, {}, task=GOLDEN["task"])
-    runner = RobotRunner(ready.executor, env, ImproveLog(None), seed=0,
+    runner = RobotRunner(ready.executor, env, RepairLog(None), seed=0,
                          rollouts_per_episode=4, reset="snapshot")
     means = ready.means.copy()
     far_mean = means.copy()

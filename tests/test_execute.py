@@ -8,7 +8,7 @@ import pytest
 from kflog.app.cli import main
 from kflog.app.pipeline import learn_skill_from_logs, record_demonstrations
 from kflog.constants import Topic
-from kflog.execute import execute_skill
+from kflog.execution.execute import execute_skill
 from kflog.log import LogReader
 from kflog.sim.teachers import PAPER_PERTURBATIONS
 from kflog.skill import load_skill

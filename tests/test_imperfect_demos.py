@@ -13,12 +13,12 @@ import pytest
 import schemas as s
 from kflog.app.cli import main
 from kflog.constants import Topic
-from kflog.demos import read_demonstrations
 from kflog.errors import InputError
 from kflog.execution import skill_reward
-from kflog.learn import demo_diagnostics, learn_skill
 from kflog.log import LogReader, LogWriter
 from kflog.skill import load_skill, skill_from_json
+from kflog.skill.demos import read_demonstrations
+from kflog.skill.learn import demo_diagnostics, learn_skill
 from learners.dbn import KeyframeDBN
 from learners.dbn._generate import ends_in, select_path
 from learners.demo_flags import flag_demos, robust_z

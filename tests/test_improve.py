@@ -7,9 +7,9 @@ import schemas as s
 from kflog.constants import Topic
 from kflog.errors import InputError
 from kflog.execution import parse_perturbations
-from kflog.improve import ImproveLog
 from kflog.log import LogReader, LogWriter
-from kflog.reupdate import reupdate
+from kflog.repair import RepairLog
+from kflog.repair.reupdate import reupdate
 from learners.policy_search import GPUCBSampler, MeanExecution, SearchConfig, run_search
 from learners.reward import normalised_return
 from learners.subgoals import assess_subgoals
@@ -32,7 +32,7 @@ def test_parse_perturbations():
 class LoggedToyRunner:
     """A toy world that logs like the simulation runner: dense rewards rise near TARGET."""
 
-    def __init__(self, log: ImproveLog, k: int):
+    def __init__(self, log: RepairLog, k: int):
         self.log, self.k = log, k
 
     def _rewards(self, pos):
@@ -79,7 +79,7 @@ def _toy_log(path, k=3, quaternion=(0, 0, 0, 1)):
                       [0.2, 0, 0.16, *quaternion]], dtype=float)
     info = s.SessionInfo(kind="improve", task="toy", object_name="toy", software_version="t")
     with LogWriter(path, session=info) as w:
-        log = ImproveLog(w)
+        log = RepairLog(w)
         sampler = GPUCBSampler(n_candidates=16, gp_restarts=0)
         cfg = SearchConfig(rollouts_per_episode=k, max_episodes=3)
         result = run_search(LoggedToyRunner(log, k), sampler, means, config=cfg,
@@ -132,8 +132,8 @@ def test_reupdate_rejects_a_log_without_updates(tmp_path):
 
 @pytest.mark.slow
 def test_bo_pi2_repairs_perturbed_close_box_1_and_reupdate_matches(tmp_path):
-    from kflog.improve import improve
     from kflog.record import learn_sim_skill
+    from kflog.repair.improve import improve
     from kflog.sim.camera import learning_camera
     from kflog.sim.tasks import get_task
 

@@ -8,11 +8,11 @@ import pytest
 import schemas as s
 from kflog.app.cli import main
 from kflog.constants import Topic
-from kflog.demos import read_demonstrations
 from kflog.errors import InputError
-from kflog.learn import learn_skill, write_learn_log
 from kflog.log import LogReader, LogWriter
 from kflog.skill import load_skill
+from kflog.skill.demos import read_demonstrations
+from kflog.skill.learn import learn_skill, write_learn_log
 
 
 def _lid_cloud(angle: float, rng: np.random.Generator) -> np.ndarray:

@@ -5,10 +5,10 @@ import pytest
 from kflog.app.cli import main
 from kflog.app.pipeline import learn_skill_from_logs, record_demonstrations, repair_skill
 from kflog.constants import Topic
-from kflog.demos import read_demonstration
 from kflog.errors import InputError
 from kflog.log import LogReader
 from kflog.skill import load_skill
+from kflog.skill.demos import read_demonstration
 
 
 @pytest.fixture(scope="module")

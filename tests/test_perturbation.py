@@ -12,7 +12,7 @@ from kflog.app.experiment.config import Case, ExperimentConfig
 from kflog.app.experiment.worker import _perturbation
 from kflog.errors import InputError
 from kflog.execution import parse_perturbations
-from kflog.perturbation import (
+from kflog.execution.perturbation import (
     MAX_DRAWS,
     draw_failing,
     format_offsets,

@@ -105,8 +105,8 @@ def _sha(poses: np.ndarray) -> str:
 
 
 def test_learn_sim_skill_learns_from_the_demonstrations_record_would_record(tmp_path):
-    from kflog.demos import read_demonstrations
     from kflog.record import learn_sim_skill
+    from kflog.skill.demos import read_demonstrations
 
     cam = CameraConfig(width=40, height=30)
     recorded = record_demonstrations("close-box-1", "expert", 2, 5, tmp_path, camera=cam)

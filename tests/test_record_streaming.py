@@ -20,11 +20,12 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from kflog._improve_log import scene_frames
 from kflog.app.cli import main as cli_main
 from kflog.constants import Topic
 from kflog.log import LogReader, LogWriter
-from kflog.record import _demonstrate, demo_filename, record_demonstrations, write_demonstration
+from kflog.record import demo_filename, record_demonstrations, write_demonstration
+from kflog.record.demonstrations import _demonstrate
+from kflog.record.frames import scene_frames
 from kflog.sim.camera import CameraConfig
 from kflog.sim.env import PandaTaskEnv
 

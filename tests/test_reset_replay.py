@@ -8,8 +8,8 @@ import pytest
 from kflog.app.cli import main
 from kflog.constants import Topic
 from kflog.errors import InputError
-from kflog.improve import improve
 from kflog.log import LogReader
+from kflog.repair.improve import improve
 from kflog.robot import load_robot
 from kflog.sim import learning_camera
 from kflog.sim.tasks import get_task
@@ -61,7 +61,7 @@ def test_a_plugged_in_robot_without_snapshots_repairs_with_replay(tmp_path, caps
     result = json.loads(capsys.readouterr().out)
     assert result["robot"] == "reset_only_panda" and result["reset"] == "replay"
     session = LogReader(tmp_path / "r.mcap").session
-    assert session.robot == "reset_only_panda" and "runner=kflog.improve.RobotRunner" in \
+    assert session.robot == "reset_only_panda" and "runner=kflog.repair.RobotRunner" in \
         session.notes
     assert result["episodes"] >= 1
 

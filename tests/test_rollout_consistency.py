@@ -11,8 +11,8 @@ up to 215 of 250 (close-box-2).
 import pytest
 
 from kflog.execution import prepare
-from kflog.improve import ImproveLog, RobotRunner
 from kflog.record import learn_sim_skill
+from kflog.repair import RepairLog, RobotRunner
 from kflog.sim.camera import learning_camera
 from kflog.sim.env import PandaTaskEnv
 from kflog.sim.tasks import get_task
@@ -27,7 +27,7 @@ def runner(request):
     skill = learn_sim_skill(task, seed=1, camera=cam)
     ready = prepare(skill, dict(get_task(task).perturbations))
     env = PandaTaskEnv(task, camera=cam)
-    r = RobotRunner(ready.executor, env, ImproveLog(None), seed=1, rollouts_per_episode=6,
+    r = RobotRunner(ready.executor, env, RepairLog(None), seed=1, rollouts_per_episode=6,
                     reset=request.param)
     yield r, ready.means
     env.close()

@@ -19,9 +19,8 @@ from scipy.spatial.transform import Rotation
 from kflog.app.cli import main
 from kflog.app.pipeline import learn_skill_from_logs
 from kflog.constants import Topic
-from kflog.demos import read_demonstration
 from kflog.errors import InputError
-from kflog.execute import execute_skill
+from kflog.execution.execute import execute_skill
 from kflog.log import LogReader
 from kflog.record import record_demonstrations
 from kflog.ros2 import (
@@ -39,6 +38,7 @@ from kflog.ros2.pointcloud2 import decode
 from kflog.ros2.tf_buffer import TfBuffer, read_tf
 from kflog.sim import PandaTaskEnv, learning_camera
 from kflog.skill import load_skill
+from kflog.skill.demos import read_demonstration
 from replay.rrd_read import read_rrd
 
 pytestmark = pytest.mark.slow

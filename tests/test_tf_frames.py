@@ -23,12 +23,12 @@ TASK = "close-box-1"
 
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    from kflog.demos import read_demonstration
-    from kflog.execute import execute_skill
-    from kflog.improve import improve
-    from kflog.learn import learn_skill, write_learn_log
+    from kflog.execution.execute import execute_skill
     from kflog.record import record_demonstrations
+    from kflog.repair.improve import improve
     from kflog.sim.teachers import PAPER_PERTURBATIONS
+    from kflog.skill.demos import read_demonstration
+    from kflog.skill.learn import learn_skill, write_learn_log
     from learners.policy_search import SearchConfig
 
     d = tmp_path_factory.mktemp("tf")

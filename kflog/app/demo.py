@@ -46,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
                                           seed=args.seed, out_dir=out / "demos",
                                           overwrite=True)
     _step("2/5 learn the skill (goal features + DBN)")
-    from kflog.learn import format_summary
+    from kflog.skill.learn import format_summary
 
     summary = pipeline.learn_skill_from_logs(logs, out=out / "skill.json",
                                              learn_log=out / "learn.mcap",

@@ -45,9 +45,9 @@ def learn_skill_from_logs(
     ``overwrite``.
     """
     from kflog._files import check_new
-    from kflog.demos import read_demonstrations
-    from kflog.learn import learn_skill, write_learn_log
     from kflog.skill import save_skill
+    from kflog.skill.demos import read_demonstrations
+    from kflog.skill.learn import learn_skill, write_learn_log
 
     check_new(out, overwrite=overwrite, what="skill file")
     if learn_log is not None:
@@ -68,7 +68,7 @@ def check_skill(skill_path: str | Path, *, task: str, seed: int, width: int = CA
 
     An existing ``log_path`` raises InputError unless ``overwrite``.
     """
-    from kflog.execute import execute_skill
+    from kflog.execution.execute import execute_skill
     from kflog.skill import load_skill
 
     r = execute_skill(load_skill(skill_path), task=task, seed=seed, width=width, height=height,
@@ -97,7 +97,7 @@ def repair_skill(
     import numpy as np
 
     from kflog.execution import parse_perturbations
-    from kflog.improve import improve
+    from kflog.repair.improve import improve
     from kflog.sim import CameraConfig
     from kflog.sim.teachers import PAPER_PERTURBATIONS
     from kflog.skill import load_skill

@@ -51,8 +51,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Execute and print the report; exit 0 on success, 3 when the task failed."""
-    from kflog.execute import execute_skill, format_result
-    from kflog.perturbation import resolve
+    from kflog.execution.execute import execute_skill, format_result
+    from kflog.execution.perturbation import resolve
     from kflog.skill import load_skill
 
     skill = load_skill(args.skill)

@@ -27,7 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``experiment`` subcommand."""
     from kflog.app.experiment.config import ALL_TASKS, JOBS, N_SEEDS, RULE_PRESETS
     from kflog.constants import N_DEMOS
-    from kflog.perturbation import MAX_DRAWS, PROTOCOLS
+    from kflog.execution.perturbation import MAX_DRAWS, PROTOCOLS
     from kflog.robot import RESET_MODES
     from learners.policy_search import SearchConfig
 

@@ -125,8 +125,8 @@ def run(args: argparse.Namespace) -> int:
     """Run ``kflog improve``."""
     from kflog.app import pipeline
     from kflog.app.experiment.config import BO_ONLY_SETTINGS, TUNED_SETTINGS
-    from kflog.improve import improve
-    from kflog.perturbation import resolve
+    from kflog.execution.perturbation import resolve
+    from kflog.repair.improve import improve
     from kflog.sim.camera import CameraConfig
     from kflog.sim.tasks import TASKS
     from kflog.skill import load_skill

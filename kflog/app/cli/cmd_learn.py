@@ -11,8 +11,8 @@ from kflog.app.cli import _types as ty
 from kflog.errors import InputError
 
 if TYPE_CHECKING:
-    from kflog.learn import LearnSummary
     from kflog.skill import Skill
+    from kflog.skill.learn import LearnSummary
 
 EXAMPLE = """\
 examples:
@@ -67,9 +67,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Learn and save the skill."""
     from kflog._files import check_new
-    from kflog.demos import read_demonstrations
-    from kflog.learn import format_summary, learn_skill, write_learn_log
     from kflog.skill import save_skill
+    from kflog.skill.demos import read_demonstrations
+    from kflog.skill.learn import format_summary, learn_skill, write_learn_log
 
     if args.out.suffix != ".json":
         raise InputError(f"--out must be a .json skill file (got {args.out})")

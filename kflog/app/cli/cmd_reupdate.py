@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from kflog.reupdate import reupdate
+from kflog.repair.reupdate import reupdate
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

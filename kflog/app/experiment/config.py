@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Literal
 
 from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH, N_DEMOS
-from kflog.perturbation import PROTOCOLS
+from kflog.execution.perturbation import PROTOCOLS
 from kflog.robot import RESET_MODES
 
 Suite = Literal["expert", "naive"]
@@ -97,7 +97,7 @@ class ExperimentConfig:
         :data:`TUNED_SETTINGS`. Configs saved before it existed load as ``{}`` (the
         library defaults, which they ran), so such a sweep is not resumed with others.
     perturbation : {"paper", "random"}
-        How the expert suite perturbs a case's skill (``kflog.perturbation.PROTOCOLS``,
+        How the expert suite perturbs a case's skill (``kflog.execution.perturbation.PROTOCOLS``,
         docs/algorithms.md §10.4): the paper's fixed offsets, or their magnitudes in
         random directions drawn from the case seed until the skill fails. Configs saved
         before it existed load as "paper", which they ran. The naive suite is never

@@ -72,7 +72,7 @@ def _perturbation(case: Case, config: ExperimentConfig, d: Path) -> dict:
     random draw that makes the skill fail; a case with no failing draw is excluded."""
     if config.perturbation == "paper":
         return {"perturb": "paper"}
-    from kflog.perturbation import draw_failing, paper_offsets, sim_fails
+    from kflog.execution.perturbation import draw_failing, paper_offsets, sim_fails
     from kflog.skill import load_skill
 
     drawn = draw_failing(paper_offsets(case.task), case.seed,

@@ -117,9 +117,9 @@ def execute_skill(
         Replace an existing ``log_path`` (otherwise InputError, before executing).
     """
     from kflog._files import check_new
-    from kflog._improve_log import scene_frames
     from kflog.log import LogWriter
     from kflog.record import DemoStream
+    from kflog.record.frames import scene_frames
     from kflog.sim import CameraConfig, PandaTaskEnv
 
     task = task or skill.task

@@ -1,8 +1,8 @@
 """Logging of a repair run: every rollout, reward, estimate, update, failure, episode.
 
-``ImproveLog`` writes the messages of ``schemas.learning`` (and the 10 Hz streams and
+``RepairLog`` writes the messages of ``schemas.learning`` (and the 10 Hz streams and
 keyframes of each execution) to one MCAP log; ``SessionClock`` keeps one session time
-across the simulator resets of a run. Used by :mod:`kflog.improve`.
+across the simulator resets of a run. Used by :mod:`kflog.repair.improve`.
 
 ``/tf`` holds ``world -> object`` (and ``world -> camera`` when the robot knows it) at
 t = 0, and ``object -> panda_hand`` at every end-effector sample when the tool offset is
@@ -12,11 +12,11 @@ known (:func:`scene_frames`), so Foxglove can place every message.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 import schemas as s
 from kflog.constants import STREAM_PERIOD_NS, Frame, Topic
 from kflog.log import LogWriter
+from kflog.record.frames import hand_poses
 from learners import quaternion as quat
 from learners.policy_search import EpisodeRecord, UpdateRecord
 from learners.subgoals import Assessment
@@ -50,54 +50,13 @@ def _pair(p: tuple[int, int]) -> s.SubgoalPair:
     return s.SubgoalPair(start_state=int(p[0]), end_state=int(p[1]))
 
 
-def hand_poses(tcp_poses: np.ndarray, offset: float) -> np.ndarray:
-    """Poses of the hand frame from tool-centre-point poses ``offset`` m along its z axis.
-
-    Parameters
-    ----------
-    tcp_poses : array of shape (n, 7)
-        Tool poses (x, y, z, qx, qy, qz, qw); the hand has the same orientation.
-    offset : float
-        Distance (m) from the hand origin to the tool centre point along the hand's z.
-
-    Returns
-    -------
-    array of shape (n, 7)
-    """
-    p = np.asarray(tcp_poses, dtype=float).reshape(-1, 7)
-    x, y, z, w = p[:, 3], p[:, 4], p[:, 5], p[:, 6]
-    z_axis = np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], axis=1)
-    out = p.copy()
-    out[:, :3] -= offset * z_axis
-    return out
-
-
-def scene_frames(env: object) -> tuple[np.ndarray | None, np.ndarray | None, float | None]:
-    """What a robot says about its frames: the arguments of :meth:`ImproveLog.frames`.
-
-    The simulation (:class:`kflog.sim.PandaTaskEnv`) knows the object's pose in the world,
-    its camera's (``camera.world_T_camera``) and its tool offset; another robot gives its
-    ``object_pose_world`` when it has one, else nothing (None).
-    """
-    obj = getattr(env, "object_pose_world", None)
-    obj = None if obj is None else np.asarray(obj, dtype=float)
-    world_T_camera = getattr(getattr(env, "camera", None), "world_T_camera", None)
-    camera = None
-    if world_T_camera is not None:
-        m = np.asarray(world_T_camera, dtype=float)
-        camera = np.concatenate([m[:3, 3], Rotation.from_matrix(m[:3, :3]).as_quat()])
-    from kflog.sim import TCP_OFFSET, PandaTaskEnv
-
-    return obj, camera, float(TCP_OFFSET) if isinstance(env, PandaTaskEnv) else None
-
-
 def _transform(parent: str, child: str, pose: np.ndarray) -> s.FrameTransform:
     pose = np.asarray(pose, dtype=float)
     return s.FrameTransform(parent_frame_id=parent, child_frame_id=child,
                             translation=pose[:3].tolist(), rotation=pose[3:7].tolist())
 
 
-class ImproveLog:
+class RepairLog:
     """Writes an improve run's messages; every method is a no-op when ``writer`` is None."""
 
     def __init__(self, writer: LogWriter | None) -> None:

@@ -1,6 +1,6 @@
 """The one way kflog runs a skill on a robot and judges what happened.
 
-``kflog execute``, the repair runner (:class:`kflog.improve.RobotRunner`) and ``kflog
+``kflog execute``, the repair runner (:class:`kflog.repair.RobotRunner`) and ``kflog
 replay --in-sim`` are clients of this module (docs/algorithms.md §10):
 
 - :func:`parse_perturbations` / :func:`perturb_skill`: one parser and one meaning of

@@ -17,10 +17,10 @@ import numpy as np
 
 from kflog import __version__
 from kflog.constants import Frame, Topic
-from kflog.demos import Demonstration
 from kflog.errors import InputError, KflogError
 from kflog.log import LogReader, LogWriter, RecoveredLogWarning
 from kflog.skill import Skill, demo_ref, skill_to_json
+from kflog.skill.demos import Demonstration
 from learners.dbn import DemoError, KeyframeDBN
 from learners.demo_flags import flag_demos
 from learners.features import GoalFeatureModel, make_encoder

@@ -133,11 +133,11 @@ def sim_fails(skill, task: str, seed: int, *, width: int, height: int) -> Callab
         [dict[int, np.ndarray]], bool]:
     """``fails`` for :func:`draw_failing`: one execution in simulation on ``seed``.
 
-    The execution is the repair's first one (:func:`kflog.execute.execute_skill`, the
+    The execution is the repair's first one (:func:`kflog.execution.execute.execute_skill`, the
     same reset seed and camera), so a kept draw is one whose repair starts from a
     physical failure.
     """
-    from kflog.execute import execute_skill
+    from kflog.execution.execute import execute_skill
 
     def fails(offsets: dict[int, np.ndarray]) -> bool:
         r = execute_skill(skill, task=task, seed=seed, width=width, height=height,

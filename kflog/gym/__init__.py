@@ -1,6 +1,6 @@
 """Register kflog's Gymnasium environments: ``import kflog.gym``, then ``gymnasium.make``.
 
-One environment per simulated task (:data:`ENV_IDS`), all :class:`kflog.gym_env.PandaKeyframeEnv`::
+One environment per simulated task (:data:`ENV_IDS`), all :class:`kflog.gym.env.PandaKeyframeEnv`::
 
     import gymnasium as gym
     import kflog.gym  # noqa: F401  (registers kflog/CloseBox1-v0, ...)
@@ -23,7 +23,7 @@ except ImportError as e:  # pragma: no cover - depends on the installed extras
 from kflog.sim.tasks import TASK_NAMES
 
 #: Where ``gymnasium.make`` finds the environment class.
-ENTRY_POINT = "kflog.gym_env:PandaKeyframeEnv"
+ENTRY_POINT = "kflog.gym.env:PandaKeyframeEnv"
 
 
 def env_id(task: str) -> str:

@@ -42,7 +42,7 @@ PAPER = {
 def run_case(task: str, seed: int, width: int, height: int) -> list[dict]:
     """Learn the skill of (task, seed), check it unperturbed, repair it with both methods."""
     from kflog.record import learn_sim_skill
-    from kflog.repair.improve import improve
+    from kflog.repair.session import improve
     from kflog.sim.camera import CameraConfig
     from kflog.sim.tasks import get_task
 

@@ -24,6 +24,8 @@ class Topic(StrEnum):
     SUBGOAL_FAILURE = "/policy/subgoal_failure"
     EPISODE_SUMMARY = "/policy/episode"
     MODEL_SNAPSHOT = "/model/snapshot"
+    REPAIR_SETUP = "/repair/setup"
+    ROBOT_EXECUTION = "/repair/execution"
 
 
 class Frame(StrEnum):

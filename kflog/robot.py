@@ -130,13 +130,73 @@ def robot_workspace(robot: object) -> Workspace:
     return ws if isinstance(ws, Workspace) else DEFAULT_WORKSPACE
 
 
+@dataclass(frozen=True)
+class Timing:
+    """How a robot moves between keyframes and samples its streams.
+
+    The learned reward needs it: its timing law expects so many stream samples per
+    keyframe (docs/algorithms.md §4), and that count follows from these numbers.
+
+    Attributes
+    ----------
+    linear_speed : float
+        Mean tool speed along a segment (m/s).
+    min_segment_s : float
+        Shortest time a segment takes (s), however short it is.
+    dwell_s : float
+        Hold time at each keyframe before it counts as reached (s).
+    sample_hz : float
+        Rate of the end-effector and cloud streams while executing (Hz).
+    """
+
+    linear_speed: float = 0.15
+    min_segment_s: float = 0.2
+    dwell_s: float = 0.1
+    sample_hz: float = 10.0
+
+    def __post_init__(self) -> None:
+        for name in ("linear_speed", "min_segment_s", "sample_hz"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"Timing.{name} must be finite and > 0 (got {value!r})")
+        if not (np.isfinite(self.dwell_s) and self.dwell_s >= 0):
+            raise ValueError(f"Timing.dwell_s must be finite and >= 0 (got {self.dwell_s!r})")
+
+    def samples_per_keyframe(self, poses: np.ndarray) -> float:
+        """Expected stream samples per keyframe of a trajectory.
+
+        Each segment takes max(distance / linear_speed, min_segment_s) plus the dwell,
+        in whole samples; the average over the segments is returned (>= 1).
+
+        Parameters
+        ----------
+        poses : array of shape (m, 7)
+        """
+        d = np.linalg.norm(np.diff(np.asarray(poses)[:, :3], axis=0), axis=1)
+        n = (np.ceil(np.maximum(d / self.linear_speed, self.min_segment_s) * self.sample_hz)
+             + round(self.dwell_s * self.sample_hz))
+        return float(max(1.0, n.mean())) if n.size else 1.0
+
+
+#: The timing of a robot that declares none: the built-in simulation's.
+DEFAULT_TIMING = Timing()
+
+
+def robot_timing(robot: object) -> Timing:
+    """The robot's declared ``timing`` (a :class:`Timing`), else :data:`DEFAULT_TIMING`."""
+    timing = getattr(robot, "timing", None)
+    return timing if isinstance(timing, Timing) else DEFAULT_TIMING
+
+
 @runtime_checkable
 class Robot(Protocol):
     """What kflog needs from a robot (simulated or real).
 
     A robot may also declare ``workspace``, a :class:`Workspace` (object frame): kflog
     never commands a pose outside it, and refuses a call longer than its bounds before
-    the robot moves. Without one, :data:`DEFAULT_WORKSPACE` applies.
+    the robot moves. Without one, :data:`DEFAULT_WORKSPACE` applies. It may declare
+    ``timing``, a :class:`Timing` (its speed, dwell and stream rate, which the learned
+    reward's timing law needs); without one, :data:`DEFAULT_TIMING` applies.
     """
 
     def execute(self, poses: np.ndarray, *, capture_clouds: bool = True,

@@ -16,6 +16,7 @@ from schemas.learning import (
     SubgoalFailure,
     SubgoalPair,
 )
+from schemas.repair import KeyframeOffset, RepairSetup, RobotExecution, Setting
 from schemas.session import (
     EndEffectorPose,
     FrameNames,
@@ -46,12 +47,18 @@ REGISTRY: dict[str, type[KflogMessage]] = {
         SubgoalFailure,
         EpisodeSummary,
         ModelSnapshot,
+        RepairSetup,
+        RobotExecution,
     )
 }
 
 __all__ = [
     "QUAT_TOL",
     "REGISTRY",
+    "KeyframeOffset",
+    "RepairSetup",
+    "RobotExecution",
+    "Setting",
     "DBNStateEstimate",
     "EndEffectorPose",
     "EpisodeSummary",

@@ -4,7 +4,7 @@ usage: python scripts/screenshot_logs.py DIR [--synthetic]
 
 Writes DIR/demo.mcap (an expert demonstration recorded in the simulation, as
 `kflog record` does), DIR/bo_pi2.mcap and DIR/pi2_es_cov.mcap (repair runs of the two
-methods on close-box-1 with the paper's perturbation, as `kflog.repair.improve.improve` writes
+methods on close-box-1 with the paper's perturbation, as `kflog.repair.session.improve` writes
 them). With --synthetic the logs are synthetic sessions from tests/synthetic_logs.py
 written with LogWriter (quick, for checking the viewer alone).
 """
@@ -47,7 +47,7 @@ def synthetic(out: Path) -> None:
 def real(out: Path) -> None:
     """The three logs from the pipeline itself (simulation, learning, repair)."""
     from kflog.record import learn_sim_skill, record_demonstrations
-    from kflog.repair.improve import improve
+    from kflog.repair.session import improve
     from kflog.sim.teachers import PAPER_PERTURBATIONS
 
     (result,) = record_demonstrations(TASK, "expert", 1, 0, out / "rec", overwrite=True)

@@ -133,7 +133,7 @@ def test_reupdate_rejects_a_log_without_updates(tmp_path):
 @pytest.mark.slow
 def test_bo_pi2_repairs_perturbed_close_box_1_and_reupdate_matches(tmp_path):
     from kflog.record import learn_sim_skill
-    from kflog.repair.improve import improve
+    from kflog.repair.session import improve
     from kflog.sim.camera import learning_camera
     from kflog.sim.tasks import get_task
 

@@ -198,10 +198,10 @@ def test_record_live_streams_the_demonstration(tmp_path: Path) -> None:
 
 
 def test_a_real_repair_streamed_live_holds_what_view_shows(tmp_path: Path) -> None:
-    """`kflog.repair.improve` with the sink attached: the real order of writes (rollouts after
+    """`kflog.repair.session` with the sink attached: the real order of writes (rollouts after
     their stream, failures after the assessment)."""
     from kflog.record import learn_sim_skill
-    from kflog.repair.improve import improve
+    from kflog.repair.session import improve
     from kflog.sim.teachers import PAPER_PERTURBATIONS
     from learners.policy_search import SearchConfig
 

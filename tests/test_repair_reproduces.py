@@ -19,7 +19,7 @@ import pytest
 
 from kflog.constants import Topic
 from kflog.log import LogReader
-from kflog.repair.improve import improve
+from kflog.repair.session import improve
 from kflog.sim.camera import CameraConfig
 from kflog.sim.tasks import get_task
 from kflog.skill import skill_from_json

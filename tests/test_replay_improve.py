@@ -1,4 +1,4 @@
-"""A real `kflog.repair.improve` log (learned in simulation, perturbed, repaired) in the viewer
+"""A real `kflog.repair.session` log (learned in simulation, perturbed, repaired) in the viewer
 and re-executed rollout by rollout."""
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ TASK = "close-box-1"
 @pytest.fixture(scope="module")
 def improve_log(tmp_path_factory) -> tuple[Path, list]:
     from kflog.record import learn_sim_skill
-    from kflog.repair.improve import improve
+    from kflog.repair.session import improve
     from kflog.sim.teachers import PAPER_PERTURBATIONS
     from learners.policy_search import SearchConfig
 

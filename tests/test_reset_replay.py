@@ -9,7 +9,7 @@ from kflog.app.cli import main
 from kflog.constants import Topic
 from kflog.errors import InputError
 from kflog.log import LogReader
-from kflog.repair.improve import improve
+from kflog.repair.session import improve
 from kflog.robot import load_robot
 from kflog.sim import learning_camera
 from kflog.sim.tasks import get_task

@@ -25,7 +25,7 @@ TASK = "close-box-1"
 def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     from kflog.execution.execute import execute_skill
     from kflog.record import record_demonstrations
-    from kflog.repair.improve import improve
+    from kflog.repair.session import improve
     from kflog.sim.teachers import PAPER_PERTURBATIONS
     from kflog.skill.demos import read_demonstration
     from kflog.skill.learn import learn_skill, write_learn_log

@@ -1,7 +1,7 @@
 """The views are readable: distinct colours and names per series, episode 0 in comparisons,
 lines broken between rollouts, few 3D labels, events at their levels, bounded return plots.
 
-The repair logs are real (``kflog.repair.improve.improve`` on a skill learned from three small
+The repair logs are real (``kflog.repair.session.improve`` on a skill learned from three small
 demonstrations), logged to an in-memory recording and read back.
 """
 
@@ -27,7 +27,7 @@ TASK = "close-box-1"
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     from kflog.record import record_demonstrations
-    from kflog.repair.improve import improve
+    from kflog.repair.session import improve
     from kflog.sim.teachers import PAPER_PERTURBATIONS
     from kflog.skill.demos import read_demonstration
     from kflog.skill.learn import learn_skill

@@ -57,16 +57,13 @@ def main(argv: list[str] | None = None) -> int:
                                  log_path=out / "execute.mcap", overwrite=True)
     print(f"learned skill success: {check['success']} (progress {check['progress']:.2f})")
     results = {}
-    from kflog.app.experiment.config import TUNED_SETTINGS
-
     for i, method in enumerate(("bo-pi2", "pi2-es-cov")):
         _step(f"{4 + i}/5 perturb by the paper's offsets and repair with {method}")
         t = time.perf_counter()
         results[method] = r = pipeline.repair_skill(
             skill_path=out / "skill.json", task=args.task, method=method, seed=args.seed,
             perturb="paper", out=out / f"{method}.mcap", max_episodes=args.max_episodes,
-            progress=sys.stderr.isatty(), overwrite=True,
-            settings=TUNED_SETTINGS.get(method))  # each method's own (docs/results/tuning.md)
+            progress=sys.stderr.isatty(), overwrite=True)  # each method's preset
         print(f"{method}: success {r['success']}, {r['episodes']} episodes, return "
               f"{r['final_return']:.0f}/250, {time.perf_counter() - t:.0f} s")
     _step("comparison (same skill, same perturbation, same seed)")

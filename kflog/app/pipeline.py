@@ -91,24 +91,22 @@ def repair_skill(
     ``max_episodes`` (the episode budget per sub-goal) defaults to ``SearchConfig``'s;
     ``rules`` names the loop's rule preset (``learners.policy_search.RULES``; default
     ``DEFAULT_RULES``); ``reset`` how rollouts reach their window (``--reset``);
-    ``settings`` the method's settings
-    (:data:`kflog.app.experiment.config.METHOD_SETTINGS`; unset ones keep the defaults).
+    ``settings`` overrides of the method's preset (:data:`learners.policy_search.METHODS`;
+    unset ones keep the preset's).
     """
     import numpy as np
 
     from kflog.execution import parse_perturbations
-    from kflog.repair.improve import improve
+    from kflog.repair.session import improve
     from kflog.sim import CameraConfig
     from kflog.sim.teachers import PAPER_PERTURBATIONS
     from kflog.skill import load_skill
 
     perturbations = parse_perturbations(perturb, dict(PAPER_PERTURBATIONS.get(task, [])))
-    config, candidates, alpha = search_settings(rules=rules, max_episodes=max_episodes,
-                                                settings=settings)
     r = improve(load_skill(skill_path), task, perturbations, method, seed,
+                settings=settings, rules=rules, max_episodes=max_episodes,
                 out=None if out is None else str(out),
-                camera=CameraConfig(width=width, height=height), config=config,
-                n_candidates=None if candidates is None else int(candidates), alpha=alpha,
+                camera=CameraConfig(width=width, height=height),
                 progress=progress, reset=reset, overwrite=overwrite)
     d = r.to_json()
     d.update(
@@ -118,41 +116,6 @@ def repair_skill(
         returns_per_episode=_episode_returns(out) if out is not None else [],
     )
     return json.loads(json.dumps(d, default=float))
-
-
-def search_settings(*, rules: str | None = None, max_episodes: int | None = None,
-                    settings: dict[str, float] | None = None):
-    """The repair's ``SearchConfig`` and BO-PI2's (candidates, alpha) for a sweep's settings.
-
-    Parameters
-    ----------
-    rules : str, optional
-        Rule preset (default ``DEFAULT_RULES``).
-    max_episodes : int, optional
-        Episode budget per sub-goal (default ``SearchConfig``'s).
-    settings : dict, optional
-        A method's settings (:data:`kflog.app.experiment.config.METHOD_SETTINGS`).
-
-    Returns
-    -------
-    config : learners.policy_search.SearchConfig
-    candidates : int or None
-    alpha : float or None
-        None: the library default.
-    """
-    import dataclasses
-
-    from learners.policy_search import DEFAULT_RULES, SearchConfig, rules_preset
-
-    config = SearchConfig(rules=rules_preset(rules or DEFAULT_RULES))
-    if max_episodes is not None:
-        config = dataclasses.replace(config, max_episodes=max_episodes)
-    rest = dict(settings or {})
-    candidates, alpha = rest.pop("candidates", None), rest.pop("alpha", None)
-    if "rollouts_per_episode" in rest:
-        rest["rollouts_per_episode"] = int(rest["rollouts_per_episode"])
-    return (dataclasses.replace(config, **rest),
-            None if candidates is None else int(candidates), alpha)
 
 
 def _episode_returns(log: str | Path) -> list[float]:

@@ -7,34 +7,43 @@
 - :mod:`kflog.execution.execute`: ``kflog execute`` (one run, optionally logged).
 """
 
-from kflog.execution.executor import (
-    MAX_PERTURBATION_M,
-    PERTURB_HELP,
-    Judgement,
-    Prepared,
-    Run,
-    SkillExecutor,
-    check_commanded,
-    expected_samples_per_keyframe,
-    parse_perturbations,
-    perturb_skill,
-    prepare,
-    run_chunks,
-    skill_reward,
-)
+from __future__ import annotations
 
-__all__ = [
-    "MAX_PERTURBATION_M",
-    "PERTURB_HELP",
-    "Judgement",
-    "Prepared",
-    "Run",
-    "SkillExecutor",
-    "check_commanded",
-    "expected_samples_per_keyframe",
-    "parse_perturbations",
-    "perturb_skill",
-    "prepare",
-    "run_chunks",
-    "skill_reward",
-]
+import importlib
+from typing import Any
+
+#: Public name -> the module that defines it; imported on first use, so that importing
+#: a light sub-module (e.g. for ``kflog --help``) does not load the learners.
+_WHERE = {
+    "MAX_PERTURBATION_M": "kflog.execution.executor",
+    "PERTURB_HELP": "kflog.execution.executor",
+    "Judgement": "kflog.execution.executor",
+    "MeanRun": "kflog.execution.executor",
+    "Prepared": "kflog.execution.executor",
+    "RolloutWindow": "kflog.execution.executor",
+    "Run": "kflog.execution.executor",
+    "SkillExecutor": "kflog.execution.executor",
+    "check_commanded": "kflog.execution.executor",
+    "execute_mean": "kflog.execution.executor",
+    "execute_rollout": "kflog.execution.executor",
+    "expected_samples_per_keyframe": "kflog.execution.executor",
+    "parse_perturbations": "kflog.execution.executor",
+    "perturb_skill": "kflog.execution.executor",
+    "prepare": "kflog.execution.executor",
+    "reset_seed": "kflog.execution.executor",
+    "rollout_window": "kflog.execution.executor",
+    "run_chunks": "kflog.execution.executor",
+    "skill_reward": "kflog.execution.executor",
+    "upstream_states": "kflog.execution.executor",
+    "window_poses": "kflog.execution.executor",
+}
+
+
+
+def __getattr__(name: str) -> Any:
+    if name in _WHERE:
+        return getattr(importlib.import_module(_WHERE[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = sorted(_WHERE)

@@ -20,6 +20,7 @@ arguments, printed tables, error messages) numbers them from 1.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -27,13 +28,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from kflog.errors import InputError
-from kflog.robot import Execution, Robot, Workspace, robot_workspace
+from kflog.robot import DEFAULT_TIMING, Execution, Robot, Timing, Workspace, robot_workspace
 from learners.progress import assess_with_progress
 from learners.reward import POMRPReward, fit_pomrp_reward, normalised_return
 from learners.subgoals import Assessment
 
 if TYPE_CHECKING:
     from kflog.skill import Skill
+    from learners.dbn import KeyframeDBN
 
 #: ``--perturb`` help, shared by every command that takes it.
 PERTURB_HELP = ("'none', 'paper' (the task's failure-inducing offsets), 'random' (the paper's "
@@ -228,32 +230,28 @@ def run_chunks(robot: Robot, chunks: Sequence[np.ndarray], *, capture_clouds: bo
         commanded=np.asarray(commanded).reshape(-1, 7))
 
 
-def expected_samples_per_keyframe(poses: np.ndarray) -> float:
-    """Expected 10 Hz samples per keyframe of a trajectory (the simulator's timing law).
-
-    Each segment takes max(distance / LINEAR_SPEED, 0.2 s) plus the dwell, rounded up
-    to whole samples; the average over the segments is returned (>= 1).
+def expected_samples_per_keyframe(poses: np.ndarray, timing: Timing | None = None) -> float:
+    """Expected stream samples per keyframe of a trajectory on a robot with ``timing``.
 
     Parameters
     ----------
     poses : array of shape (m, 7)
+    timing : kflog.robot.Timing, optional
+        The robot's (:func:`kflog.robot.robot_timing`); default ``DEFAULT_TIMING``.
     """
-    from kflog.sim.env import DWELL_S, LINEAR_SPEED, SAMPLE_HZ
-
-    d = np.linalg.norm(np.diff(np.asarray(poses)[:, :3], axis=0), axis=1)
-    n = np.ceil(np.maximum(d / LINEAR_SPEED, 0.2) * SAMPLE_HZ) + round(DWELL_S * SAMPLE_HZ)
-    return float(max(1.0, n.mean())) if n.size else 1.0
+    return (timing or DEFAULT_TIMING).samples_per_keyframe(poses)
 
 
-def skill_reward(skill: Skill, samples_per_keyframe: float | None = None) -> POMRPReward:
+def skill_reward(skill: Skill, samples_per_keyframe: float | None = None, *,
+                 timing: Timing | None = None) -> POMRPReward:
     """The POMRP reward (docs/algorithms.md §4) of a skill's DBN goal chain.
 
     ``samples_per_keyframe`` defaults to :func:`expected_samples_per_keyframe` of the
-    skill's trajectory.
+    skill's trajectory on a robot with ``timing``.
     """
     dbn = skill.dbn
     if samples_per_keyframe is None:
-        samples_per_keyframe = expected_samples_per_keyframe(skill.trajectory().poses)
+        samples_per_keyframe = expected_samples_per_keyframe(skill.trajectory().poses, timing)
     return fit_pomrp_reward(
         transmat_goal=dbn.transmat_goal_, occupancy=dbn.goal_occupancy_, goal_paths=None,
         means_goal=dbn.means_goal_, covars_goal=dbn.covars_goal_,
@@ -367,11 +365,12 @@ class Judgement:
 class SkillExecutor:
     """Runs a skill's keyframes on a robot and scores them with the skill's own models.
 
+    The executor never changes its skill: each whole-skill run decodes with a copy of
+    the DBN whose action means are the ones that ran (:meth:`dbn_with_means`).
+
     Parameters
     ----------
     skill : kflog.skill.Skill
-        The executor sets its DBN's action means (:meth:`run_means`); pass a copy to keep
-        the original.
     reward : POMRPReward, optional
         Default :func:`skill_reward` of ``skill``.
     """
@@ -387,6 +386,13 @@ class SkillExecutor:
         """The action state of each keyframe of the trajectory (m,)."""
         return np.asarray(self.trajectory.action_states)
 
+    def dbn_with_means(self, means: np.ndarray) -> KeyframeDBN:
+        """A copy of the skill's DBN with action means ``means`` (l_A, 7)."""
+        dbn = copy.deepcopy(self.skill.dbn)
+        for a in range(len(means)):
+            dbn.set_action_mean(a, means[a])
+        return dbn
+
     def observe(self, clouds: Sequence[np.ndarray], prior: np.ndarray | None = None) -> tuple[
             np.ndarray, np.ndarray, np.ndarray]:
         """Goal features, beliefs and rewards of a cloud sequence.
@@ -394,7 +400,7 @@ class SkillExecutor:
         Parameters
         ----------
         clouds : sequence of n arrays of shape (n_i, 3), float32
-            Object clouds in the object frame, one per 10 Hz sample.
+            Object clouds in the object frame, one per stream sample.
         prior : array of shape (l_G,), optional
             The goal belief just before the first cloud (None: the goal chain's start
             distribution).
@@ -441,9 +447,9 @@ class SkillExecutor:
                   ) -> tuple[Run, Judgement]:
         """Execute the whole skill with the given action means and judge it.
 
-        The DBN's action means are set to ``means`` first (so decoding sees the skill
-        that ran); the trajectory's poses are then commanded one chunk each from the
-        robot's current state (reset it first).
+        The trajectory's poses under ``means`` are commanded one chunk each from the
+        robot's current state (reset it first), and decoded with a DBN holding those
+        means (:meth:`dbn_with_means`).
 
         Parameters
         ----------
@@ -460,15 +466,13 @@ class SkillExecutor:
         run : Run
         judgement : Judgement
         """
-        dbn = self.skill.dbn
-        for a in range(len(means)):
-            dbn.set_action_mean(a, means[a])
+        dbn = self.dbn_with_means(means)
         poses = dbn.means_action_[self.action_states]
         check_commanded(poses, robot_workspace(robot), "keyframe")  # before anything moves
         run = self.run(robot, poses, after_chunk=after_chunk, on_chunk=on_chunk)
-        return run, self.judge(run, poses)
+        return run, self.judge(run, poses, dbn)
 
-    def judge(self, run: Run, poses: np.ndarray) -> Judgement:
+    def judge(self, run: Run, poses: np.ndarray, dbn: KeyframeDBN | None = None) -> Judgement:
         """Decode and assess a run of the whole trajectory commanded as ``poses``.
 
         Action observations are the commanded keyframe poses: where contact stops the arm
@@ -482,13 +486,15 @@ class SkillExecutor:
             A run of the whole trajectory (m keyframes).
         poses : array of shape (m, 7)
             The commanded keyframe poses.
+        dbn : KeyframeDBN, optional
+            The model to decode with (default: the skill's, as learned).
 
         Returns
         -------
         Judgement
         """
         y = run.keyframe_features
-        ll, obs_a, obs_g = self.skill.dbn.decode(poses, y)
+        ll, obs_a, obs_g = (dbn or self.skill.dbn).decode(poses, y)
         expected = np.asarray(self.trajectory.goal_states)
         executed = self.action_states
         axis = self.axis
@@ -501,6 +507,201 @@ class SkillExecutor:
             poses=np.asarray(poses))
 
 
+# ---------------------------------------------------------------- rollout windows
+@dataclass(frozen=True)
+class RolloutWindow:
+    """Where a segment rollout starts and what it commands (docs/algorithms.md §10.5).
+
+    Attributes
+    ----------
+    start : int
+        Index of the mean execution's keyframe the rollout starts from: the robot is
+        put in the state it had there (restored, or reached by re-executing keyframes
+        0..start); -1: from the scene's reset.
+    end : int
+        Index of the keyframe the window ends at (the pair's e).
+    states : tuple of int
+        The action states commanded after theta, in order (their current means).
+    """
+
+    start: int
+    end: int
+    states: tuple[int, ...]
+
+    @property
+    def n_poses(self) -> int:
+        """Poses the rollout commands: theta, then one per state of :attr:`states`."""
+        return 1 + len(self.states)
+
+
+def upstream_states(action_states: Sequence[int], keyframe: int) -> tuple[int, ...]:
+    """The action states executed before the pair ending at keyframe ``keyframe``, nearest
+    first (those before its s, which is keyframe - 1)."""
+    return tuple(int(a) for a in list(action_states)[:max(keyframe - 1, 0)][::-1])
+
+
+def rollout_window(action_states: Sequence[int], pair: tuple[int, int], keyframe: int,
+                   state: int) -> RolloutWindow:
+    """The window of a rollout of ``pair`` (ending at keyframe ``keyframe``) that updates
+    ``state``.
+
+    Updating e starts at keyframe j - 1 and commands ``[theta]``; updating s starts at
+    j - 2 and commands ``[theta, mu_e]``; updating a state p executed before s starts at
+    the keyframe before p and commands ``[theta, ..., mu_s, mu_e]``.
+
+    Parameters
+    ----------
+    action_states : sequence of int, length m
+        The trajectory's action state of each keyframe.
+    pair : (int, int)
+        The sub-goal (s, e).
+    keyframe : int
+        Index j of the keyframe the pair ends at.
+    state : int
+        e, s or one of :func:`upstream_states`.
+    """
+    if state == pair[1]:
+        start = keyframe - 1
+    elif state == pair[0]:
+        start = keyframe - 2
+    else:
+        before = upstream_states(action_states, keyframe)
+        if state not in before:
+            raise ValueError(f"state {state} is not e, s or a state before s of pair {pair}")
+        start = keyframe - 3 - before.index(state)
+    states = tuple(int(a) for a in list(action_states)[start + 2: keyframe + 1])
+    return RolloutWindow(start=start, end=keyframe, states=states)
+
+
+def window_poses(window: RolloutWindow, theta: np.ndarray, means: np.ndarray,
+                 workspace: Workspace) -> np.ndarray:
+    """The poses a rollout commands: theta, then the means of the window's states.
+
+    A pose outside the robot's workspace is commanded at its nearest point in it
+    (docs/repair.md "Workspace").
+
+    Returns
+    -------
+    array of shape (window.n_poses, 7)
+    """
+    poses = [np.asarray(theta, dtype=float), *(means[a] for a in window.states)]
+    return workspace.clip(np.asarray(poses))
+
+
+@dataclass(frozen=True)
+class MeanRun:
+    """A whole-skill execution, as a value: what its rollouts start from.
+
+    Attributes
+    ----------
+    run : Run
+    judgement : Judgement
+    means : array of shape (l_A, 7)
+        The action means that ran (inside the workspace).
+    snapshots : tuple
+        The robot's state saved after each keyframe (snapshot resets), else empty.
+    reset_seed : int or None
+        The seed of the reset before it.
+    """
+
+    run: Run
+    judgement: Judgement
+    means: np.ndarray
+    snapshots: tuple = ()
+    reset_seed: int | None = None
+
+    @property
+    def poses(self) -> np.ndarray:
+        """The commanded keyframe poses (m, 7)."""
+        return self.judgement.poses
+
+
+def execute_mean(executor: SkillExecutor, robot: Robot, means: np.ndarray, *,
+                 reset_seed: int | None, snapshots: bool,
+                 on_chunk: Callable[[Execution, int], None] | None = None) -> MeanRun:
+    """Reset the scene, execute the whole skill with ``means`` and judge it.
+
+    Parameters
+    ----------
+    executor : SkillExecutor
+    robot : ResettableRobot
+        A :class:`kflog.robot.SnapshotRobot` when ``snapshots``.
+    means : array of shape (l_A, 7)
+        Clipped into the robot's workspace before they run.
+    reset_seed : int or None
+        Passed to ``robot.reset``.
+    snapshots : bool
+        Save the robot's state after each keyframe.
+    on_chunk : callable, optional
+        :func:`run_chunks`'s.
+    """
+    robot.reset(seed=reset_seed)
+    saved: list = []
+    save = (lambda: saved.append(robot.snapshot())) if snapshots else None
+    clipped = robot_workspace(robot).clip(np.asarray(means, dtype=float))
+    run, judged = executor.run_means(robot, clipped, after_chunk=save, on_chunk=on_chunk)
+    return MeanRun(run, judged, clipped, tuple(saved), reset_seed)
+
+
+def execute_rollout(executor: SkillExecutor, robot: Robot, mean: MeanRun,
+                    window: RolloutWindow, poses: np.ndarray, *, reset: str,
+                    reset_seed: int | None) -> Run:
+    """Put the robot at the window's start, execute ``poses`` one chunk each, observe.
+
+    The robot reaches keyframe ``window.start`` of ``mean`` by restoring the snapshot
+    saved there (``reset="snapshot"``) or by resetting the scene and re-executing the
+    mean's keyframes up to it (``"replay"``, as a real robot must); a window that
+    starts before the first keyframe resets the scene. The rollout's beliefs resume
+    from the mean execution's belief just before that keyframe's sample.
+
+    Parameters
+    ----------
+    executor : SkillExecutor
+    robot : ResettableRobot
+    mean : MeanRun
+        The mean execution the rollout starts from.
+    window : RolloutWindow
+    poses : array of shape (window.n_poses, 7)
+        :func:`window_poses`.
+    reset : {"snapshot", "replay"}
+    reset_seed : int or None
+        Seed of the scene's reset, when there is one.
+
+    Returns
+    -------
+    Run
+    """
+    prior = None
+    if window.start >= 0:
+        if reset == "snapshot":
+            robot.restore(mean.snapshots[window.start])
+        else:
+            robot.reset(seed=reset_seed)
+            run_chunks(robot, [p[None] for p in mean.poses[: window.start + 1]],
+                       capture_clouds=False, capture_keyframe_clouds=False)
+        i0 = int(mean.run.kf_sample[window.start])
+        prior = mean.run.beliefs[i0 - 1] if i0 > 0 else None
+    else:
+        robot.reset(seed=reset_seed)
+    # one chunk per pose, as the mean skill is executed: each segment starts from the
+    # *measured* pose, which differs from the commanded one where contact stops the arm
+    return executor.run(robot, np.asarray(poses), prior=prior)
+
+
+def reset_seed(seed: int, reset: str, episode: int, index: int) -> int:
+    """The seed of the scene's reset before execution ``index`` of logged ``episode``.
+
+    Snapshot resets always reset to the run's start state (``seed``). Replay resets
+    stand for a person putting the object back, who does not reproduce the last start
+    state: each draws its own seed from (seed, episode, index), except the first
+    execution's (episode 0), which gets ``seed``, so every reset of a run is known
+    from the log and the replay reproduces it.
+    """
+    if reset == "snapshot" or episode == 0:
+        return int(seed)
+    return int(np.random.SeedSequence([int(seed), int(episode), int(index)]).generate_state(1)[0])
+
+
 @dataclass
 class Prepared:
     """A skill made ready to execute: perturbed, with its reward and an executor.
@@ -510,24 +711,27 @@ class Prepared:
     skill : kflog.skill.Skill
         A perturbed copy of the skill (the caller's skill is never modified).
     executor : SkillExecutor
-        Over a second copy, whose action means the executor sets before each run.
+        Over a second copy.
     means : array of shape (l_A, 7)
         The perturbed action means.
+    samples_per_keyframe : float
+        The reward's timing law (:func:`expected_samples_per_keyframe`).
     """
 
     skill: Skill
     executor: SkillExecutor
     means: np.ndarray
+    samples_per_keyframe: float = 1.0
 
 
 def prepare(skill: Skill, perturbations: dict[int, np.ndarray] | None = None, *,
-            task: str | None = None) -> Prepared:
+            task: str | None = None, timing: Timing | None = None) -> Prepared:
     """Copy a skill, fit its reward, then perturb it (:func:`perturb_skill`).
 
     The reward is fitted before the perturbation: it belongs to the skill as learned
-    (its timing law comes from the unperturbed trajectory). ``kflog execute`` and the
-    repair both start here, so the same skill, perturbation and seed give the same first
-    execution.
+    (its timing law comes from the unperturbed trajectory on the robot's ``timing``).
+    ``kflog execute``, the repair, the replay and the Gymnasium env start here, so the
+    same skill, perturbation and seed give the same first execution.
 
     Parameters
     ----------
@@ -538,6 +742,8 @@ def prepare(skill: Skill, perturbations: dict[int, np.ndarray] | None = None, *,
     task : str, optional
         The task it will run on; a skill is task-specific, so another task than the
         skill's raises :class:`InputError`.
+    timing : kflog.robot.Timing, optional
+        The robot's (:func:`kflog.robot.robot_timing`); default ``DEFAULT_TIMING``.
 
     Returns
     -------
@@ -548,24 +754,34 @@ def prepare(skill: Skill, perturbations: dict[int, np.ndarray] | None = None, *,
     if task is not None and task != skill.task:
         raise InputError(f"the skill was learned for {skill.task!r}, not {task!r}")
 
-    copy = skill_from_json(skill_to_json(skill))
-    reward = skill_reward(copy)
-    means = perturb_skill(copy, perturbations)
-    return Prepared(copy, SkillExecutor(skill_from_json(skill_to_json(copy)), reward), means)
+    copy_ = skill_from_json(skill_to_json(skill))
+    samples = expected_samples_per_keyframe(copy_.trajectory().poses, timing)
+    reward = skill_reward(copy_, samples)
+    means = perturb_skill(copy_, perturbations)
+    return Prepared(copy_, SkillExecutor(skill_from_json(skill_to_json(copy_)), reward), means,
+                    samples)
 
 
 __all__ = [
     "MAX_PERTURBATION_M",
-    "Prepared",
     "PERTURB_HELP",
     "Judgement",
+    "MeanRun",
+    "Prepared",
+    "RolloutWindow",
     "Run",
     "SkillExecutor",
     "check_commanded",
+    "execute_mean",
+    "execute_rollout",
     "expected_samples_per_keyframe",
     "parse_perturbations",
     "perturb_skill",
     "prepare",
+    "reset_seed",
+    "rollout_window",
     "run_chunks",
     "skill_reward",
+    "upstream_states",
+    "window_poses",
 ]

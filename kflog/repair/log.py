@@ -2,7 +2,7 @@
 
 ``RepairLog`` writes the messages of ``schemas.learning`` (and the 10 Hz streams and
 keyframes of each execution) to one MCAP log; ``SessionClock`` keeps one session time
-across the simulator resets of a run. Used by :mod:`kflog.repair.improve`.
+across the simulator resets of a run. Used by :mod:`kflog.repair.session`.
 
 ``/tf`` holds ``world -> object`` (and ``world -> camera`` when the robot knows it) at
 t = 0, and ``object -> panda_hand`` at every end-effector sample when the tool offset is
@@ -209,3 +209,40 @@ class RepairLog:
         """ModelSnapshot of the whole skill."""
         self._w(Topic.MODEL_SNAPSHOT, s.ModelSnapshot(after_episode=after_episode,
                                                       skill_json=skill_json))
+
+    def setup(self, setup: s.RepairSetup) -> None:
+        """The RepairSetup, once, before the first execution (t = 0)."""
+        self._w(Topic.REPAIR_SETUP, setup, 0)
+
+    def execution(self, *, episode: int, index: int, is_mean: bool, reset_seed: int | None,
+                  start_episode: int | None, window, commanded: np.ndarray,
+                  chunk_sizes: list[int], means: np.ndarray | None, t_ns: np.ndarray,
+                  run) -> None:
+        """The RobotExecution record of one execution (what its replay needs).
+
+        Parameters
+        ----------
+        window : kflog.execution.RolloutWindow or None
+            A rollout's window (None for a mean execution).
+        commanded : array of shape (K, 7)
+        means : array of shape (l_A, 7) or None
+            The action means a mean execution ran.
+        t_ns : array of shape (n,)
+            The execution's placed sample times.
+        run : kflog.execution.Run
+        """
+        gt = run.execution.final_ground_truth
+        self._w(Topic.ROBOT_EXECUTION, s.RobotExecution(
+            episode=episode, rollout_index=index, is_mean=is_mean, reset_seed=reset_seed,
+            start_episode=start_episode,
+            window_start=-1 if window is None else int(window.start),
+            window_end=-1 if window is None else int(window.end),
+            commanded=s.Matrix.from_array(np.asarray(commanded, dtype=float).reshape(-1, 7)),
+            chunk_sizes=[int(c) for c in chunk_sizes],
+            means=None if means is None else s.Matrix.from_array(np.asarray(means)),
+            start_time_ns=int(t_ns[0]) if len(t_ns) else self.clock.now_ns,
+            end_time_ns=int(t_ns[-1]) if len(t_ns) else self.clock.now_ns,
+            normalised_return=float(run.normalised_return),
+            task_success=None if gt is None else bool(gt.success),
+            progress=None if gt is None else float(gt.progress)),
+            int(t_ns[-1]) if len(t_ns) else None)

@@ -6,6 +6,7 @@ Observations are in the OBJECT frame: ``{"ee_pose": (7,), "cloud": (n, 3) float3
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -13,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from kflog.errors import InputError
-from kflog.robot import Execution, Workspace
+from kflog.robot import Execution, Timing, Workspace
 from kflog.sim._geometry import (
     angle_between,
     interpolate,
@@ -33,6 +34,8 @@ LINEAR_SPEED = 0.15
 ANGULAR_SPEED = 1.0
 #: Hold time (s) at each keyframe before it counts as reached.
 DWELL_S = 0.1
+#: Shortest time (s) a segment takes, however short it is.
+MIN_SEGMENT_S = 0.2
 #: Sampling rate of the execution streams (Hz).
 SAMPLE_HZ = 10
 _STEPS_PER_SAMPLE = PHYSICS_HZ // SAMPLE_HZ
@@ -49,9 +52,11 @@ MAX_POSES_PER_CALL = 1000
 
 @dataclass(frozen=True)
 class EnvState:
-    """A snapshot of the environment (robot, object, motor targets)."""
+    """A snapshot of the environment (robot, object, motor targets, the depth noise's
+    generator), so that what follows a restore does not depend on what ran before it."""
 
     world: WorldState
+    rng_state: dict | None = None
 
 
 def task_workspace(task: TaskSpec) -> Workspace:
@@ -90,6 +95,9 @@ class PandaTaskEnv:
     metadata = {"render_modes": []}
     #: ``SessionInfo.robot`` of logs made on this robot (:func:`kflog.robot.robot_name`).
     name = "franka_panda_sim"
+    #: How the simulated arm moves and samples (the learned reward's timing law needs it).
+    timing = Timing(linear_speed=LINEAR_SPEED, min_segment_s=MIN_SEGMENT_S, dwell_s=DWELL_S,
+                    sample_hz=float(SAMPLE_HZ))
 
     def __init__(self, task: str | TaskSpec, *, camera: CameraConfig | None = None,
                  gui: bool = False, segmentation: SegmentationConfig | None = None) -> None:
@@ -346,11 +354,13 @@ class PandaTaskEnv:
     # ------------------------------------------------------------------ state
     def snapshot(self) -> EnvState:
         """Save the full simulator state (robot, object, motor targets)."""
-        return EnvState(self.world.save())
+        return EnvState(self.world.save(), copy.deepcopy(self.np_random.bit_generator.state))
 
     def restore(self, state: EnvState) -> None:
         """Restore a snapshot. The session clock keeps running (it never goes back)."""
         self.world.restore(state.world)
+        if state.rng_state is not None:
+            self.np_random.bit_generator.state = copy.deepcopy(state.rng_state)
 
     def close(self) -> None:
         """Release the physics client (idempotent)."""
@@ -369,7 +379,7 @@ def _segment_steps(start: np.ndarray, goal: np.ndarray) -> tuple[int, int]:
     """Physics steps of one segment (7,) -> (7,): moving, and moving plus the dwell."""
     dist = float(np.linalg.norm(goal[:3] - start[:3]))
     ang = angle_between(start[3:], goal[3:])
-    move_s = max(dist / LINEAR_SPEED, ang / ANGULAR_SPEED, 0.2)
+    move_s = max(dist / LINEAR_SPEED, ang / ANGULAR_SPEED, MIN_SEGMENT_S)
     n_move = int(np.ceil(move_s * SAMPLE_HZ)) * _STEPS_PER_SAMPLE
     return n_move, n_move + int(round(DWELL_S * SAMPLE_HZ)) * _STEPS_PER_SAMPLE
 

@@ -29,6 +29,17 @@ from learners.policy_search.loop import (
     rules_preset,
     run_search,
 )
+from learners.policy_search.methods import (
+    DEFAULT_METHOD,
+    METHODS,
+    SAMPLER_SETTINGS,
+    SETTINGS,
+    Method,
+    canonical_method,
+    check_settings,
+    get_method,
+    library_defaults,
+)
 from learners.policy_search.samplers import (
     ALPHA,
     N_CANDIDATES,
@@ -37,7 +48,6 @@ from learners.policy_search.samplers import (
     Proposal,
     Sampler,
     gp_predict,
-    make_sampler,
     ucb,
 )
 from learners.policy_search.update import (
@@ -50,6 +60,15 @@ from learners.policy_search.update import (
 
 __all__ = [
     "ALPHA",
+    "DEFAULT_METHOD",
+    "METHODS",
+    "SAMPLER_SETTINGS",
+    "SETTINGS",
+    "Method",
+    "canonical_method",
+    "check_settings",
+    "get_method",
+    "library_defaults",
     "COVARIANCE_FLOOR",
     "DEFAULT_RULES",
     "H",
@@ -76,7 +95,6 @@ __all__ = [
     "floor_covariance",
     "gp_predict",
     "initial_covariance",
-    "make_sampler",
     "rollout_weights",
     "rules_preset",
     "run_search",

@@ -166,6 +166,8 @@ class RolloutContext:
     keyframe : int
         Index of the keyframe the pair ends at (e's), where the assessment that opened
         the sub-goal found it failing: the rollout's window ends there.
+    mean : MeanExecution or None
+        The latest mean execution, which the rollout starts from.
     """
 
     episode: int
@@ -175,6 +177,7 @@ class RolloutContext:
     proposal: Proposal
     sampler: str
     keyframe: int
+    mean: MeanExecution | None = None
 
 
 @dataclass(frozen=True)
@@ -190,11 +193,16 @@ class MeanExecution:
         pair, at the keyframe the pair ends at; keyed by pair.
     skill_return : float
         Normalised return of the whole execution.
+    world : object
+        What the runner needs of this execution to start rollouts from it (opaque to
+        the search, e.g. :class:`kflog.execution.MeanRun`); given back to the runner in
+        :attr:`RolloutContext.mean`, so a runner keeps no state between calls.
     """
 
     assessment: Assessment
     segment_returns: dict[Pair, float]
     skill_return: float
+    world: object = None
 
 
 @dataclass(frozen=True)
@@ -298,6 +306,7 @@ class SearchResult:
     initial_assessment: Assessment
     final_assessment: Assessment
     episode_records: list[EpisodeRecord] = field(default_factory=list)
+    mean_executions: list[MeanExecution] = field(default_factory=list)
 
     @property
     def euclidean_displacement(self) -> float:
@@ -420,6 +429,7 @@ class _Search:
         self.observer, self.rng = observer, rng
         self.means = np.array(means, dtype=float)
         self.latest: MeanExecution | None = None  # the latest mean execution
+        self.history: list[MeanExecution] = []  # every mean execution, in order
         self.dists: dict[int, SearchDistribution] = {}
         self.scale: dict[int, float] = {}  # exploration std factor per state (widen)
         self.gp_data: dict[tuple[Pair, int], tuple[list[np.ndarray], list[float]]] = {}
@@ -451,7 +461,7 @@ class _Search:
             pos = np.asarray(xs).reshape(-1, 3)
             prop = self.sampler.propose(dist, pos, np.asarray(ys, dtype=float), self.rng)
             ctx = RolloutContext(self.episode, k, ps.pair, ps.state, prop, self.sampler.name,
-                                 ps.keyframe)
+                                 ps.keyframe, mean=self.latest)
             ret = float(self.runner.rollout(ctx, self.means, prop.theta))
             xs.append(prop.theta[:3].copy())
             ys.append(ret)  # paper Alg. 2 line 9: update GP
@@ -480,6 +490,7 @@ class _Search:
         focus = Focus(ps.pair, ps.state, self.sampler.name, ps.keyframe)
         result = self.runner.execute_mean(self.episode, self.means.copy(), focus)
         self.latest = result
+        self.history.append(result)
         mean_ret = float(result.segment_returns.get(ps.pair, result.skill_return))
         xs, ys = self.gp_data[(ps.pair, ps.state)]
         xs.append(self.means[ps.state, :3].copy())
@@ -538,6 +549,7 @@ def run_search(
     search = _Search(runner, sampler, cfg, observer, np.random.default_rng(seed), initial)
     first = runner.execute_mean(-1, initial.copy())  # paper Alg. 2 line 1
     search.latest = first
+    search.history.append(first)
     records: list[EpisodeRecord] = []
     tried: set[Pair] = set()
     pair = None if goal_reached(first, cfg) else _next_pair(first.assessment, tried)
@@ -567,4 +579,4 @@ def run_search(
         means=search.means.copy(), final_return=latest.skill_return,
         initial_return=first.skill_return, initial_assessment=first.assessment,
         final_assessment=latest.assessment,
-        episode_records=records)
+        episode_records=records, mean_executions=list(search.history))

@@ -179,12 +179,3 @@ class GPUCBSampler:
             candidates[best], float(mu[best]), float(max(sigma[best], 0.0)),
             candidates=candidates[:, :3].copy(), scores=scores,
         )
-
-
-def make_sampler(method: str, *, n_candidates: int = N_CANDIDATES, alpha: float = ALPHA) -> Sampler:
-    """Sampler for ``method`` in {"bo-pi2", "pi2-es-cov"}."""
-    if method == "bo-pi2":
-        return GPUCBSampler(n_candidates=n_candidates, alpha=alpha)
-    if method == "pi2-es-cov":
-        return GaussianSampler()
-    raise ValueError(f"unknown method {method!r}; use 'bo-pi2' or 'pi2-es-cov'")

@@ -74,29 +74,21 @@ def register(sub: argparse._SubParsersAction) -> None:
                         f"draw is excluded); docs/algorithms.md §10.4 (default {PROTOCOLS[0]})")
     p.add_argument("--set", dest="settings", action="append", default=[],
                    metavar="METHOD.NAME=VALUE",
-                   help="a method's own setting, e.g. 'pi2-es-cov.h=5' or 'bo-pi2.alpha=2' "
-                        "(repeatable; NAME one of position_std, quaternion_std, h, "
-                        "rollouts_per_episode, and for bo-pi2 alpha, candidates; "
-                        "docs/algorithms.md §10.7; default: the tuned settings, "
-                        "pi2-es-cov.position_std=0.08, docs/results/tuning.md)")
+                   help="override one setting of a method's preset, e.g. 'pi2-es-cov.h=5' or "
+                        "'bo-pi2.alpha=2' (repeatable; NAME one of position_std, "
+                        "quaternion_std, h, rollouts_per_episode, and for bo-pi2 alpha, "
+                        "candidates; docs/algorithms.md §10.7; default: the presets of "
+                        "learners.policy_search.METHODS, bo-pi2 h=5 and pi2-es-cov "
+                        "position_std=0.08, chosen as in docs/results/tuning.md)")
     p.add_argument("--out", type=Path, required=True, help="results directory")
     p.add_argument("--no-rrd", action="store_true", help="skip the combined .rrd")
     p.set_defaults(func=run)
 
 
-def with_tuned(settings: dict[str, dict[str, float]]) -> dict[str, dict[str, float]]:
-    """``TUNED_SETTINGS`` with ``settings`` (from ``--set``) over them."""
-    from kflog.app.experiment.config import TUNED_SETTINGS
-
-    out = {m: dict(v) for m, v in TUNED_SETTINGS.items()}
-    for method, values in settings.items():
-        out.setdefault(method, {}).update(values)
-    return out
-
-
 def parse_settings(items: list[str]) -> dict[str, dict[str, float]]:
     """``--set METHOD.NAME=VALUE`` items -> ``ExperimentConfig.method_settings``."""
-    from kflog.app.experiment.config import METHOD_SETTINGS, check_method_settings
+    from kflog.app.experiment.config import check_method_settings
+    from learners.policy_search import SETTINGS as METHOD_SETTINGS
 
     out: dict[str, dict[str, float]] = {}
     for item in items:
@@ -133,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
         seeds=tuple(range(args.first_seed, args.first_seed + args.seeds)),
         n_demos=args.demos, redo_failed_demos=args.redo_failed_demos, rules=args.rules,
         reset=args.reset, perturbation=args.perturbation,
-        method_settings=with_tuned(parse_settings(args.settings)),
+        method_settings=parse_settings(args.settings),
     )
     if args.max_episodes is not None:  # else SearchConfig's budget
         config = dataclasses.replace(config, max_episodes=args.max_episodes)

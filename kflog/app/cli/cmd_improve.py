@@ -12,24 +12,41 @@ from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH
 from kflog.errors import InputError
 from kflog.execution import PERTURB_HELP
 from kflog.robot import RESET_MODES
-from learners.policy_search import ALPHA, DEFAULT_RULES, N_CANDIDATES, RULES, SearchConfig
+from learners.policy_search import (
+    DEFAULT_METHOD,
+    DEFAULT_RULES,
+    RULES,
+    SETTINGS,
+    SearchConfig,
+    library_defaults,
+)
+from learners.policy_search import METHODS as PRESETS
 
 _DEFAULTS = SearchConfig()
-METHODS = ("bo-pi2", "pi2-es-cov")
-_LIBRARY = {"position_std": _DEFAULTS.position_std, "h": _DEFAULTS.h,
-            "rollouts_per_episode": _DEFAULTS.rollouts_per_episode,
-            "candidates": N_CANDIDATES, "alpha": ALPHA}
+METHODS = tuple(PRESETS)
 
 
 def _tuned(name: str, methods: list[str] | None = None) -> str:
-    """The default of one setting per method, as help text (docs/results/tuning.md)."""
-    from kflog.app.experiment.config import TUNED_SETTINGS
-
-    vals = [(m, TUNED_SETTINGS.get(m, {}).get(name, _LIBRARY[name]))
-            for m in (methods or METHODS)]
+    """The default of one setting per method (its preset's), as help text."""
+    library = library_defaults()
+    vals = [(m, PRESETS[m].settings.get(name, library[name])) for m in (methods or METHODS)]
     if len(vals) == 1:
         return str(vals[0][1])
     return " and ".join(f"{v} for {m}" for m, v in vals)
+
+
+def setting_item(text: str) -> tuple[str, float]:
+    """``--set NAME=VALUE`` -> (name, number), NAME one of ``learners.policy_search.SETTINGS``."""
+    name, sep, value = text.partition("=")
+    name = name.strip()
+    if not sep or name not in SETTINGS:
+        raise argparse.ArgumentTypeError(
+            f"expected NAME=VALUE with NAME one of {', '.join(SETTINGS)} (got {text!r})")
+    try:
+        number = (int if SETTINGS[name] is int else float)(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{value!r} is not a number (in {text!r})") from None
+    return name, number
 
 
 EXAMPLE = """\
@@ -74,8 +91,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="the task (default: the skill's); another task than the skill's is "
                         "refused, as by kflog execute")
     p.add_argument("--perturb", default="paper", help=PERTURB_HELP + " (default: paper)")
-    p.add_argument("--method", type=method_name, choices=METHODS, default="bo-pi2",
-                   help="policy search method (default bo-pi2)")
+    p.add_argument("--method", type=method_name, choices=METHODS, default=DEFAULT_METHOD,
+                   help="policy search method, a preset of learners.policy_search.METHODS "
+                        f"(its sampler and settings; default {DEFAULT_METHOD})")
     p.add_argument("--rules", choices=sorted(RULES), default=DEFAULT_RULES,
                    help="the loop's rules: 'kflog' (upstream states, flat-episode holding, "
                         "widening, leaving a flat sub-goal, the goal-return stop) or 'paper' "
@@ -111,6 +129,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help=f"BO-PI2 UCB candidates N (default {_tuned('candidates', ['bo-pi2'])})")
     p.add_argument("--alpha", type=ty.nonneg_float, default=None,
                    help=f"BO-PI2 UCB weight (default {_tuned('alpha', ['bo-pi2'])})")
+    p.add_argument("--set", dest="settings", action="append", default=[], type=setting_item,
+                   metavar="NAME=VALUE",
+                   help="override one setting of the method's preset (repeatable; NAME one "
+                        f"of {', '.join(SETTINGS)}); the flags above do the same")
     p.add_argument("--width", type=ty.int_in(1, ty.MAX_CAMERA_PX), default=CAMERA_WIDTH,
                    help=f"camera width in pixels (default {CAMERA_WIDTH})")
     p.add_argument("--height", type=ty.int_in(1, ty.MAX_CAMERA_PX), default=CAMERA_HEIGHT,
@@ -121,12 +143,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def overrides(args: argparse.Namespace) -> dict[str, float]:
+    """The settings the command line gives over the method's preset (``--set``, then the
+    flags); the preset itself is applied by :func:`kflog.repair.improve`, as from Python."""
+    out: dict[str, float] = {}
+    for name, value in args.settings:
+        if name in out:
+            raise InputError(f"--set gives {name} twice")
+        out[name] = value
+    flags = {"position_std": args.position_std, "h": args.h,
+             "rollouts_per_episode": args.rollouts, "candidates": args.candidates,
+             "alpha": args.alpha}
+    out.update({k: v for k, v in flags.items() if v is not None})
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``kflog improve``."""
-    from kflog.app import pipeline
-    from kflog.app.experiment.config import BO_ONLY_SETTINGS, TUNED_SETTINGS
     from kflog.execution.perturbation import resolve
-    from kflog.repair.improve import improve
+    from kflog.repair.session import improve
     from kflog.sim.camera import CameraConfig
     from kflog.sim.tasks import TASKS
     from kflog.skill import load_skill
@@ -145,17 +180,7 @@ def run(args: argparse.Namespace) -> int:
     if drawn is not None:
         print(drawn.describe(), file=sys.stderr)
     reset = args.reset or ("replay" if args.robot is not None else RESET_MODES[0])
-    # the method's tuned settings, then what the command line sets (range-checked by the
-    # argument types)
-    given = {"position_std": args.position_std, "h": args.h,
-             "rollouts_per_episode": args.rollouts, "candidates": args.candidates,
-             "alpha": args.alpha}
-    settings = {**TUNED_SETTINGS.get(args.method, {}),
-                **{k: v for k, v in given.items() if v is not None}}
-    if args.method != "bo-pi2":
-        settings = {k: v for k, v in settings.items() if k not in BO_ONLY_SETTINGS}
-    cfg, candidates, alpha = pipeline.search_settings(
-        rules=args.rules, max_episodes=args.max_episodes, settings=settings)
+    settings = overrides(args)
     if args.live is not None and args.out is None:
         raise InputError("--live streams the log as it is written: give --out LOG.mcap")
     robot = None
@@ -169,7 +194,8 @@ def run(args: argparse.Namespace) -> int:
             result = improve(skill, args.task, perturbations, args.method, args.seed,
                              out=args.out,
                              camera=CameraConfig(width=args.width, height=args.height),
-                             config=cfg, n_candidates=candidates, alpha=alpha,
+                             settings=settings, rules=args.rules,
+                             max_episodes=args.max_episodes,
                              progress=not args.no_progress and sys.stderr.isatty(),
                              reset=reset, robot=robot, overwrite=args.overwrite)
     finally:

@@ -23,27 +23,12 @@ JOBS = 2
 #: The repair loop's rule presets (``learners.policy_search.RULES``), the default first;
 #: written out so that ``kflog --help`` need not import the learners (a test checks them).
 RULE_PRESETS: tuple[str, ...] = ("kflog", "paper")
-#: How skills are executed (docs/algorithms.md §10.1): 2 = one keyframe per chunk for
-#: the skill check as for the repair (the shared executor); 1 = the check sent the
-#: whole trajectory as one call. Configs saved before the field existed are version 1,
-#: so a sweep started then is not resumed with the other check.
-EXECUTION_VERSION = 2
-#: Settings a sweep may choose for each method, with their types (docs/algorithms.md
-#: §10.7): the exploration (``position_std``, ``quaternion_std``), PI2's temperature
-#: ``h`` and the rollouts per episode ``rollouts_per_episode`` (K) of
-#: ``learners.policy_search.SearchConfig``, and BO-PI2's UCB weight ``alpha`` and
-#: ``candidates`` (N). Unset ones keep the library defaults.
-METHOD_SETTINGS: dict[str, type] = {
-    "position_std": float, "quaternion_std": float, "h": float,
-    "rollouts_per_episode": int, "alpha": float, "candidates": int,
-}
-#: Each method's own settings where they differ from the library defaults, as chosen
-#: on the tuning seeds by ``benchmarks/tune_methods.py`` (docs/results/tuning.md): the
-#: default of ``kflog experiment`` and of ``kflog improve``; ``--set`` overrides them.
-TUNED_SETTINGS: dict[str, dict[str, float]] = {"bo-pi2": {"h": 5.0},
-                                               "pi2-es-cov": {"position_std": 0.08}}
-#: Settings only BO-PI2's sampler has.
-BO_ONLY_SETTINGS = ("alpha", "candidates")
+#: How skills are executed (docs/algorithms.md §10.1): 3 = as 2, and replay resets draw
+#: their seeds from the run's seed, episode and rollout (logged, so a replay reproduces
+#: them); 2 = one keyframe per chunk for the skill check as for the repair (the shared
+#: executor); 1 = the check sent the whole trajectory as one call. Configs saved before
+#: the field existed are version 1, so a sweep started then is not resumed with another.
+EXECUTION_VERSION = 3
 #: Fields of configs saved by earlier versions, read and ignored (``extra``: never used).
 _RETIRED_FIELDS = ("extra",)
 
@@ -92,10 +77,11 @@ class ExperimentConfig:
         How rollouts reach their window (``kflog.robot.RESET_MODES``): restore a
         simulator snapshot, or reset the scene and re-execute the mean skill.
     method_settings : dict of str to dict of str to number
-        Per method, the settings of :data:`METHOD_SETTINGS` it runs with where they
-        differ from the library defaults (e.g. ``{"pi2-es-cov": {"h": 5.0}}``); default
-        :data:`TUNED_SETTINGS`. Configs saved before it existed load as ``{}`` (the
-        library defaults, which they ran), so such a sweep is not resumed with others.
+        Per method, overrides of its preset's settings
+        (:data:`learners.policy_search.METHODS`, names in
+        :data:`learners.policy_search.SETTINGS`), e.g. ``{"pi2-es-cov": {"h": 5.0}}``;
+        default none. Configs saved before it existed load as the library defaults they
+        ran (every preset value undone), so such a sweep is not resumed with others.
     perturbation : {"paper", "random"}
         How the expert suite perturbs a case's skill (``kflog.execution.perturbation.PROTOCOLS``,
         docs/algorithms.md §10.4): the paper's fixed offsets, or their magnitudes in
@@ -117,8 +103,7 @@ class ExperimentConfig:
     execution: int = EXECUTION_VERSION
     reset: str = RESET_MODES[0]
     perturbation: str = PROTOCOLS[0]
-    method_settings: dict[str, dict[str, float]] = field(
-        default_factory=lambda: {m: dict(v) for m, v in TUNED_SETTINGS.items()})
+    method_settings: dict[str, dict[str, float]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         check_method_settings(self.method_settings)
@@ -143,7 +128,8 @@ class ExperimentConfig:
         for k in _RETIRED_FIELDS:
             d.pop(k, None)
         d.setdefault("execution", 1)  # saved before the shared executor
-        d.setdefault("method_settings", {})  # saved before per-method settings
+        if "method_settings" not in d:  # saved before per-method settings: the library's
+            d["method_settings"] = undo_presets(d.get("methods", METHODS))
         for k in ("tasks", "seeds", "methods"):
             d[k] = tuple(d[k])
         return cls(**d)
@@ -151,27 +137,26 @@ class ExperimentConfig:
 
 def check_method_settings(settings: dict[str, dict[str, float]]) -> None:
     """Refuse unknown methods or settings and values out of range (ValueError)."""
-    import math
+    from learners.policy_search import METHODS as PRESETS
+    from learners.policy_search import check_settings
 
     for method, values in settings.items():
-        if method not in METHODS:
+        if method not in PRESETS:
             raise ValueError(f"method_settings: unknown method {method!r} "
-                             f"(one of {', '.join(METHODS)})")
-        for name, value in values.items():
-            if name not in METHOD_SETTINGS:
-                raise ValueError(f"method_settings.{method}: unknown setting {name!r} "
-                                 f"(one of {', '.join(METHOD_SETTINGS)})")
-            if name in BO_ONLY_SETTINGS and method != "bo-pi2":
-                raise ValueError(f"method_settings.{method}.{name}: only bo-pi2 has {name}")
-            kind = METHOD_SETTINGS[name]
-            if isinstance(value, bool) or not isinstance(value, int | float) or (
-                    kind is int and not float(value).is_integer()):
-                raise ValueError(f"method_settings.{method}.{name}: expected "
-                                 f"{kind.__name__}, got {value!r}")
-            low_ok = value >= 0 if name == "alpha" else value > 0
-            if not (math.isfinite(value) and low_ok):
-                raise ValueError(f"method_settings.{method}.{name}: must be finite and "
-                                 f"{'>= 0' if name == 'alpha' else '> 0'} (got {value!r})")
+                             f"(one of {', '.join(PRESETS)})")
+        try:
+            check_settings(method, values)
+        except ValueError as e:
+            raise ValueError(f"method_settings.{e}") from None
+
+
+def undo_presets(methods) -> dict[str, dict[str, float]]:
+    """Overrides that run each method's preset at the library defaults (old configs)."""
+    from learners.policy_search import METHODS as PRESETS
+    from learners.policy_search import library_defaults
+
+    base = library_defaults()
+    return {m: {k: base[k] for k in PRESETS[m].settings} for m in methods if m in PRESETS}
 
 
 @dataclass(frozen=True)

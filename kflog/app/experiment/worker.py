@@ -112,7 +112,7 @@ def run_case(out: str | Path, suite: str, task: str, seed: int) -> None:
         )
         result.update(case=case.name, suite=suite, task=task, seed=case.seed, method=method,
                       wall_seconds=time.perf_counter() - t0, log=f"{method}.mcap",
-                      perturb=perturb, settings=config.method_settings.get(method, {}))
+                      perturb=perturb)
         _write_json(result_path, result)
 
 

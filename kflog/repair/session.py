@@ -24,6 +24,7 @@ import numpy as np
 
 import schemas as s
 from kflog._files import check_new
+from kflog.errors import InputError
 from kflog.execution import (
     check_commanded,
     prepare,
@@ -34,13 +35,18 @@ from kflog.repair.runner import RobotRunner
 from kflog.robot import (
     SIM_ROBOT,
     ResettableRobot,
+    Timing,
     robot_name,
+    robot_timing,
     robot_workspace,
 )
 from learners.policy_search import (
+    DEFAULT_METHOD,
     DEFAULT_RULES,
     EpisodeRecord,
+    Method,
     UpdateRecord,
+    get_method,
 )
 from learners.reward import cumulative_return
 
@@ -86,6 +92,8 @@ class ImproveResult:
         The first episode after which the physical test passes (0: the perturbed skill
         already passes); None when it never does. Evaluation only: the search never
         sees it, and ``episodes`` is where the method itself stopped.
+    settings : dict of str to float
+        The method's settings as they ran (the preset with the overrides).
     """
 
     success: bool
@@ -107,6 +115,7 @@ class ImproveResult:
     initial_cumulative_return: float = 0.0
     task_success_per_episode: list[bool] | None = None
     episodes_to_task_success: int | None = None
+    settings: dict[str, float] | None = None
 
     def to_json(self) -> dict:
         """JSON-serialisable dict of the result."""
@@ -114,18 +123,19 @@ class ImproveResult:
 
 
 class _Observer:
-    """Logs updates, snapshots and episode summaries; drives the progress bar."""
+    """Logs updates, model snapshots and episode summaries; drives the progress bar.
+
+    A snapshot is the perturbed skill with the search's means at that update (the
+    search owns the means; nothing here keeps a copy of them).
+    """
 
     def __init__(self, log: RepairLog, skill, k: int, bar) -> None:
         self.log, self.skill, self.k, self.bar = log, skill, k, bar
 
     def on_update(self, record: UpdateRecord, means: np.ndarray) -> None:
-        from kflog.skill import skill_to_json
-
         self.log.update(record, self.k)
-        self.skill.dbn.set_action_mean(record.state, record.new.mean)
-        self.skill.after_episode = record.episode + 1
-        self.log.snapshot(record.episode + 1, skill_to_json(self.skill))
+        self.log.snapshot(record.episode + 1,
+                          skill_json_with_means(self.skill, means, record.episode + 1))
 
     def on_episode(self, record: EpisodeRecord) -> None:
         self.log.episode(record)
@@ -134,24 +144,66 @@ class _Observer:
                              ret=f"{record.skill_return:.0f}", ok=record.skill_success)
 
 
+def skill_json_with_means(skill, means: np.ndarray, after_episode: int) -> str:
+    """The skill file text of ``skill`` with action means ``means`` (l_A, 7).
+
+    ``skill`` is not changed: a copy gets every state whose mean differs from the
+    skill's, through ``KeyframeDBN.set_action_mean`` (so quaternions are normalised as
+    in any update).
+    """
+    from kflog.skill import skill_from_json, skill_to_json
+
+    out = skill_from_json(skill_to_json(skill))
+    base = skill.dbn.means_action_
+    for a in range(len(means)):
+        if not np.array_equal(means[a], base[a]):
+            out.dbn.set_action_mean(a, means[a])
+    out.after_episode = after_episode
+    return skill_to_json(out)
+
+
+def repair_setup(*, method: Method, settings: dict[str, float], config, reset: str, seed: int,
+                 perturbations: dict[int, np.ndarray], skill_json: str, samples: float,
+                 timing: Timing, sampler_name: str, robot: object) -> s.RepairSetup:
+    """The RepairSetup message of a run (what its replay rebuilds the executor from)."""
+    import dataclasses
+    import json
+
+    from kflog.sim.env import PandaTaskEnv
+
+    camera = (json.dumps(dataclasses.asdict(robot.camera_config), sort_keys=True)
+              if isinstance(robot, PandaTaskEnv) else "")
+    return s.RepairSetup(camera=camera,
+        method=method.name, sampler=sampler_name,
+        settings=[s.Setting(name=k, value=float(v)) for k, v in sorted(settings.items())],
+        rules=config.rules.name, reset=reset, seed=seed,
+        rollouts_per_episode=config.rollouts_per_episode, max_episodes=config.max_episodes,
+        perturbations=[s.KeyframeOffset(keyframe_index=int(k),
+                                        offset=[float(v) for v in np.asarray(off)])
+                       for k, off in sorted((perturbations or {}).items())],
+        skill_json=skill_json, samples_per_keyframe=float(samples),
+        linear_speed=timing.linear_speed, min_segment_s=timing.min_segment_s,
+        dwell_s=timing.dwell_s, sample_hz=timing.sample_hz)
+
+
 def improve(
     skill,
     task: str,
     perturbations: dict[int, np.ndarray],
-    method: str,
-    seed: int,
+    method: str | Method = DEFAULT_METHOD,
+    seed: int = 0,
     *,
+    settings: dict[str, float] | None = None,
+    rules: str | None = None,
+    max_episodes: int | None = None,
     out: str | None = None,
     camera=None,
-    config=None,
-    n_candidates: int | None = None,
-    alpha: float | None = None,
     progress: bool = True,
     reset: str = "snapshot",
     robot: ResettableRobot | None = None,
     overwrite: bool = False,
 ) -> ImproveResult:
-    """Repair a skill with BO-PI2 or PI2-ES-Cov (paper Alg. 2), in simulation or on a robot.
+    """Repair a skill by policy search (paper Alg. 2), in simulation or on a robot.
 
     Parameters
     ----------
@@ -163,17 +215,23 @@ def improve(
         0-based keyframe index of the skill's trajectory -> position offset (m, object
         frame) added to that keyframe's action-state mean
         (:func:`kflog.execution.parse_perturbations`).
-    method : {"bo-pi2", "pi2-es-cov"}
+    method : str or learners.policy_search.Method
+        A key of :data:`learners.policy_search.METHODS` ("bo-pi2", "pi2-es-cov"): the
+        sampler and its settings, the same as ``kflog improve --method`` runs.
     seed : int
         Seeds the environment (start jitter) and the sampler.
+    settings : dict, optional
+        Overrides of the method's settings (:data:`learners.policy_search.SETTINGS`),
+        as ``kflog improve --set`` / ``--h`` ... give them.
+    rules : str, optional
+        The loop's rule preset (:data:`learners.policy_search.RULES`; default kflog's).
+    max_episodes : int, optional
+        Episode budget per sub-goal (default ``SearchConfig``'s; 0 only executes and
+        assesses the perturbed skill).
     out : str, optional
         MCAP log to write (None: no log).
     camera : kflog.sim.camera.CameraConfig, optional
         Default :func:`kflog.sim.camera.learning_camera` (80 x 60).
-    config : learners.policy_search.SearchConfig, optional
-        Its ``rules`` choose kflog's loop (default) or the paper's.
-    n_candidates, alpha : optional
-        BO-PI2's candidates and UCB weight (defaults of ``learners.policy_search``).
     progress : bool
         Show a tqdm bar (one step per episode) on stderr.
     reset : {"snapshot", "replay"}
@@ -195,24 +253,24 @@ def improve(
     from kflog.sim.camera import learning_camera
     from kflog.sim.env import PandaTaskEnv
     from kflog.skill import Skill, load_skill, skill_to_json
-    from learners.policy_search import (
-        ALPHA,
-        N_CANDIDATES,
-        SearchConfig,
-        make_sampler,
-        run_search,
-    )
+    from learners.policy_search import run_search
 
     skill = skill if isinstance(skill, Skill) else load_skill(skill)
-    cfg = config or SearchConfig()
-    sampler = make_sampler(method, n_candidates=n_candidates or N_CANDIDATES,
-                           alpha=ALPHA if alpha is None else alpha)
+    try:
+        preset = get_method(method)
+        resolved = preset.resolve(settings)
+        cfg = preset.search_config(settings, rules=rules, max_episodes=max_episodes)
+        sampler = preset.make_sampler(settings)
+    except ValueError as e:
+        raise InputError(str(e)) from None
     if out:
         check_new(out, overwrite=overwrite, what="log")
-    ready = prepare(skill, perturbations, task=task)
-    skill = ready.skill  # the perturbed copy; model snapshots follow its updates
+    if task != skill.task:
+        raise InputError(f"the skill was learned for {skill.task!r}, not {task!r}")
     env = robot if robot is not None else PandaTaskEnv(task, camera=camera or learning_camera())
     try:
+        timing = robot_timing(env)
+        ready = prepare(skill, perturbations, task=task, timing=timing)
         log = RepairLog(None)
         runner = RobotRunner(ready.executor, env, log, seed=seed,
                              rollouts_per_episode=cfg.rollouts_per_episode, reset=reset)
@@ -220,20 +278,26 @@ def improve(
         info = s.SessionInfo(
             kind="improve", task=task, seed=seed, software_version=__version__, robot=name,
             object_name=getattr(getattr(env, "task", None), "object_name", None) or task,
-            notes=f"method={method} rules={cfg.rules.name} reset={reset} "
+            notes=f"method={preset.name} rules={cfg.rules.name} reset={reset} "
                   f"runner=kflog.repair.RobotRunner robot={name} config={cfg!r} "
                   f"sampler={sampler!r}")
         check_commanded(ready.means[runner.traj.action_states], robot_workspace(env),
                         "keyframe")  # the perturbed skill, before anything is written
         writer = LogWriter(out, session=info, overwrite=overwrite) if out else None
-        bar = progress_bar(enabled=progress, total=None, desc=f"{method} {task} s{seed}",
+        bar = progress_bar(enabled=progress, total=None, desc=f"{preset.name} {task} s{seed}",
                            unit="episode")
         try:
             log.writer = writer
+            log.setup(repair_setup(
+                method=preset, settings=resolved, config=cfg, reset=reset, seed=seed,
+                perturbations=perturbations, skill_json=skill_to_json(skill),
+                samples=ready.samples_per_keyframe, timing=timing,
+                sampler_name=sampler.name, robot=env))
             log.frames(*scene_frames(env))
-            log.snapshot(-1, skill_to_json(skill))
+            log.snapshot(-1, skill_to_json(ready.skill))
             result = run_search(runner, sampler, ready.means, config=cfg,
-                                observer=_Observer(log, skill, cfg.rollouts_per_episode, bar),
+                                observer=_Observer(log, ready.skill, cfg.rollouts_per_episode,
+                                                   bar),
                                 seed=seed)
         finally:
             bar.close()
@@ -242,9 +306,9 @@ def improve(
     finally:
         if robot is None:
             env.close()
-    final = runner.mean_run
-    outcomes = [runner.mean_outcomes[e] for e in sorted(runner.mean_outcomes)]
-    passed = [e for e in sorted(runner.mean_outcomes) if runner.mean_outcomes[e][0]]
+    runs = [m.world.mean.run for m in result.mean_executions]
+    final = runs[-1]
+    passed = [e for e, r in enumerate(runs) if r.success]
     return ImproveResult(
         success=result.success, task_success=final.success, progress=final.progress,
         episodes=result.episodes, final_return=result.final_return,
@@ -252,8 +316,9 @@ def improve(
         euclidean_displacement=result.euclidean_displacement,
         angular_displacement=result.angular_displacement,
         initial_pairs=[list(p) for p in result.initial_assessment.pairs],
-        method=method, task=task, seed=seed, rules=cfg.rules.name, reset=reset,
+        method=preset.name, task=task, seed=seed, rules=cfg.rules.name, reset=reset,
         robot=name, cumulative_return=cumulative_return(final.rewards),
-        initial_cumulative_return=outcomes[0][1],
-        task_success_per_episode=[ok for ok, _ in outcomes],
-        episodes_to_task_success=passed[0] if passed else None)
+        initial_cumulative_return=cumulative_return(runs[0].rewards),
+        task_success_per_episode=[bool(r.success) for r in runs],
+        episodes_to_task_success=passed[0] if passed else None,
+        settings=resolved)

@@ -17,9 +17,16 @@ examples:
   kflog learn demos/*.mcap --out skill.json
   kflog improve --skill skill.json --perturb paper --method bo-pi2 --seed 0 --out bo.mcap
   kflog replay bo.mcap --in-sim --episode 1 --rollout 0 --save replay.rrd   # a rollout
+  kflog replay bo.mcap --in-sim --all --check --json    # every execution of the repair
 
-Episodes are numbered from 1 and rollouts within an episode from 0, as the improve
-log numbers them.
+Episode 0 is the perturbed skill's first execution; the search's episodes are 1, 2, ...
+Rollouts within an episode are numbered from 0, and the episode's mean-skill execution
+has rollout K (the rollouts per episode), as the improve log numbers them. A repair log's
+executions are re-executed with the reset seeds, windows and commanded poses it records,
+so in snapshot mode the replay equals the log (same path, same return).
+
+exit codes: 0 the replay matches (or no --check), 1 error, 2 usage, 3 --check found a
+difference (success, progress beyond 0.005 or return beyond 1e-6).
 """
 
 #: Exit code of ``--check`` when the replayed outcome differs from the logged one.
@@ -46,9 +53,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="re-execute in the built-in simulation (the only target so far)",
     )
     p.add_argument("--episode", type=ty.nonneg_int, default=None,
-                   help="episode of the rollout to replay")
+                   help="repair log: episode of the execution to replay")
     p.add_argument("--rollout", type=ty.nonneg_int, default=None,
-                   help="rollout index within --episode")
+                   help="repair log: rollout index within --episode (K: its mean execution)")
+    p.add_argument("--all", action="store_true",
+                   help="repair log: replay every rollout and mean execution (the default "
+                        "for a repair log without --episode/--rollout)")
+    p.add_argument("--json", action="store_true",
+                   help="repair log: print one JSON object with a 'rollouts' list")
     p.add_argument("--seed", type=ty.seed, default=None, help="override the session's seed")
     p.add_argument(
         "--save",
@@ -62,7 +74,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--check",
         action="store_true",
-        help=f"exit with code {EXIT_MISMATCH} if the outcome differs from the log",
+        help=f"exit with code {EXIT_MISMATCH} if the outcome differs from the log (repair "
+        "logs: success, progress beyond 0.005 or return beyond 1e-6)",
     )
     add_live_argument(p)
     p.set_defaults(func=run)
@@ -90,11 +103,27 @@ def _segment(args: argparse.Namespace):  # -> replay.reexecute.Segment
     return seg
 
 
+def _is_repair_log(path: Path) -> bool:
+    from kflog.log import LogReader, RecoveredLogWarning
+
+    if not path.is_file():
+        raise InputError(f"log file {path} does not exist (check the path)")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RecoveredLogWarning)
+        session = LogReader(path).session
+    return session is not None and session.kind == "improve"
+
+
 def run(args: argparse.Namespace) -> int:
     """Re-execute and print the report."""
     from kflog._files import check_new
     from replay.reexecute import reexecute
 
+    if _is_repair_log(args.log):
+        return _run_repair(args)
+    if args.all or args.json:
+        raise InputError(f"{args.log}: --all and --json apply to repair logs (kflog improve "
+                         "--out); a demonstration log replays its keyframes")
     seg = _segment(args)
     if args.save is not None:  # before the re-execution, not after it
         check_new(args.save, overwrite=args.overwrite, what="recording")
@@ -109,6 +138,70 @@ def run(args: argparse.Namespace) -> int:
     if args.check and report.outcome_matches is False:
         return EXIT_MISMATCH
     return 0
+
+
+def _run_repair(args: argparse.Namespace) -> int:
+    """Replay executions of a repair log exactly (replay.repair_replay)."""
+    import json
+    import sys
+
+    from kflog._files import check_new
+    from kflog.log import LogReader, RecoveredLogWarning
+    from replay.repair_replay import replay_repair
+
+    if (args.episode is None) != (args.rollout is None):
+        raise InputError("give both --episode and --rollout to replay one execution (or "
+                         "neither, or --all)")
+    if args.all and args.episode is not None:
+        raise InputError("--all replays every execution: leave out --episode/--rollout")
+    if args.seed is not None:
+        raise InputError("--seed does not apply to a repair log: its resets' seeds are in it")
+    if args.live is not None:
+        raise InputError("--live does not apply to a repair log's replay yet; use --save")
+    if args.save is not None:
+        check_new(args.save, overwrite=args.overwrite, what="recording")
+    select = None if args.episode is None else [(args.episode, args.rollout)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RecoveredLogWarning)
+        reader = LogReader(args.log)
+    print(f"re-executing {'every execution' if select is None else 'one execution'} of "
+          f"{args.log} in the simulation ...", file=sys.stderr, flush=True)
+    checks = replay_repair(reader, select=select,
+                           progress=None if args.json else print)
+    ok = all(c.matches for c in checks)
+    if args.json:
+        print(json.dumps({"log": str(args.log), "matches": ok,
+                          "rollouts": [c.to_json() for c in checks]}))
+    else:
+        worst = max((c.max_deviation_mm for c in checks), default=0.0)
+        print(f"{len(checks)} executions replayed: {sum(c.matches for c in checks)} match the "
+              f"log, largest path deviation {worst:.4f} mm")
+    if args.save is not None:
+        _save_checks(args, checks)
+    return EXIT_MISMATCH if args.check and not ok else 0
+
+
+def _save_checks(args: argparse.Namespace, checks) -> None:
+    from replay.blueprint import build_blueprint
+    from replay.log_to_rerun import log_session
+    from replay.view import log_files, new_stream
+    from schemas import EndEffectorPose, Pose
+
+    rec = new_stream()
+    rec.save(args.save)
+    viewed = log_files(rec, [args.log])
+    period = 100_000_000  # the 10 Hz stream
+    msgs, t = [], 0
+    for c in checks:
+        for p in c.replayed_ee:
+            t += period
+            msgs.append(("/robot/ee_pose", t, EndEffectorPose(pose=Pose.from_array(p))))
+    replayed = log_session(rec, msgs, run="replayed", label="replayed")
+    rec.send_blueprint(build_blueprint([viewed[0].summary, replayed]))
+    rec.flush()
+    rec.disconnect()
+    print(f"saved {args.save}: the log as '{viewed[0].summary.label}', the re-execution as "
+          "'replayed'")
 
 
 def _live_start(args: argparse.Namespace):  # -> (LiveTarget, RunSummary)

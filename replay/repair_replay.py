@@ -10,7 +10,12 @@ runs every execution through the functions the repair runner used
 is guessed. A rollout is replayed after the mean execution it started from, which is
 re-executed first (its snapshots or its keyframes are the rollout's start).
 
-In snapshot mode the replay equals the log: the same end-effector path and the same
+The simulator remembers a little of what ran before (pybullet warm-starts its joint
+motors' solver from the last step, which neither a reset nor a snapshot restore clears;
+the difference is of the order of 1e-6 m and can tip a contact). The replay therefore runs
+the repair's executions in the order the repair ran them, in a fresh simulation, up to
+the last one asked for: then each starts from the same state and history as it did, and
+in snapshot mode the replay equals the log, the same end-effector path and the same
 return. :class:`ExecutionCheck` says how close each replayed execution came.
 """
 
@@ -208,10 +213,14 @@ def replay_repair(reader: LogReader, *, select: Iterable[tuple[int, int]] | None
 
     content = read_repair_log(reader)
     setup = content.setup
+    records = [r for _, r in content.executions]
     if select is None:
-        chosen = [r for _, r in content.executions]
+        wanted = {(r.episode, r.rollout_index) for r in records}
     else:
-        chosen = [content.find(e, k) for e, k in select]
+        wanted = {(content.find(e, k).episode, k) for e, k in select}
+    # the history up to the last execution asked for, in the order the repair ran it
+    last = max(i for i, r in enumerate(records) if (r.episode, r.rollout_index) in wanted)
+    chosen = records[: last + 1]
     skill = skill_from_json(setup.skill_json, source=f"{content.path} {Topic.REPAIR_SETUP}")
     timing = Timing(linear_speed=setup.linear_speed, min_segment_s=setup.min_segment_s,
                     dwell_s=setup.dwell_s, sample_hz=setup.sample_hz)
@@ -237,6 +246,8 @@ def replay_repair(reader: LogReader, *, select: Iterable[tuple[int, int]] | None
                 run = execute_rollout(ready.executor, env, start, window,
                                       rec.commanded.to_array(), reset=setup.reset,
                                       reset_seed=rec.reset_seed)
+            if (rec.episode, rec.rollout_index) not in wanted:
+                continue
             check = _compare(reader, rec, run)
             checks.append(check)
             if progress is not None:

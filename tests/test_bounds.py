@@ -166,17 +166,19 @@ def test_a_repair_sample_outside_the_workspace_is_clipped_not_fatal(env):
     means = ready.means.copy()
     far_mean = means.copy()
     far_mean[0, 2] = 3.0  # an updated mean 3 m above the table: run at the box's top
-    runner.execute_mean(-1, far_mean)
+    mean = runner.execute_mean(-1, far_mean)
     traj = runner.traj
-    assert runner.mean_run.execution.commanded[0][2] == pytest.approx(env.workspace.upper[2])
+    assert mean.world.mean.run.execution.commanded[0][2] == pytest.approx(
+        env.workspace.upper[2])
     j = 3
     e = int(traj.action_states[j])
     theta = means[e].copy()
     theta[0] += 5.0  # a sample 5 m away
     ctx = RolloutContext(episode=0, rollout_index=0, pair=(int(traj.action_states[j - 1]), e),
-                         state=e, proposal=Proposal(theta=theta), sampler="test", keyframe=j)
-    ret = runner.rollout(ctx, means, theta)
-    assert 0.0 <= ret <= 250.0
-    commanded = runner.last_rollout.execution.commanded[0]
+                         state=e, proposal=Proposal(theta=theta), sampler="test", keyframe=j,
+                         mean=mean)
+    run = runner.run_rollout(ctx, means, theta)
+    assert 0.0 <= run.normalised_return <= 250.0
+    commanded = run.execution.commanded[0]
     assert commanded[0] == pytest.approx(env.workspace.upper[0])
     np.testing.assert_array_equal(commanded[1:3], theta[1:3])  # y, z as sampled

@@ -203,7 +203,6 @@ def test_a_real_repair_streamed_live_holds_what_view_shows(tmp_path: Path) -> No
     from kflog.record import learn_sim_skill
     from kflog.repair.session import improve
     from kflog.sim.teachers import PAPER_PERTURBATIONS
-    from learners.policy_search import SearchConfig
 
     task = "close-box-1"
     skill = learn_sim_skill(task, seed=0, n_demos=4)
@@ -212,7 +211,7 @@ def test_a_real_repair_streamed_live_holds_what_view_shows(tmp_path: Path) -> No
     log = tmp_path / "bo_pi2.mcap"
     with observe_writers(sink.observer_for):
         improve(skill, task, dict(PAPER_PERTURBATIONS[task]), "bo-pi2", seed=0, out=str(log),
-                config=SearchConfig(rollouts_per_episode=2, max_episodes=1), progress=False)
+                settings={"rollouts_per_episode": 2}, max_episodes=1, progress=False)
     stats = sink.close()
     target.close()
     summary, viewed = _view(log, tmp_path / "view.rrd")

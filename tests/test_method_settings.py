@@ -1,5 +1,6 @@
-"""Each method's own settings in a sweep (docs/algorithms.md §10.7): parsed, validated,
-stored with the config, refused on resume when they differ, and passed to the search."""
+"""Method presets (learners.policy_search.METHODS, docs/algorithms.md §10.7): one owner of
+each method's settings; overrides parsed, validated, stored with a sweep's config, refused
+on resume when they differ, and the same settings from Python and from the CLI."""
 
 import json
 
@@ -8,9 +9,16 @@ import pytest
 from kflog.app.cli.cmd_experiment import parse_settings
 from kflog.app.experiment.config import ExperimentConfig
 from kflog.app.experiment.runner import prepare_output
-from kflog.app.pipeline import search_settings
 from kflog.errors import InputError
-from learners.policy_search import ALPHA, SearchConfig
+from learners.policy_search import (
+    ALPHA,
+    METHODS,
+    SearchConfig,
+    canonical_method,
+    check_settings,
+    library_defaults,
+    library_method,
+)
 
 
 def test_set_items_become_per_method_settings():
@@ -27,7 +35,7 @@ def test_set_items_become_per_method_settings():
     ("pi2-es-cov.h=abc", "not a number"),
     ("pi2-es-cov.h=nan", "finite"),
     ("pi2-es-cov.h=-1", "> 0"),
-    ("pi2-es-cov.alpha=1", "only bo-pi2"),
+    ("pi2-es-cov.alpha=1", r"only methods with the GP-UCB sampler \(bo-pi2\)"),
     ("bo-pi2.temperature=1", "unknown setting"),
     ("cma-es.h=1", "unknown method"),
     ("bo-pi2.candidates=2.5", "not a number"),
@@ -56,55 +64,86 @@ def test_settings_round_trip_and_a_resume_with_others_is_refused(tmp_path):
 
 
 def test_settings_reach_the_search_config_and_the_sampler():
-    cfg, candidates, alpha = search_settings(
-        rules="paper", max_episodes=3,
-        settings={"h": 4.0, "position_std": 0.02, "rollouts_per_episode": 4.0,
-                  "candidates": 7, "alpha": 0.5})
+    bo = METHODS["bo-pi2"]
+    cfg = bo.search_config({"h": 4.0, "position_std": 0.02, "rollouts_per_episode": 4.0,
+                            "candidates": 7, "alpha": 0.5}, rules="paper", max_episodes=3)
     assert (cfg.h, cfg.position_std, cfg.rollouts_per_episode, cfg.max_episodes) == (
         4.0, 0.02, 4, 3)
+    assert isinstance(cfg.rollouts_per_episode, int)
     assert cfg.rules.name == "paper"
-    assert (candidates, alpha) == (7, 0.5)
-    base, c0, a0 = search_settings()
-    assert base == SearchConfig() and (c0, a0) == (None, None) and ALPHA > 0
+    sampler = bo.make_sampler({"candidates": 7, "alpha": 0.5})
+    assert (sampler.n_candidates, sampler.alpha, sampler.name) == (7, 0.5, "bo-pi2")
+    # no overrides: the preset over the library defaults
+    assert bo.search_config() == SearchConfig(**bo.settings)
+    assert bo.make_sampler().alpha == ALPHA > 0
+    assert library_method("bo-pi2").search_config() == SearchConfig()
 
 
-def test_sweeps_default_to_the_tuned_settings_and_old_configs_to_none(tmp_path):
-    from kflog.app.cli.cmd_experiment import with_tuned
-    from kflog.app.experiment.config import TUNED_SETTINGS
+def test_every_preset_names_its_own_sampler_and_only_known_settings():
+    for name, method in METHODS.items():
+        assert method.name == name and method.make_sampler().name == name
+        check_settings(method, method.settings)
+        assert canonical_method(name.upper().replace("-", "_")) == name
+    with pytest.raises(ValueError, match="only methods with the GP-UCB sampler"):
+        METHODS["pi2-es-cov"].resolve({"alpha": 1.0})
+    with pytest.raises(ValueError, match="unknown method"):
+        canonical_method("cma")
 
-    assert ExperimentConfig().method_settings == TUNED_SETTINGS
+
+def test_sweeps_default_to_the_presets_and_old_configs_to_the_library(tmp_path):
+    assert ExperimentConfig().method_settings == {}  # the presets, nothing over them
     old = json.loads(ExperimentConfig().to_json())
     del old["method_settings"]  # a config saved before the field existed ran the defaults
-    assert ExperimentConfig.from_json(json.dumps(old)).method_settings == {}
-    merged = with_tuned({"pi2-es-cov": {"h": 5.0}, "bo-pi2": {"alpha": 2.0}})
-    assert merged == {"pi2-es-cov": {**TUNED_SETTINGS["pi2-es-cov"], "h": 5.0},
-                      "bo-pi2": {**TUNED_SETTINGS.get("bo-pi2", {}), "alpha": 2.0}}
+    undone = ExperimentConfig.from_json(json.dumps(old)).method_settings
+    library = library_defaults()
+    for method in ExperimentConfig().methods:
+        resolved = METHODS[method].resolve(undone.get(method))
+        assert all(resolved[k] == library[k] for k in resolved), method
 
 
 @pytest.mark.parametrize("method", ["pi2-es-cov", "bo-pi2"])
-def test_improve_runs_each_method_with_its_tuned_settings(tmp_path, method):
+def test_python_and_the_cli_run_and_log_the_same_settings(tmp_path, method):
     from pathlib import Path
 
     from kflog.app.cli import main
-    from kflog.app.experiment.config import TUNED_SETTINGS
+    from kflog.constants import Topic
     from kflog.log import LogReader
-    from learners.policy_search import ALPHA, N_CANDIDATES
-
-    tuned = {"position_std": SearchConfig().position_std, "h": SearchConfig().h,
-             **({"alpha": ALPHA, "n_candidates": N_CANDIDATES} if method == "bo-pi2" else {}),
-             **{("n_candidates" if k == "candidates" else k): v
-                for k, v in TUNED_SETTINGS.get(method, {}).items()}}
+    from kflog.repair import improve
+    from kflog.sim.camera import learning_camera
+    from kflog.skill import skill_from_json
 
     golden = json.loads((Path(__file__).parent / "data" / "repair_558b771.json").read_text())
     skill = tmp_path / "skill.json"
     skill.write_text(golden["skill"])
-    out = tmp_path / "run.mcap"
+    cli, py = tmp_path / "cli.mcap", tmp_path / "py.mcap"
     assert main(["improve", "--skill", str(skill), "--method", method, "--max-episodes", "0",
-                 "--out", str(out), "--no-progress"]) == 0
-    notes = LogReader(out).session.notes
-    for name, value in tuned.items():  # in the SearchConfig or the sampler logged
-        assert f"{name}={value!r}" in notes, (name, notes)
+                 "--perturb", "none", "--out", str(cli), "--no-progress"]) == 0
+    task = golden["task"]
+    result = improve(skill_from_json(golden["skill"]), task, {}, method, 0, max_episodes=0,
+                     out=str(py), camera=learning_camera(), progress=False)
+    assert result.settings == METHODS[method].resolve()
+
+    def logged(path):
+        reader = LogReader(path)
+        setup = next(m.message for m in reader.messages(Topic.REPAIR_SETUP))
+        return reader.session.notes, setup.model_dump()
+
+    assert logged(cli) == logged(py)
+    notes, setup = logged(cli)
+    want = {**library_defaults(), **METHODS[method].settings}
+    for name, value in setup_settings(setup).items():
+        assert value == want[name], name
+    for name in ("h", "position_std"):  # in the SearchConfig logged in the notes too
+        assert f"{name}={want[name]!r}" in notes, (name, notes)
+    # an override from the command line and from Python alike
     out2 = tmp_path / "run2.mcap"
     assert main(["improve", "--skill", str(skill), "--method", method, "--max-episodes", "0",
-                 "--position-std", "0.05", "--out", str(out2), "--no-progress"]) == 0
-    assert "position_std=0.05" in LogReader(out2).session.notes
+                 "--position-std", "0.05", "--set", "h=7", "--out", str(out2),
+                 "--no-progress"]) == 0
+    notes2, setup2 = logged(out2)
+    assert "position_std=0.05" in notes2 and "h=7.0" in notes2
+    assert setup_settings(setup2)["h"] == 7.0
+
+
+def setup_settings(setup: dict) -> dict[str, float]:
+    return {s["name"]: s["value"] for s in setup["settings"]}

@@ -3,12 +3,12 @@
 import numpy as np
 
 from learners.policy_search import (
+    METHODS,
     GaussianSampler,
     GPUCBSampler,
     SearchDistribution,
     gp_predict,
     initial_covariance,
-    make_sampler,
     samplers,
     ucb,
 )
@@ -63,8 +63,8 @@ def test_no_data_takes_first_candidate_and_gaussian_sampler_ignores_data():
     assert prop.gp_mean is None
     g = GaussianSampler().propose(_dist(), *_data(), np.random.default_rng(2))
     np.testing.assert_array_equal(g.theta, _dist().sample(1, np.random.default_rng(2))[0])
-    assert make_sampler("pi2-es-cov").name == "pi2-es-cov"
-    assert make_sampler("bo-pi2", alpha=1.0).alpha == 1.0
+    assert METHODS["pi2-es-cov"].make_sampler().name == "pi2-es-cov"
+    assert METHODS["bo-pi2"].make_sampler({"alpha": 1.0}).alpha == 1.0
 
 
 def test_candidates_are_the_scored_positions_and_the_best_is_theta():

@@ -23,7 +23,7 @@ from kflog.repair.session import improve
 from kflog.sim.camera import CameraConfig
 from kflog.sim.tasks import get_task
 from kflog.skill import skill_from_json
-from learners.policy_search import RULES, SearchConfig, samplers
+from learners.policy_search import library_method, samplers
 
 GOLDEN = json.loads((Path(__file__).parent / "data" / "repair_558b771.json").read_text())
 
@@ -51,9 +51,11 @@ def test_kflog_rules_reproduce_the_recorded_repair_run(tmp_path, method, monkeyp
     g = GOLDEN
     skill = skill_from_json(g["skill"], source="repair_558b771.json")
     out = tmp_path / f"{method}.mcap"
-    result = improve(skill, g["task"], dict(get_task(g["task"]).perturbations), method,
-                     g["seed"], out=str(out), camera=CameraConfig(*g["camera"]),
-                     config=SearchConfig(max_episodes=g["max_episodes"]), progress=False)
+    # the recorded run used the library defaults, before the method presets
+    result = improve(skill, g["task"], dict(get_task(g["task"]).perturbations),
+                     library_method(method), g["seed"], out=str(out),
+                     camera=CameraConfig(*g["camera"]), max_episodes=g["max_episodes"],
+                     progress=False)
     want = g["runs"][method]
     rollouts, updates = _logged(out)
     assert len(rollouts) == len(want["rollouts"])
@@ -79,9 +81,10 @@ def test_the_paper_rules_run_the_same_repair_their_own_way(tmp_path):
     g = GOLDEN
     skill = skill_from_json(g["skill"], source="repair_558b771.json")
     out = tmp_path / "paper.mcap"
-    result = improve(skill, g["task"], dict(get_task(g["task"]).perturbations), "pi2-es-cov",
-                     g["seed"], out=str(out), camera=CameraConfig(*g["camera"]),
-                     config=SearchConfig(max_episodes=3, rules=RULES["paper"]), progress=False)
+    result = improve(skill, g["task"], dict(get_task(g["task"]).perturbations),
+                     library_method("pi2-es-cov"), g["seed"], out=str(out),
+                     camera=CameraConfig(*g["camera"]), max_episodes=3, rules="paper",
+                     progress=False)
     assert result.rules == "paper" and "rules=paper" in LogReader(out).session.notes
     rollouts, updates = _logged(out)
     kflog = GOLDEN["runs"]["pi2-es-cov"]

@@ -22,7 +22,6 @@ def improve_log(tmp_path_factory) -> tuple[Path, list]:
     from kflog.record import learn_sim_skill
     from kflog.repair.session import improve
     from kflog.sim.teachers import PAPER_PERTURBATIONS
-    from learners.policy_search import SearchConfig
 
     path = tmp_path_factory.mktemp("improve") / "bo_pi2.mcap"
     skill = learn_sim_skill(TASK, seed=0, n_demos=4)
@@ -33,7 +32,7 @@ def improve_log(tmp_path_factory) -> tuple[Path, list]:
         "bo-pi2",
         seed=0,
         out=str(path),
-        config=SearchConfig(rollouts_per_episode=3, max_episodes=2),
+        settings={"rollouts_per_episode": 3}, max_episodes=2,
         progress=False,
     )
     return path, [m.message for m in LogReader(path).messages()]

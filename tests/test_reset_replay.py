@@ -14,7 +14,6 @@ from kflog.robot import load_robot
 from kflog.sim import learning_camera
 from kflog.sim.tasks import get_task
 from kflog.skill import save_skill, skill_from_json
-from learners.policy_search import SearchConfig
 
 GOLDEN = json.loads((Path(__file__).parent / "data" / "repair_558b771.json").read_text())
 
@@ -28,12 +27,11 @@ def _returns(path):
 def test_replay_resets_reach_the_rollout_windows_that_snapshots_restore(tmp_path):
     skill = skill_from_json(GOLDEN["skill"])
     perturb = dict(get_task(GOLDEN["task"]).perturbations)
-    cfg = SearchConfig(max_episodes=1)
     runs = {}
     for mode in ("snapshot", "replay"):
         out = tmp_path / f"{mode}.mcap"
         r = improve(skill, GOLDEN["task"], perturb, "pi2-es-cov", GOLDEN["seed"], out=str(out),
-                    camera=learning_camera(), config=cfg, progress=False, reset=mode)
+                    camera=learning_camera(), max_episodes=1, progress=False, reset=mode)
         assert r.reset == mode and f"reset={mode}" in LogReader(out).session.notes
         runs[mode] = (r, _returns(out))
     (snap, rs), (rep, rr) = runs["snapshot"], runs["replay"]
@@ -85,9 +83,9 @@ def test_every_execution_on_a_resettable_robot_starts_with_a_reset():
     robot = ResetOnlyPanda(task=GOLDEN["task"])
     try:
         r = improve(skill, GOLDEN["task"], dict(get_task(GOLDEN["task"]).perturbations),
-                    "pi2-es-cov", GOLDEN["seed"], config=SearchConfig(max_episodes=1),
+                    "pi2-es-cov", GOLDEN["seed"], max_episodes=1,
                     progress=False, reset="replay", robot=robot)
-        k = SearchConfig().rollouts_per_episode
+        k = int(r.settings.get("rollouts_per_episode", 6))
         assert robot.resets == 1 + r.episodes * (k + 1)  # the first, then K rollouts + mean
         assert r.robot == "reset_only_panda" and r.reset == "replay"
     finally:

@@ -8,6 +8,7 @@ it from the *measured* one; where a press on the lid stops the arm they differed
 up to 215 of 250 (close-box-2).
 """
 
+import numpy as np
 import pytest
 
 from kflog.execution import prepare
@@ -41,14 +42,15 @@ def test_rollout_at_the_mean_replays_the_mean_execution(runner):
     for pair in first.assessment.pairs:
         j_e = first.assessment.keyframe_of(pair)
         for state in (*pair, *runner.upstream(pair, j_e)[:2]):  # e, s, two states before s
-            ctx = RolloutContext(0, 0, pair, state, Proposal(means[state].copy()), "test",
-                                 j_e)
             mean = runner.execute_mean(0, means.copy(), Focus(pair, state, "test", j_e))
-            kf = runner.mean_run.kf_sample
-            progress_mean = runner.mean_run.ground_truth[int(kf[j_e])].progress
-            ret = runner.rollout(ctx, means.copy(), means[state].copy())
+            ctx = RolloutContext(0, 0, pair, state, Proposal(means[state].copy()), "test",
+                                 j_e, mean=mean)
+            mean_run = mean.world.mean.run
+            progress_mean = mean_run.ground_truth[int(mean_run.kf_sample[j_e])].progress
+            run = runner.run_rollout(ctx, means.copy(), means[state].copy())
+            ret = run.normalised_return
             # the rollout's last sample is the mean execution's sample at keyframe j_e
-            assert runner.last_rollout.ground_truth[-1].progress == pytest.approx(
+            assert run.ground_truth[-1].progress == pytest.approx(
                 progress_mean, abs=0.02), (pair, state)
             # under replay every reset after the first draws a new start state (lid
             # jitter +-2 deg): on pair (1, 2) one mean execution earned 94.8 where the
@@ -70,7 +72,50 @@ def test_rollout_logs_upstream_means_whose_quaternion_is_off_unit(runner):
     j_e = first.assessment.keyframe_of(pair)
     p = runner.upstream(pair, j_e)[0]
     means[pair[0], 3:] *= 0.997  # s is commanded after theta (the update of p)
-    ctx = RolloutContext(0, 0, pair, p, Proposal(means[p].copy()), "test", j_e)
-    runner.execute_mean(0, means, Focus(pair, p, "test", j_e))
+    mean = runner.execute_mean(0, means, Focus(pair, p, "test", j_e))
+    ctx = RolloutContext(0, 0, pair, p, Proposal(means[p].copy()), "test", j_e, mean=mean)
     ret = runner.rollout(ctx, means, means[p].copy())
     assert 0.0 <= ret <= 250.0
+
+
+@pytest.mark.parametrize("reset", ["snapshot", "replay"])
+def test_the_same_rollouts_in_another_order_give_the_same_returns(reset):
+    # the runner keeps nothing between calls: a rollout depends on the mean execution it
+    # is given (its snapshots, poses, beliefs) and on its own reset seed only. On a robot
+    # without memory (the simulator has a little, see tests/toy_robot.py) the returns are
+    # then bit for bit the same in any order.
+    import json
+    from pathlib import Path
+
+    from toy_robot import ToyRobot
+
+    from kflog.skill import skill_from_json
+
+    golden = json.loads((Path(__file__).parent / "data" / "repair_558b771.json").read_text())
+    ready = prepare(skill_from_json(golden["skill"]), {})
+    robot = ToyRobot()
+    runner = RobotRunner(ready.executor, robot, RepairLog(None), seed=3,
+                         rollouts_per_episode=4, reset=reset)
+    means = ready.means
+    traj = runner.traj
+    j_e = len(traj.action_states) - 1
+    pair = (int(traj.action_states[j_e - 1]), int(traj.action_states[j_e]))
+    states = [pair[1], pair[0], *runner.upstream(pair, j_e)[:2]]
+    rng = np.random.default_rng(4)
+    thetas = [means[a] + np.r_[rng.normal(0, 0.05, 3), np.zeros(4)] for a in states]
+
+    def returns(order, between=None):
+        mean = runner.execute_mean(0, means.copy(), Focus(pair, states[0], "test", j_e))
+        if between is not None:  # another mean execution after the one rollouts start from
+            runner.execute_mean(1, between)
+        out = {}
+        for i in order:
+            ctx = RolloutContext(0, i, pair, states[i], Proposal(thetas[i]), "test", j_e,
+                                 mean=mean)
+            out[i] = runner.rollout(ctx, means.copy(), thetas[i])
+        return out
+
+    forward = returns(range(len(states)))
+    backward = returns(reversed(range(len(states))), between=means.copy() + 0.03)
+    assert forward == backward
+    assert len(set(forward.values())) > 1  # the rollouts did differ from one another

@@ -29,7 +29,6 @@ def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     from kflog.sim.teachers import PAPER_PERTURBATIONS
     from kflog.skill.demos import read_demonstration
     from kflog.skill.learn import learn_skill, write_learn_log
-    from learners.policy_search import SearchConfig
 
     d = tmp_path_factory.mktemp("tf")
     recorded = record_demonstrations(TASK, "expert", 3, 0, d / "demos", camera=CAMERA)
@@ -40,7 +39,7 @@ def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
                   log_path=d / "execute.mcap")
     improve(skill, TASK, dict(PAPER_PERTURBATIONS[TASK]), "bo-pi2", 0,
             out=str(d / "improve.mcap"), camera=CAMERA, progress=False,
-            config=SearchConfig(rollouts_per_episode=2, max_episodes=1))
+            settings={"rollouts_per_episode": 2}, max_episodes=1)
     return {"demonstration": recorded[0].path, "learn": d / "learn.mcap",
             "execute": d / "execute.mcap", "improve": d / "improve.mcap"}
 

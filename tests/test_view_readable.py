@@ -31,7 +31,6 @@ def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     from kflog.sim.teachers import PAPER_PERTURBATIONS
     from kflog.skill.demos import read_demonstration
     from kflog.skill.learn import learn_skill
-    from learners.policy_search import SearchConfig
 
     d = tmp_path_factory.mktemp("readable")
     recorded = record_demonstrations(TASK, "expert", 3, 0, d / "demos", camera=CAMERA)
@@ -41,7 +40,7 @@ def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         out[method] = d / f"{method}.mcap"
         improve(skill, TASK, dict(PAPER_PERTURBATIONS[TASK]), method, 0, out=str(out[method]),
                 camera=CAMERA, progress=False,
-                config=SearchConfig(rollouts_per_episode=2, max_episodes=1))
+                settings={"rollouts_per_episode": 2}, max_episodes=1)
     return out
 
 

@@ -159,6 +159,10 @@ class RobotRunner:
     # ------------------------------------------------------------ rollouts
     def rollout(self, context: RolloutContext, means: np.ndarray, theta: np.ndarray) -> float:
         """Execute one segment rollout from the context's mean execution; its return."""
+        return normalised_return(self.run_rollout(context, means, theta).rewards)
+
+    def run_rollout(self, context: RolloutContext, means: np.ndarray, theta: np.ndarray) -> Run:
+        """Execute and log one segment rollout (:meth:`rollout`); the run itself."""
         if context.mean is None or not isinstance(context.mean.world, MeanState):
             raise ValueError("RobotRunner.rollout needs the mean execution it starts from "
                              "(RolloutContext.mean, from RobotRunner.execute_mean)")
@@ -171,9 +175,9 @@ class RobotRunner:
                 else reset_seed(self.seed, self.reset, episode, context.rollout_index))
         run = execute_rollout(self.executor, self.env, start.mean, window, poses,
                               reset=self.reset, reset_seed=seed)
-        ret = normalised_return(run.rewards)
-        self._log_rollout(context, theta, poses, run, ret, start, window, seed)
-        return ret
+        self._log_rollout(context, theta, poses, run, normalised_return(run.rewards), start,
+                          window, seed)
+        return run
 
     def _log_rollout(self, ctx: RolloutContext, theta, commanded, run: Run, ret: float,
                      start: MeanState, window, seed: int | None) -> None:

@@ -39,6 +39,7 @@ from learners.policy_search.methods import (
     check_settings,
     get_method,
     library_defaults,
+    library_method,
 )
 from learners.policy_search.samplers import (
     ALPHA,
@@ -69,6 +70,7 @@ __all__ = [
     "check_settings",
     "get_method",
     "library_defaults",
+    "library_method",
     "COVARIANCE_FLOOR",
     "DEFAULT_RULES",
     "H",

@@ -110,6 +110,12 @@ def get_method(name: str | Method) -> Method:
     return name if isinstance(name, Method) else METHODS[canonical_method(name)]
 
 
+def library_method(name: str | Method) -> Method:
+    """The method with none of its preset's settings: the library defaults (how runs made
+    before the presets ran; tests that replay them use it)."""
+    return dataclasses.replace(get_method(name), settings=MappingProxyType({}))
+
+
 def check_settings(method: Method | str, values: Mapping[str, float]) -> None:
     """Refuse unknown settings, a sampler setting of a method without it, bad values.
 
@@ -154,4 +160,5 @@ __all__ = [
     "check_settings",
     "get_method",
     "library_defaults",
+    "library_method",
 ]

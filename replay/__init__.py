@@ -8,8 +8,10 @@
   applied to each message as a LogWriter writes it.
 * :mod:`replay.blueprint` -- ``build_blueprint(summaries)``, a pure function.
 * :mod:`replay.rrd_read` -- ``read_rrd(path)``: a saved ``.rrd`` back as rows.
-* :mod:`replay.reexecute` -- ``demonstration_segment``, ``rollout_segment``,
-  ``reexecute(segment) -> ReplayReport``.
+* :mod:`replay.reexecute` -- ``demonstration_segment``, ``reexecute(segment) ->
+  ReplayReport``: a demonstration's keyframes again in the simulation.
+* :mod:`replay.repair_replay` -- ``replay_repair(reader) -> list[ExecutionCheck]``: every
+  execution of a repair log, exactly as the repair ran it.
 
 Nothing here is imported by ``kflog`` or ``learners`` at import time; rerun is imported
 only by these modules.

@@ -1,19 +1,14 @@
-"""Re-execute a recorded demonstration or rollout in the simulation and compare.
+"""Re-execute a recorded demonstration in the simulation and compare.
 
-A demonstration is replayed as its keyframe poses, a rollout as its commanded poses, from
-the task's start state (``reset`` with the session's seed and the logged initial object
-joint position). The replayed end-effector path is compared sample by sample (both are
-10 Hz from the start of the motion) with the logged one, and the simulator's success
-test at the end with the logged ground truth.
+A demonstration is replayed as its keyframe poses, in one motion as it was recorded,
+from the task's start state (``reset`` with the session's seed and the logged initial
+object joint position), through :func:`kflog.execution.run_chunks`, the executor's own
+path. The replayed end-effector path is compared sample by sample (both are 10 Hz from
+the start of the motion) with the logged one, and the simulator's success test at the
+end with the logged ground truth.
 
-A rollout of a sub-goal (s, e) started, in the improve run, from the simulator state
-saved at a keyframe of the latest mean-skill execution (``kflog.repair.RobotRunner``).
-Poses are executed by :func:`kflog.execution.run_chunks`, the executor's own path.
-That state is rebuilt here by executing the mean skill's keyframe poses, one by one, up
-to the keyframe the rollout started from: the poses come from the trajectory of the
-latest ModelSnapshot before the rollout (the means the mean skill ran with), or from the
-latest mean-skill Rollout message. When that fails the robot moves straight to the logged
-start pose with the object in its start state, and the report says so.
+A repair log's executions are replayed exactly by :mod:`replay.repair_replay`, from what
+the log records of each (its reset seed, window and commanded poses).
 """
 
 from __future__ import annotations
@@ -24,13 +19,13 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from kflog.constants import Topic
-from kflog.errors import InputError, KflogError
+from kflog.errors import InputError
 from kflog.execution import run_chunks
 from kflog.log import LogReader
-from schemas import EndEffectorPose, Keyframe, ModelSnapshot, ObjectGroundTruth, Pose, Rollout
+from schemas import EndEffectorPose, Keyframe, ObjectGroundTruth, Pose
 
-#: A rollout whose logged start is farther than this (m) from the home pose gets a
-#: prefix move to that start.
+#: A demonstration whose logged start is farther than this (m) from the home pose gets a
+#: move to that start first (the report says so).
 PREFIX_TOL_M = 0.01
 
 
@@ -41,7 +36,7 @@ class Segment:
     Attributes
     ----------
     source : str
-        e.g. ``"demonstration (5 keyframes)"`` or ``"episode 2 rollout 1"``.
+        e.g. ``"demonstration (5 keyframes)"``.
     task : str
     seed : int
     poses : array of shape (K, 7)
@@ -52,12 +47,6 @@ class Segment:
         Logged ground truth at the end of the segment (None when the log has none).
     start_q : float or None
         Logged object joint position at the start (None: the task's default).
-    prefix : array of shape (P, 7)
-        Poses executed one by one before ``poses`` to rebuild the starting state (not
-        compared); P = 0 for demonstrations and mean-skill rollouts.
-    chunked : bool
-        Execute ``poses`` one execution per pose (how the mean skill is run, each segment
-        starting from the measured pose) instead of one motion through all of them.
     notes : list of str
     """
 
@@ -68,8 +57,6 @@ class Segment:
     logged_ee: np.ndarray
     logged_truth: ObjectGroundTruth | None
     start_q: float | None
-    prefix: np.ndarray = field(default_factory=lambda: np.zeros((0, 7)))
-    chunked: bool = False
     notes: list[str] = field(default_factory=list)
 
 
@@ -81,7 +68,7 @@ class ReplayReport:
     ----------
     segment : Segment
     replayed_ee : array of shape (n', 7)
-        Replayed end-effector poses (10 Hz, after any prefix move).
+        Replayed end-effector poses (10 Hz, after any move to the logged start).
     position_dev_m : array of shape (min(n, n'),)
         Per-sample position deviation from the logged sample at the same time.
     angle_dev_rad : array of shape (min(n, n'),)
@@ -199,89 +186,6 @@ def demonstration_segment(reader: LogReader) -> Segment:
     )
 
 
-def rollout_segment(reader: LogReader, episode: int, rollout: int) -> Segment:
-    """Rollout ``rollout`` of ``episode`` of an improve log (its commanded poses)."""
-    task, seed = _session(reader)
-    found = [
-        m.message
-        for m in reader.messages(Topic.ROLLOUT)
-        if isinstance(m.message, Rollout)
-        and (m.message.episode, m.message.rollout_index) == (episode, rollout)
-    ]
-    if not found:
-        have = sorted(
-            {(m.message.episode, m.message.rollout_index) for m in reader.messages(Topic.ROLLOUT)}
-        )
-        raise InputError(
-            f"{reader.path}: no rollout {rollout} in episode {episode} (the log has "
-            f"{len(have)} rollouts, e.g. {have[:5]})"
-        )
-    r = found[0]
-    if not r.commanded_poses:
-        raise InputError(
-            f"{reader.path}: episode {episode} rollout {rollout} has no commanded "
-            "poses to re-execute"
-        )
-    ee, truth = _stream(reader, r.start_time_ns or None, r.end_time_ns or None)
-    _, truth0 = _stream(reader)
-    prefix, notes = np.zeros((0, 7)), []
-    if not r.is_mean_rollout and len(ee):
-        prefix, notes = _prefix(reader, r.start_time_ns, ee[0])
-    return Segment(
-        source=f"episode {episode} rollout {rollout}"
-        + (" (mean skill)" if r.is_mean_rollout else ""),
-        task=task,
-        seed=seed,
-        poses=np.stack([p.to_array() for p in r.commanded_poses]),
-        logged_ee=ee,
-        logged_truth=truth[-1] if truth else None,
-        start_q=truth0[0].joint_positions[0] if truth0 and truth0[0].joint_positions else None,
-        prefix=prefix,
-        chunked=r.is_mean_rollout,
-        notes=notes,
-    )
-
-
-def _mean_poses(reader: LogReader, before_ns: int) -> tuple[np.ndarray | None, str]:
-    """Keyframe poses (K, 7) of the latest mean-skill execution before ``before_ns``."""
-    mean, snap = None, None
-    for m in reader.messages([Topic.ROLLOUT, Topic.MODEL_SNAPSHOT], end_ns=before_ns):
-        if isinstance(m.message, Rollout) and m.message.is_mean_rollout:
-            mean = m.message
-        elif isinstance(m.message, ModelSnapshot):
-            snap = m.message
-    if snap is not None:  # the mean skill executed after this snapshot ran with its means
-        from kflog.skill import skill_from_json
-
-        try:
-            skill = skill_from_json(snap.skill_json, source=f"{reader.path} snapshot")
-        except KflogError:
-            snap = None
-        else:
-            states = skill.trajectory().action_states
-            src = f"the trajectory of the model snapshot after episode {snap.after_episode}"
-            return np.asarray(skill.dbn.means_action_[states], dtype=float), src
-    if mean is not None:
-        poses = np.stack([p.to_array() for p in mean.commanded_poses])
-        return poses, f"the mean skill of episode {mean.episode}"
-    return None, "no mean-skill execution or readable model snapshot precedes the rollout"
-
-
-def _prefix(reader: LogReader, start_ns: int, start_pose: np.ndarray) -> tuple[np.ndarray, list]:
-    """Mean-skill poses to execute before a rollout so that it starts where it did."""
-    poses, src = _mean_poses(reader, start_ns)
-    if poses is None:
-        return np.zeros((0, 7)), [f"starting state not rebuilt: {src}"]
-    dist = np.linalg.norm(poses[:, :3] - start_pose[:3], axis=1)
-    j = int(np.argmin(dist))
-    if dist[j] > PREFIX_TOL_M:
-        return np.zeros((0, 7)), [
-            f"starting state not rebuilt: no keyframe of {src} is within {PREFIX_TOL_M} m of "
-            f"the rollout's start (nearest {dist[j]:.3f} m)"
-        ]
-    return poses[: j + 1], [f"starting state rebuilt by executing keyframes 1..{j + 1} of {src}"]
-
-
 def path_distance(points: np.ndarray, path: np.ndarray) -> np.ndarray:
     """Distance of each point to the polyline ``path``.
 
@@ -323,9 +227,6 @@ def reexecute(segment: Segment) -> ReplayReport:
     with PandaTaskEnv(segment.task) as env:
         options = None if segment.start_q is None else {"start_q": segment.start_q}
         env.reset(seed=segment.seed, options=options)
-        # one pose per chunk, as the mean skill was run (kflog.execution)
-        run_chunks(env, [p[None] for p in segment.prefix], capture_clouds=False,
-                   capture_keyframe_clouds=False)
         notes = list(segment.notes)
         logged = segment.logged_ee
         here = env.ee_pose()
@@ -336,22 +237,13 @@ def reexecute(segment: Segment) -> ReplayReport:
                 f"the logged segment starts {gap:.3f} m from the start pose: moved there "
                 "first, with the object in its start state"
             )
-        t, ee, reached = _run(env, segment.poses, segment.chunked)
+        # one motion through every keyframe, as a demonstration is recorded
+        ex = run_chunks(env, [segment.poses], capture_clouds=False,
+                        capture_keyframe_clouds=False)
+        t, ee, reached = ex.t_ns, ex.ee_pose, ex.keyframe_ee_pose
         truth = env.ground_truth()
     pos, ang = _deviation(logged, ee)
     kf = np.linalg.norm(reached[:, :3] - segment.poses[:, :3], axis=1)
     seg = replace(segment, notes=notes)
     along = path_distance(ee[:, :3], logged[:, :3]) if len(logged) else np.zeros(0)
     return ReplayReport(seg, ee, pos, ang, kf, truth, t - (t[0] if t.size else 0), along)
-
-
-def _run(env, poses: np.ndarray, chunked: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Execute ``poses`` (K, 7) in one motion, or one chunk per pose when ``chunked``
-    (:func:`kflog.execution.run_chunks`, as the executor runs a skill).
-
-    Returns sample times (n,), end-effector poses (n, 7) and the pose reached at each
-    keyframe (K, 7).
-    """
-    chunks = [p[None] for p in poses] if chunked else [poses]
-    ex = run_chunks(env, chunks, capture_clouds=False, capture_keyframe_clouds=False)
-    return ex.t_ns, ex.ee_pose, ex.keyframe_ee_pose

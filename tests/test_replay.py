@@ -11,8 +11,7 @@ from kflog.constants import Topic
 from kflog.log import LogReader, LogWriter
 from kflog.sim.env import PandaTaskEnv
 from kflog.sim.teachers import PAPER_PERTURBATIONS, expert_keyframes, perturb
-from replay.reexecute import demonstration_segment, path_distance, reexecute, rollout_segment
-from replay.rrd_read import read_rrd
+from replay.reexecute import demonstration_segment, path_distance, reexecute
 from schemas import (
     EndEffectorPose,
     Keyframe,
@@ -107,31 +106,11 @@ def test_tampered_log_deviates_and_outcome_differs(tmp_path):
     assert main(["replay", str(path), "--in-sim", "--check"]) == 3
 
 
-def test_rollout_replay_cli_and_rrd(tmp_path, capsys):
+def test_a_repair_log_without_its_setup_is_refused_with_the_reason(tmp_path, capsys):
+    # an improve log from a kflog that did not record what a replay needs: refused, not
+    # replayed by guesswork
     path = tmp_path / "improve.mcap"
     record(path, seed=5, kind="improve")
-    seg = rollout_segment(LogReader(path), 0, 0)
-    assert seg.source.startswith("episode 0 rollout 0")
-    out = tmp_path / "replay.rrd"
-    code = main(
-        [
-            "replay",
-            str(path),
-            "--in-sim",
-            "--episode",
-            "0",
-            "--rollout",
-            "0",
-            "--save",
-            str(out),
-            "--check",
-        ]
-    )
-    assert code == 0
-    text = capsys.readouterr().out
-    assert "outcome MATCHES the log" in text
-    rrd = read_rrd(out)
-    replayed = rrd["/replayed/world/object/ee"].series("Transform3D:translation", "sim_time")
-    assert len(replayed) == len(seg.logged_ee)
-    np.testing.assert_allclose(replayed[-1][1][0], seg.logged_ee[-1, :3], atol=1e-6)
-    assert main(["replay", str(path), "--in-sim", "--episode", "9", "--rollout", "0"]) == 1
+    assert main(["replay", str(path), "--in-sim", "--episode", "0", "--rollout", "0"]) == 1
+    err = capsys.readouterr().err
+    assert str(path) in err and "/repair/setup" in err and "re-run kflog improve" in err

@@ -3,16 +3,24 @@ and re-executed rollout by rollout."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from kflog.app.cli import main
 from kflog.log import LogReader
-from replay.reexecute import reexecute, rollout_segment
 from replay.rrd_read import read_rrd
 from replay.view import log_files, new_stream
-from schemas import EpisodeSummary, Rollout, StepReward, SubgoalFailure
+from schemas import (
+    EpisodeSummary,
+    RobotExecution,
+    Rollout,
+    SessionInfo,
+    StepReward,
+    SubgoalFailure,
+)
 
 TASK = "close-box-1"
 
@@ -102,15 +110,54 @@ def test_view_shows_the_ucb_candidates_and_the_chosen_one(improve_log, tmp_path)
     assert all(cands[k] == [] and chosen[k] == [] for k in range(len(rollouts)) if k not in scored)
 
 
-def test_rollouts_replay_from_the_rebuilt_state(improve_log):
+def test_every_execution_replays_exactly_as_the_repair_ran_it(improve_log, tmp_path, capsys):
     path, messages = improve_log
+    executions = [m for m in messages if isinstance(m, RobotExecution)]
+    assert any(e.is_mean for e in executions)
+    assert any(not e.is_mean and e.commanded.rows > 1 for e in executions), \
+        "the run must have a multi-pose rollout (a start-state update)"
+    assert main(["replay", str(path), "--in-sim", "--all", "--json", "--check"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["matches"] is True
+    rows = report["rollouts"]
+    assert [(r["episode"], r["rollout"]) for r in rows] == [
+        (e.episode, e.rollout_index) for e in executions]
+    for r in rows:  # snapshot resets: the replay equals the log
+        assert r["max_deviation_mm"] <= 0.01, r
+        assert abs(r["logged_return"] - r["replayed_return"]) <= 1e-6, r
+        assert abs(r["logged_progress"] - r["replayed_progress"]) <= 0.005, r
+        assert r["matches"] is True
+    assert set(rows[0]) >= {"episode", "rollout", "max_deviation_mm", "logged_return",
+                            "replayed_return", "logged_progress", "replayed_progress",
+                            "matches"}
+    # one multi-pose rollout alone, saved for the viewer
+    multi = next(e for e in executions if not e.is_mean and e.commanded.rows > 1)
+    rrd = tmp_path / "one.rrd"
+    assert main(["replay", str(path), "--in-sim", "--episode", str(multi.episode),
+                 "--rollout", str(multi.rollout_index), "--check", "--save", str(rrd)]) == 0
+    assert "1 executions replayed: 1 match the log" in capsys.readouterr().out
+    assert rrd.stat().st_size > 0
+
+
+def test_check_exits_3_when_the_log_differs_from_the_replay(improve_log, tmp_path, capsys):
+    # the same log with one execution's logged return changed by 1e-3
+    from kflog.log import LogWriter
+
+    path, _ = improve_log
     reader = LogReader(path)
-    rollouts = [m for m in messages if isinstance(m, Rollout)]
-    plain = next(r for r in rollouts if not r.is_mean_rollout)
-    mean = next(r for r in rollouts if r.is_mean_rollout)
-    for r in (plain, mean):
-        seg = rollout_segment(reader, r.episode, r.rollout_index)
-        assert (len(seg.prefix) > 0) == (not r.is_mean_rollout)
-        report = reexecute(seg)
-        assert report.path_dev_m.max() < 0.002, report.format()
-        assert report.outcome_matches is True, report.format()
+    tampered = tmp_path / "tampered.mcap"
+    target = None
+    with LogWriter(tampered, session=reader.session) as w:
+        for m in reader.messages():
+            msg = m.message
+            if isinstance(msg, SessionInfo):
+                continue
+            if isinstance(msg, RobotExecution) and target is None and not msg.is_mean:
+                target = (msg.episode, msg.rollout_index)
+                msg = msg.model_copy(update={"normalised_return": msg.normalised_return + 1e-3})
+            w.write(m.topic, msg, m.log_time_ns)
+    assert target is not None
+    code = main(["replay", str(tampered), "--in-sim", "--episode", str(target[0]),
+                 "--rollout", str(target[1]), "--check"])
+    assert code == 3
+    assert "DIFFERS" in capsys.readouterr().out

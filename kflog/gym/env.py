@@ -47,8 +47,8 @@ except ImportError as e:  # pragma: no cover - depends on the installed extras
                       "pip install 'kflog[gym]' (or pip install 'gymnasium>=1.4')") from e
 
 from kflog.errors import InputError
-from kflog.execution import skill_reward
-from kflog.robot import robot_workspace
+from kflog.execution import SkillExecutor, prepare, run_chunks
+from kflog.robot import robot_timing, robot_workspace
 from kflog.sim.camera import CameraConfig, learning_camera
 from kflog.sim.env import PandaTaskEnv
 from kflog.sim.tasks import get_task
@@ -95,13 +95,14 @@ class PandaKeyframeEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             raise InputError(f"render_mode must be None or 'rgb_array' (got {render_mode!r})")
         self.render_mode = render_mode
         self.skill = self._load(skill)
+        self.sim = PandaTaskEnv(self.task, camera=camera or learning_camera())
+        # with a skill, what a step observes is what the executor observes (kflog.execution)
+        self._executor: SkillExecutor | None = None
         if self.skill is not None:
-            self._reward = skill_reward(self.skill)
-            self._encoder = self.skill.encoder
+            self._executor = prepare(self.skill, timing=robot_timing(self.sim)).executor
             n_features = int(self.skill.dbn.means_goal_.shape[1])
             n_keyframes = len(self.skill.trajectory().poses)
         else:
-            self._reward = None
             self._encoder = GridDescriptor()
             n_features = self._encoder.dim
             n_keyframes = len(self.task.keyframes)
@@ -110,7 +111,6 @@ class PandaKeyframeEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
                 raise InputError(f"max_keyframes must be >= 1 (got {max_keyframes!r})")
             n_keyframes = int(max_keyframes)
         self.max_keyframes = n_keyframes
-        self.sim = PandaTaskEnv(self.task, camera=camera or learning_camera())
         self.workspace = ws = robot_workspace(self.sim)
         self.action_space = spaces.Box(np.r_[ws.lower, -np.ones(4)].astype(np.float32),
                                        np.r_[ws.upper, np.ones(4)].astype(np.float32),
@@ -142,9 +142,8 @@ class PandaKeyframeEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
 
     # ------------------------------------------------------------------ features
     def _features(self, clouds: list[np.ndarray]) -> np.ndarray:
-        """Goal features of clouds, shape (n, k): the skill's, or the raw descriptor."""
-        desc = np.stack([self._encoder.encode(c) for c in clouds])
-        return desc if self.skill is None else self.skill.goal_model.transform(desc)
+        """Goal features of clouds without a skill, shape (n, k): the raw descriptor."""
+        return np.stack([self._encoder.encode(c) for c in clouds])
 
     def _obs(self, features: np.ndarray) -> dict[str, np.ndarray]:
         ee = np.asarray(self.sim.ee_pose(), dtype=float)
@@ -183,14 +182,14 @@ class PandaKeyframeEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         super().reset(seed=seed)
         sim_seed = int(self.np_random.integers(2**31))
         raw, _ = self.sim.reset(seed=sim_seed, options=options)
-        feats = self._features([raw["cloud"]])
         self._steps, self._over = 0, False
         info: dict[str, Any] = {"sim_seed": sim_seed, "keyframe": 0, **self._truth()}
-        if self._reward is not None:
-            beliefs = self._reward.beliefs(feats)
+        if self._executor is not None:
+            feats, beliefs, rewards = self._executor.observe([raw["cloud"]])
             self._belief = beliefs[-1]
-            info.update(goal_belief=beliefs[-1].copy(),
-                        reward=float(self._reward.rewards(beliefs, feats)[-1]))
+            info.update(goal_belief=beliefs[-1].copy(), reward=float(rewards[-1]))
+        else:
+            feats = self._features([raw["cloud"]])
         return self._obs(feats[-1]), info
 
     def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict]:
@@ -215,9 +214,9 @@ class PandaKeyframeEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             raise RuntimeError("call reset() before step() (the episode is over or not "
                                "started)")
         pose = self._pose(action)
-        with_skill = self._reward is not None
-        ex = self.sim.execute(pose[None], capture_clouds=with_skill,
-                              capture_keyframe_clouds=not with_skill)
+        with_skill = self._executor is not None
+        ex = run_chunks(self.sim, [pose[None]], capture_clouds=with_skill,
+                        capture_keyframe_clouds=not with_skill)
         self._steps += 1
         truth = self._truth()
         terminated = truth["success"]
@@ -225,11 +224,9 @@ class PandaKeyframeEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self._over = terminated or truncated
         info: dict[str, Any] = {"keyframe": self._steps, "commanded_pose": pose,
                                 "samples": len(ex.t_ns) - 1, **truth}
-        if self._reward is not None:
+        if self._executor is not None:
             # the motion's first sample is the state the previous step observed
-            feats = self._features(ex.clouds[1:])
-            beliefs = self._reward.beliefs(feats, self._belief)
-            rewards = self._reward.rewards(beliefs, feats)
+            feats, beliefs, rewards = self._executor.observe(ex.clouds[1:], self._belief)
             self._belief = beliefs[-1]
             reward = float(rewards[-1])
             info.update(goal_belief=beliefs[-1].copy(), rewards=rewards)

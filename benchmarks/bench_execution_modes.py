@@ -31,7 +31,7 @@ def measure(task: str, seed: int) -> dict:
     """Learn the expert skill of (task, seed) and execute it both ways."""
     with tempfile.TemporaryDirectory() as d:
         logs = record_demonstrations(task=task, teacher="expert", n_demos=6, seed=seed,
-                                     out_dir=Path(d) / "demos", progress=False)
+                                     out_dir=Path(d) / "demos", show_progress=False)
         learn_skill_from_logs(logs, out=Path(d) / "skill.json", random_state=seed)
         skill = load_skill(Path(d) / "skill.json")
     with PandaTaskEnv(task, camera=learning_camera()) as env:
@@ -39,7 +39,7 @@ def measure(task: str, seed: int) -> dict:
         one = env.execute(skill.trajectory().poses, capture_clouds=False).final_ground_truth
     chunked = execute_skill(skill, seed=seed)
     return {"task": task, "seed": seed, "one_call_success": bool(one.success),
-            "one_call_progress": float(one.progress), "chunked_success": chunked.success,
+            "one_call_progress": float(one.progress), "chunked_success": chunked.task_success,
             "chunked_progress": chunked.progress,
             "chunked_assessed_success": chunked.assessment.success}
 

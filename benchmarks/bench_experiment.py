@@ -30,7 +30,7 @@ def one_case(task: str, seed: int, root: Path) -> list[tuple[str, float]]:
     rows = []
     t = time.perf_counter()
     logs = pipeline.record_demonstrations(task=task, teacher="expert", n_demos=N_DEMOS,
-                                          seed=seed, out_dir=root / "demos", progress=False)
+                                          seed=seed, out_dir=root / "demos", show_progress=False)
     rows.append((f"record {N_DEMOS} demonstrations", time.perf_counter() - t))
     t = time.perf_counter()
     pipeline.learn_skill_from_logs(logs, out=root / "skill.json", learn_log=root / "learn.mcap",
@@ -52,7 +52,7 @@ def sweep(seeds: int, tasks: tuple[str, ...], jobs: int, root: Path) -> float:
     """Wall time of a sweep into a fresh directory."""
     config = ExperimentConfig(tasks=tasks, seeds=tuple(range(seeds)))
     t = time.perf_counter()
-    run_sweep(config, root, jobs=jobs, progress=False)
+    run_sweep(config, root, jobs=jobs, show_progress=False)
     return time.perf_counter() - t
 
 

@@ -48,14 +48,16 @@ def run_case(task: str, seed: int, width: int, height: int) -> list[dict]:
 
     cam = CameraConfig(width=width, height=height)
     skill = learn_sim_skill(task, seed=seed, camera=cam)
-    check = improve(skill, task, {}, "bo-pi2", seed, camera=cam, progress=False)
+    check = improve(skill, task, {}, "bo-pi2", seed, camera=cam, show_progress=False)
     out = []
     for method in METHODS:
         t0 = time.perf_counter()
         r = improve(skill, task, dict(get_task(task).perturbations), method, seed, camera=cam,
-                    progress=False)
+                    show_progress=False)
         d = r.to_json()
-        d.update(wall_s=time.perf_counter() - t0, unperturbed_success=check.task_success)
+        # this benchmark's tables count the method's own test as "success"
+        d.update(wall_s=time.perf_counter() - t0, unperturbed_success=check.task_success,
+                 success=r.assessed_success)
         out.append(d)
     return out
 
@@ -103,7 +105,7 @@ def table(rows: list[dict]) -> str:
 def head_to_head(rows: list[dict]) -> str:
     """Seed-for-seed comparison, by the experiment report's rule (returns within 0.5 tie).
 
-    ``success`` here is the method's own assessment (``ImproveResult.success``).
+    ``success`` here is the method's own assessment (``ImproveResult.assessed_success``).
     """
     from kflog.app.experiment.report import head_to_head as report_head_to_head
 

@@ -130,7 +130,7 @@ def _run(base: Path, name: str, config: ExperimentConfig, jobs: int) -> list[dic
     """Run one configuration in ``base/name`` (sharing the prepared cases); its runs."""
     out = base / name
     copy_cases(base / "_cases", out)
-    run_sweep(config, out, jobs=jobs, progress=True)
+    run_sweep(config, out, jobs=jobs, show_progress=True)
     return load_runs(out, config.suite)[0]
 
 
@@ -186,7 +186,7 @@ def main() -> None:
                             perturbation=args.perturbation)
     if not args.report_only:  # demos, skill, check and perturbation of every case, once
         run_sweep(ExperimentConfig(**{**vars(base), "methods": ()}), args.out / "_cases",
-                  jobs=args.jobs, progress=True)
+                  jobs=args.jobs, show_progress=True)
     results: dict = {"seeds": args.seeds, "tasks": args.tasks,
                      "perturbation": args.perturbation, "scales": SCALES, "k_values": K_VALUES,
                      "settings": {}, "chosen": {}, "rules": {}}

@@ -57,10 +57,10 @@ def real(out: Path) -> None:
     for method, name in (("bo-pi2", "bo_pi2"), ("pi2-es-cov", "pi2_es_cov")):
         r = improve(
             skill, TASK, perturbation, method, seed=0, out=str(out / f"{name}.mcap"),
-            progress=False, overwrite=True,
+            show_progress=False, overwrite=True,
         )
         print(
-            f"{method}: success={r.success} episodes={r.episodes} "
+            f"{method}: success={r.assessed_success} episodes={r.episodes} "
             f"return {r.initial_return:.1f} -> {r.final_return:.1f}"
         )
 

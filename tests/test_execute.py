@@ -19,24 +19,24 @@ TASKS = ["close-box-1", "close-box-2", "open-box-2", "open-drawer"]
 @pytest.mark.parametrize("task", TASKS)
 def test_learned_skill_succeeds_and_perturbed_one_fails(task, tmp_path):
     logs = record_demonstrations(task=task, teacher="expert", n_demos=6, seed=0,
-                                 out_dir=tmp_path / "demos", progress=False)
+                                 out_dir=tmp_path / "demos", show_progress=False)
     learn_skill_from_logs(logs, out=tmp_path / "skill.json", random_state=0)
     skill = load_skill(tmp_path / "skill.json")
     ok = execute_skill(skill, seed=0, log_path=tmp_path / "exec.mcap")
-    assert ok.success, f"{task}: learned skill reached progress {ok.progress:.2f} only"
+    assert ok.task_success, f"{task}: learned skill reached progress {ok.progress:.2f} only"
     assert ok.assessment.success  # every expected goal state observed
     assert (ok.goal_progress >= ok.progress_floor).all()  # and its progress reached
     reader = LogReader(tmp_path / "exec.mcap")
     assert reader.session.kind == "execute"
     assert reader.topics[Topic.KEYFRAME].count == len(ok.poses)
     bad = execute_skill(skill, seed=0, perturbations=dict(PAPER_PERTURBATIONS[task]))
-    assert not bad.success
+    assert not bad.task_success
     assert bad.assessment.failed_keyframes  # the assessment notices what went wrong
 
 
 def test_cli_execute_exit_codes(tmp_path, capsys):
     logs = record_demonstrations(task="close-box-1", teacher="expert", n_demos=6, seed=1,
-                                 out_dir=tmp_path, progress=False)
+                                 out_dir=tmp_path, show_progress=False)
     learn_skill_from_logs(logs, out=tmp_path / "skill.json", random_state=1)
     assert main(["execute", str(tmp_path / "skill.json")]) == 0
     assert "success: True" in capsys.readouterr().out
@@ -54,17 +54,17 @@ def test_a_learned_skill_that_fails_is_judged_failed(tmp_path):
     # stopped, leaves the lid about half shut; the sub-goal assessment sees it without
     # the ground truth (docs/algorithms.md §10.1)
     logs = record_demonstrations(task="close-box-2", teacher="expert", n_demos=6, seed=0,
-                                 out_dir=tmp_path / "demos", progress=False)
+                                 out_dir=tmp_path / "demos", show_progress=False)
     learn_skill_from_logs(logs, out=tmp_path / "skill.json", random_state=0)
     r = execute_skill(load_skill(tmp_path / "skill.json"), seed=0,
                       perturbations={1: np.array([0.0, 0.0, 0.06])})
-    assert not r.success and r.progress < 0.9
+    assert not r.task_success and r.progress < 0.9
     assert not r.assessment.success and r.assessment.failed_keyframes[-1] == len(r.poses) - 1
 
 
 def test_execute_and_improve_without_episodes_agree(tmp_path, capsys):
     logs = record_demonstrations(task="open-box-2", teacher="expert", n_demos=6, seed=301,
-                                 out_dir=tmp_path, progress=False)
+                                 out_dir=tmp_path, show_progress=False)
     learn_skill_from_logs(logs, out=tmp_path / "skill.json", random_state=301)
     skill, perturb = str(tmp_path / "skill.json"), "2:0,0.05,0;4:0,0,-0.104"
     main(["execute", skill, "--perturb", perturb, "--seed", "301", "--json"])

@@ -130,7 +130,7 @@ def test_a_skill_runs_and_is_judged_on_a_robot_that_is_not_the_simulator():
     m = len(ready.executor.action_states)
     assert len(run.kf_sample) == m and run.features.shape[0] == len(run.t_ns)
     assert run.rewards.shape == (len(run.t_ns),) and np.all(np.isfinite(run.rewards))
-    assert not run.success and run.progress == 0.0  # no ground truth on this robot
+    assert not run.task_success and run.progress == 0.0  # no ground truth on this robot
     assert judged.decoded_goal.shape == (m,) and judged.poses.shape == (m, 7)
     # the object never moves (its cloud is constant): Alg. 1 must see failed sub-goals
     assert not judged.assessment.success and judged.assessment.pairs

@@ -54,7 +54,7 @@ def test_a_second_run_is_refused_and_a_dead_runs_lock_is_taken_over(tmp_path, ca
         assert str(tmp_path / LOCK_NAME) in err and f"pid {holder.pid}" in err
         assert "another kflog experiment" in err and "Traceback" not in err
         with pytest.raises(InputError, match=f"pid {holder.pid}"):  # the library refuses too
-            run_sweep(ExperimentConfig(tasks=()), tmp_path, progress=False)
+            run_sweep(ExperimentConfig(tasks=()), tmp_path, show_progress=False)
         assert not (tmp_path / "config.json").exists()  # nothing was touched
     finally:
         holder.kill()  # dies holding the lock: the kernel releases it, the file stays

@@ -12,7 +12,7 @@ TINY = dict(tasks=("close-box-1",), seeds=(0,), n_demos=2, max_episodes=1)
 
 def test_local_sweep_resumes_and_isolates_crashes(tmp_path):
     config = ExperimentConfig(**TINY)
-    outcomes = run_sweep(config, tmp_path, jobs=2, progress=False)
+    outcomes = run_sweep(config, tmp_path, jobs=2, show_progress=False)
     assert [o.status for o in outcomes] == ["done"]
     d = Case("expert", "close-box-1", 0).directory(tmp_path)
     for method in ("bo-pi2", "pi2-es-cov"):
@@ -23,12 +23,12 @@ def test_local_sweep_resumes_and_isolates_crashes(tmp_path):
         assert (d / f"{method}.mcap").stat().st_size > 0
     first = (d / "bo-pi2.json").read_text()
     # a second invocation redoes nothing
-    again = run_sweep(config, tmp_path, jobs=2, progress=False)
+    again = run_sweep(config, tmp_path, jobs=2, show_progress=False)
     assert [o.status for o in again] == ["skipped"]
     assert (d / "bo-pi2.json").read_text() == first
     # an unknown task crashes its own case only; finished work stays
     bad = ExperimentConfig(**{**TINY, "tasks": ("close-box-1", "no-such-task")})
-    mixed = run_sweep(bad, tmp_path, jobs=2, progress=False)
+    mixed = run_sweep(bad, tmp_path, jobs=2, show_progress=False)
     status = {o.case.task: o.status for o in mixed}
     assert status == {"close-box-1": "skipped", "no-such-task": "crashed"}
     crashed = [f"{o.case.name}: {o.detail}" for o in mixed if o.status == "crashed"]
@@ -39,20 +39,20 @@ def test_local_sweep_resumes_and_isolates_crashes(tmp_path):
 
 
 def test_settings_change_is_refused(tmp_path):
-    run_sweep(ExperimentConfig(**{**TINY, "tasks": ()}), tmp_path, progress=False)
+    run_sweep(ExperimentConfig(**{**TINY, "tasks": ()}), tmp_path, show_progress=False)
     with pytest.raises(Exception, match="other settings"):
         run_sweep(ExperimentConfig(**{**TINY, "tasks": (), "n_demos": 3}), tmp_path,
-                  progress=False)
+                  show_progress=False)
     with pytest.raises(Exception, match="other settings"):  # the rules are a setting too
         run_sweep(ExperimentConfig(**{**TINY, "tasks": (), "rules": "paper"}), tmp_path,
-                  progress=False)
+                  show_progress=False)
 
 
 def test_ray_backend_runs_the_same_sweep(tmp_path):
     ray = pytest.importorskip("ray")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
-        outcomes = run_sweep(ExperimentConfig(**TINY), tmp_path, backend="ray", progress=False)
+        outcomes = run_sweep(ExperimentConfig(**TINY), tmp_path, backend="ray", show_progress=False)
     finally:
         ray.shutdown()
     assert [o.status for o in outcomes] == ["done"]
@@ -104,9 +104,9 @@ def test_the_rule_presets_of_the_cli_are_the_learners():
 
 def test_a_sweep_with_replay_resets_records_them(tmp_path):
     config = ExperimentConfig(**{**TINY, "reset": "replay"})
-    assert [o.status for o in run_sweep(config, tmp_path, jobs=1, progress=False)] == ["done"]
+    assert [o.status for o in run_sweep(config, tmp_path, jobs=1, show_progress=False)] == ["done"]
     d = Case("expert", "close-box-1", 0).directory(tmp_path)
     result = json.loads((d / "bo-pi2.json").read_text())
     assert result["reset"] == "replay" and result["robot"] == "franka_panda_sim"
     with pytest.raises(Exception, match="other settings"):  # resumed with other resets
-        run_sweep(ExperimentConfig(**TINY), tmp_path, progress=False)
+        run_sweep(ExperimentConfig(**TINY), tmp_path, show_progress=False)

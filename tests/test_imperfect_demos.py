@@ -271,7 +271,7 @@ def test_recorded_naive_set_with_one_failed_demo(tmp_path, capsys):
 
     results = record_demonstrations("close-box-2", "naive", 4, 11, tmp_path / "demos",
                                     camera=CameraConfig(width=64, height=48))
-    failed = [str(r.path) for r in results if not r.success]
+    failed = [str(r.path) for r in results if not r.task_success]
     assert len(failed) == 1  # seed 11: the naive teacher left the lid open once
     out = tmp_path / "skill.json"
     assert main(["learn", *[str(r.path) for r in results], "--out", str(out), "--json"]) == 0

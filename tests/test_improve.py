@@ -143,9 +143,9 @@ def test_bo_pi2_repairs_perturbed_close_box_1_and_reupdate_matches(tmp_path):
     perturb = dict(get_task("close-box-1").perturbations)
     result = improve(skill, "close-box-1", perturb, "bo-pi2", 0, out=str(out), camera=cam,
                      settings={"rollouts_per_episode": 6}, max_episodes=6,
-                     progress=False)
+                     show_progress=False)
     assert result.initial_pairs  # the perturbation made a sub-goal fail
-    assert result.success and result.task_success  # repaired (ground truth agrees)
+    assert result.assessed_success and result.task_success  # repaired (ground truth agrees)
     assert result.final_return > result.initial_return
     assert result.euclidean_displacement > 0.02
     topics = LogReader(out).topics

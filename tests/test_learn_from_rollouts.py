@@ -16,7 +16,7 @@ def learned(tmp_path_factory):
     """Six recorded close-box-1 expert demos and the skill learned from them."""
     root = tmp_path_factory.mktemp("learned")
     logs = record_demonstrations(task="close-box-1", teacher="expert", n_demos=6, seed=0,
-                                 out_dir=root / "demos", progress=False)
+                                 out_dir=root / "demos", show_progress=False)
     learn_skill_from_logs(logs, out=root / "skill.json", random_state=0)
     return logs, root / "skill.json"
 

@@ -211,7 +211,7 @@ def test_a_real_repair_streamed_live_holds_what_view_shows(tmp_path: Path) -> No
     log = tmp_path / "bo_pi2.mcap"
     with observe_writers(sink.observer_for):
         improve(skill, task, dict(PAPER_PERTURBATIONS[task]), "bo-pi2", seed=0, out=str(log),
-                settings={"rollouts_per_episode": 2}, max_episodes=1, progress=False)
+                settings={"rollouts_per_episode": 2}, max_episodes=1, show_progress=False)
     stats = sink.close()
     target.close()
     summary, viewed = _view(log, tmp_path / "view.rrd")

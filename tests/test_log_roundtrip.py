@@ -91,6 +91,41 @@ def rollouts(draw: st.DrawFn) -> s.Rollout:
 
 
 @st.composite
+def robot_executions(draw: st.DrawFn) -> s.RobotExecution:
+    chunks = draw(st.lists(st.integers(0, 3), max_size=4))
+    k = sum(chunks)
+    means = draw(st.none() | st.integers(0, 3))
+    return s.RobotExecution(
+        episode=draw(NONNEG), rollout_index=draw(NONNEG), is_mean=draw(st.booleans()),
+        reset_seed=draw(st.none() | NONNEG), start_episode=draw(st.none() | NONNEG),
+        window_start=draw(st.integers(-1, 50)), window_end=draw(st.integers(-1, 50)),
+        commanded=s.Matrix(rows=k, cols=7, data=draw(st.lists(FLOATS, min_size=7 * k,
+                                                                max_size=7 * k))),
+        chunk_sizes=chunks,
+        means=None if means is None else s.Matrix(
+            rows=means, cols=7, data=draw(st.lists(FLOATS, min_size=7 * means,
+                                                   max_size=7 * means))),
+        start_time_ns=draw(NONNEG), end_time_ns=draw(NONNEG),
+        normalised_return=draw(FLOATS), task_success=draw(st.none() | st.booleans()),
+        progress=draw(st.none() | FLOATS))
+
+
+@st.composite
+def repair_setups(draw: st.DrawFn) -> s.RepairSetup:
+    return s.RepairSetup(
+        method=draw(TEXT), sampler=draw(TEXT),
+        settings=draw(st.lists(st.builds(s.Setting, name=TEXT, value=FLOATS), max_size=4)),
+        rules=draw(TEXT), reset=draw(TEXT), seed=draw(NONNEG),
+        rollouts_per_episode=draw(NONNEG), max_episodes=draw(NONNEG),
+        perturbations=draw(st.lists(st.builds(
+            s.KeyframeOffset, keyframe_index=NONNEG,
+            offset=st.lists(FLOATS, min_size=3, max_size=3)), max_size=3)),
+        skill_json=draw(st.text(max_size=200)), samples_per_keyframe=draw(FLOATS),
+        linear_speed=draw(FLOATS), min_segment_s=draw(FLOATS), dwell_s=draw(FLOATS),
+        sample_hz=draw(FLOATS), camera=draw(st.text(max_size=50)))
+
+
+@st.composite
 def policy_updates(draw: st.DrawFn) -> s.PolicyUpdate:
     d = draw(st.integers(1, 4))
     k = draw(st.integers(1, 4))
@@ -158,6 +193,8 @@ STRATEGIES: dict[type[s.KflogMessage], st.SearchStrategy] = {
     s.ModelSnapshot: st.builds(
         s.ModelSnapshot, after_episode=st.integers(-1, 2**62), skill_json=st.text(max_size=200)
     ),
+    s.RobotExecution: robot_executions(),
+    s.RepairSetup: repair_setups(),
 }
 
 

@@ -120,7 +120,7 @@ def test_python_and_the_cli_run_and_log_the_same_settings(tmp_path, method):
                  "--perturb", "none", "--out", str(cli), "--no-progress"]) == 0
     task = golden["task"]
     result = improve(skill_from_json(golden["skill"]), task, {}, method, 0, max_episodes=0,
-                     out=str(py), camera=learning_camera(), progress=False)
+                     out=str(py), camera=learning_camera(), show_progress=False)
     assert result.settings == METHODS[method].resolve()
 
     def logged(path):

@@ -22,7 +22,7 @@ def _keyframes(path):
 
 def test_recorded_log_reads_back_with_expected_topics_and_counts(tmp_path):
     (r,) = record_demonstrations("open-drawer", "expert", 1, 3, tmp_path, camera=SMALL)
-    assert r.path == tmp_path / "open-drawer_expert_s3_d00.mcap" and r.success
+    assert r.path == tmp_path / "open-drawer_expert_s3_d00.mcap" and r.task_success
     reader = LogReader(r.path)
     assert reader.finalised
     assert reader.session.kind == "demonstration" and reader.session.task == "open-drawer"
@@ -78,10 +78,10 @@ def test_cli_rejects_bad_arguments(tmp_path, capsys):
 def test_redo_failed_repeats_failed_demonstrations_and_keeps_their_logs(tmp_path):
     cam = CameraConfig(width=40, height=30)
     plain = record_demonstrations("open-box-2", "naive", 3, 1, tmp_path / "a", camera=cam)
-    assert [r.success for r in plain] == [False, True, False]  # naive: 65% succeed
+    assert [r.task_success for r in plain] == [False, True, False]  # naive: 65% succeed
     redo = record_demonstrations("open-box-2", "naive", 3, 1, tmp_path / "b", camera=cam,
                                  redo_failed=5)
-    assert len(redo) == 3 and all(r.success for r in redo)
+    assert len(redo) == 3 and all(r.task_success for r in redo)
     assert redo[1].path.name == plain[1].path.name  # a good demonstration is kept as is
     # the repeats are new demonstration indices; the rejected attempts are kept aside
     assert redo[0].path.name != plain[0].path.name

@@ -55,7 +55,7 @@ def test_kflog_rules_reproduce_the_recorded_repair_run(tmp_path, method, monkeyp
     result = improve(skill, g["task"], dict(get_task(g["task"]).perturbations),
                      library_method(method), g["seed"], out=str(out),
                      camera=CameraConfig(*g["camera"]), max_episodes=g["max_episodes"],
-                     progress=False)
+                     show_progress=False)
     want = g["runs"][method]
     rollouts, updates = _logged(out)
     assert len(rollouts) == len(want["rollouts"])
@@ -84,7 +84,7 @@ def test_the_paper_rules_run_the_same_repair_their_own_way(tmp_path):
     result = improve(skill, g["task"], dict(get_task(g["task"]).perturbations),
                      library_method("pi2-es-cov"), g["seed"], out=str(out),
                      camera=CameraConfig(*g["camera"]), max_episodes=3, rules="paper",
-                     progress=False)
+                     show_progress=False)
     assert result.rules == "paper" and "rules=paper" in LogReader(out).session.notes
     rollouts, updates = _logged(out)
     kflog = GOLDEN["runs"]["pi2-es-cov"]

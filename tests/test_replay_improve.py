@@ -41,7 +41,7 @@ def improve_log(tmp_path_factory) -> tuple[Path, list]:
         seed=0,
         out=str(path),
         settings={"rollouts_per_episode": 3}, max_episodes=2,
-        progress=False,
+        show_progress=False,
     )
     return path, [m.message for m in LogReader(path).messages()]
 

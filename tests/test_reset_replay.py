@@ -31,7 +31,7 @@ def test_replay_resets_reach_the_rollout_windows_that_snapshots_restore(tmp_path
     for mode in ("snapshot", "replay"):
         out = tmp_path / f"{mode}.mcap"
         r = improve(skill, GOLDEN["task"], perturb, "pi2-es-cov", GOLDEN["seed"], out=str(out),
-                    camera=learning_camera(), max_episodes=1, progress=False, reset=mode)
+                    camera=learning_camera(), max_episodes=1, show_progress=False, reset=mode)
         assert r.reset == mode and f"reset={mode}" in LogReader(out).session.notes
         runs[mode] = (r, _returns(out))
     (snap, rs), (rep, rr) = runs["snapshot"], runs["replay"]
@@ -84,7 +84,7 @@ def test_every_execution_on_a_resettable_robot_starts_with_a_reset():
     try:
         r = improve(skill, GOLDEN["task"], dict(get_task(GOLDEN["task"]).perturbations),
                     "pi2-es-cov", GOLDEN["seed"], max_episodes=1,
-                    progress=False, reset="replay", robot=robot)
+                    show_progress=False, reset="replay", robot=robot)
         k = int(r.settings.get("rollouts_per_episode", 6))
         assert robot.resets == 1 + r.episodes * (k + 1)  # the first, then K rollouts + mean
         assert r.robot == "reset_only_panda" and r.reset == "replay"

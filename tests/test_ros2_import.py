@@ -121,7 +121,7 @@ def test_round_trip_keeps_keyframes_clouds_times_and_learns_a_working_skill(
     learn_skill_from_logs([r.log for r in results], out=skill_path,
                           learn_log=tmp_path / "skill.learn.mcap")
     run = execute_skill(load_skill(skill_path), seed=0)
-    assert run.success and run.progress > 0.95
+    assert run.task_success and run.progress > 0.95
     # the learn log says which robot recorded the demonstrations
     robot = LogReader(results[0].log).session.robot
     assert robot != "franka_panda_sim"

@@ -38,7 +38,7 @@ def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     execute_skill(skill, seed=0, width=CAMERA.width, height=CAMERA.height,
                   log_path=d / "execute.mcap")
     improve(skill, TASK, dict(PAPER_PERTURBATIONS[TASK]), "bo-pi2", 0,
-            out=str(d / "improve.mcap"), camera=CAMERA, progress=False,
+            out=str(d / "improve.mcap"), camera=CAMERA, show_progress=False,
             settings={"rollouts_per_episode": 2}, max_episodes=1)
     return {"demonstration": recorded[0].path, "learn": d / "learn.mcap",
             "execute": d / "execute.mcap", "improve": d / "improve.mcap"}

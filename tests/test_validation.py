@@ -129,7 +129,7 @@ def test_brackets_inside_strings_do_not_count_as_nesting():
 
 
 def test_unreadable_and_oversized_files(tmp_path, monkeypatch):
-    import kflog.skill as ks
+    import kflog.skill.model as ks
 
     with pytest.raises(InputError, match="cannot read skill file"):
         load_skill(tmp_path / "missing.json")

@@ -39,7 +39,7 @@ def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     for method in ("bo-pi2", "pi2-es-cov"):
         out[method] = d / f"{method}.mcap"
         improve(skill, TASK, dict(PAPER_PERTURBATIONS[TASK]), method, 0, out=str(out[method]),
-                camera=CAMERA, progress=False,
+                camera=CAMERA, show_progress=False,
                 settings={"rollouts_per_episode": 2}, max_episodes=1)
     return out
 

@@ -63,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
         results[method] = r = pipeline.repair_skill(
             skill_path=out / "skill.json", task=args.task, method=method, seed=args.seed,
             perturb="paper", out=out / f"{method}.mcap", max_episodes=args.max_episodes,
-            progress=sys.stderr.isatty(), overwrite=True)  # each method's preset
+            show_progress=sys.stderr.isatty(), overwrite=True)  # each method's preset
         print(f"{method}: success {r['success']}, {r['episodes']} episodes, return "
               f"{r['final_return']:.0f}/250, {time.perf_counter() - t:.0f} s")
     _step("comparison (same skill, same perturbation, same seed)")

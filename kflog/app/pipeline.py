@@ -15,7 +15,7 @@ from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH
 
 def record_demonstrations(
     *, task: str, teacher: str, n_demos: int, seed: int, out_dir: str | Path,
-    width: int = CAMERA_WIDTH, height: int = CAMERA_HEIGHT, progress: bool = True,
+    width: int = CAMERA_WIDTH, height: int = CAMERA_HEIGHT, show_progress: bool = True,
     redo_failed: int = 0, overwrite: bool = False,
 ) -> list[Path]:
     """Record ``n_demos`` demonstrations in simulation; return their log paths.
@@ -26,7 +26,7 @@ def record_demonstrations(
     from kflog.record import record_demonstrations as _record
     from kflog.sim import CameraConfig
 
-    with progress_bar(enabled=None if progress else False, total=n_demos,
+    with progress_bar(enabled=None if show_progress else False, total=n_demos,
                       desc=f"record {task}", unit="demo") as bar:
         results = _record(task, teacher, n_demos, seed, out_dir,
                           camera=CameraConfig(width=width, height=height),
@@ -73,7 +73,7 @@ def check_skill(skill_path: str | Path, *, task: str, seed: int, width: int = CA
 
     r = execute_skill(load_skill(skill_path), task=task, seed=seed, width=width, height=height,
                       log_path=log_path, overwrite=overwrite)
-    return {"success": r.success, "progress": r.progress,
+    return {"success": r.task_success, "progress": r.progress,
             "failed_pairs": [list(p) for p in r.assessment.pairs]}
 
 
@@ -81,7 +81,7 @@ def repair_skill(
     *, skill_path: str | Path, task: str, method: str, seed: int, perturb: str = "paper",
     out: str | Path | None = None, width: int = CAMERA_WIDTH, height: int = CAMERA_HEIGHT,
     max_episodes: int | None = None, rules: str | None = None, reset: str = "snapshot",
-    progress: bool = False, overwrite: bool = False, settings: dict[str, float] | None = None,
+    show_progress: bool = False, overwrite: bool = False, settings: dict[str, float] | None = None,
 ) -> dict:
     """Perturb and repair a skill with one method; return the result as a JSON-able dict.
 
@@ -107,10 +107,10 @@ def repair_skill(
                 settings=settings, rules=rules, max_episodes=max_episodes,
                 out=None if out is None else str(out),
                 camera=CameraConfig(width=width, height=height),
-                progress=progress, reset=reset, overwrite=overwrite)
+                show_progress=show_progress, reset=reset, overwrite=overwrite)
     d = r.to_json()
     d.update(
-        success=bool(r.task_success), subgoal_success=bool(r.success),
+        success=bool(r.task_success), subgoal_success=bool(r.assessed_success),
         euclidean_displacement_cm=100.0 * r.euclidean_displacement,
         angular_displacement_deg=float(np.degrees(r.angular_displacement)),
         returns_per_episode=_episode_returns(out) if out is not None else [],

@@ -32,7 +32,7 @@ class ExecuteResult:
 
     Attributes
     ----------
-    success : bool, the task's physical success test at the end (ground truth)
+    task_success : bool, the task's physical success test at the end (ground truth)
     progress : float, task progress in [0, 1] at the end (ground truth)
     poses : array of shape (m, 7), commanded keyframe poses (object frame)
     expected_goal, observed_goal, observed_action : int arrays of shape (m,)
@@ -46,7 +46,7 @@ class ExecuteResult:
     task, seed : the task executed and the reset seed
     """
 
-    success: bool
+    task_success: bool
     progress: float
     poses: np.ndarray
     expected_goal: np.ndarray
@@ -64,7 +64,7 @@ class ExecuteResult:
         """The result as a JSON-able dict, named as ``kflog improve --json``'s initial
         fields (``task_success``, ``progress``, ``pairs`` = ``initial_pairs``, ``return``
         = ``initial_return``); ``assessed_success``: Alg. 1 finds no failure (improve's
-        ``success`` also counts the goal-return stop); keyframes are numbered from 1."""
+        ``assessed_success`` also counts the goal-return stop); keyframes are numbered from 1."""
         failed = set(self.assessment.failed_keyframes)
         rows = []
         for k in range(len(self.expected_goal)):
@@ -76,7 +76,7 @@ class ExecuteResult:
                 row["learned_progress"] = float(self.goal_progress[k])
                 row["progress_floor"] = float(self.progress_floor[k])
             rows.append(row)
-        return {"task": self.task, "seed": self.seed, "task_success": bool(self.success),
+        return {"task": self.task, "seed": self.seed, "task_success": bool(self.task_success),
                 "progress": float(self.progress),
                 "assessed_success": bool(self.assessment.success),
                 "pairs": [list(p) for p in self.assessment.pairs],
@@ -143,7 +143,7 @@ def execute_skill(
                                     camera_pose_world=camera, hand_offset=hand_offset)
                 run, judged = executor.run_means(env, ready.means, on_chunk=stream.chunk)
     return ExecuteResult(
-        success=run.success, progress=run.progress, poses=judged.poses,
+        task_success=run.task_success, progress=run.progress, poses=judged.poses,
         expected_goal=judged.expected_goal, observed_goal=judged.decoded_goal,
         observed_action=judged.decoded_action, assessment=judged.assessment,
         skill_return=run.normalised_return,
@@ -154,7 +154,8 @@ def execute_skill(
 
 def format_result(r: ExecuteResult) -> str:
     """Human-readable report (keyframes numbered from 1, as ``--perturb`` counts them)."""
-    lines = [f"success: {r.success} (task progress {r.progress:.2f}, simulator ground truth)",
+    lines = [f"task success: {r.task_success} (task progress {r.progress:.2f}, simulator "
+             "ground truth)",
              f"assessment: {'no failed sub-goal' if r.assessment.success else 'failed'}; "
              f"return {r.skill_return:.1f} / 250",
              "keyframe  expected goal  observed goal  observed action  learned progress"

@@ -313,7 +313,7 @@ class Run:
         return self.features[self.kf_sample]
 
     @property
-    def success(self) -> bool:
+    def task_success(self) -> bool:
         """The task's physical success test at the last sample (False without truth)."""
         gt = self.execution.final_ground_truth
         return bool(gt.success) if gt else False

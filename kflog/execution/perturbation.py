@@ -142,7 +142,7 @@ def sim_fails(skill, task: str, seed: int, *, width: int, height: int) -> Callab
     def fails(offsets: dict[int, np.ndarray]) -> bool:
         r = execute_skill(skill, task=task, seed=seed, width=width, height=height,
                           perturbations=offsets)
-        return not r.success
+        return not r.task_success
 
     return fails
 

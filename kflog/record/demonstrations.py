@@ -71,7 +71,7 @@ class DemoResult:
     measured : array of shape (m, 7)
         The measured tool poses when each keyframe was reached.
     labels : list of str
-    success : bool
+    task_success : bool
         The task's physical success test at the end of the demonstration.
     n_samples : int
         Number of 10 Hz samples.
@@ -81,7 +81,7 @@ class DemoResult:
     keyframes: np.ndarray
     measured: np.ndarray
     labels: list[str]
-    success: bool
+    task_success: bool
     n_samples: int
 
 
@@ -242,7 +242,7 @@ def record_demonstration(env: PandaTaskEnv, path: str | Path, *, teacher: str, s
         ex = env.execute(poses, on_sample=stream.sample, on_keyframe=stream.keyframe)
     final = ex.final_ground_truth
     return DemoResult(path=path, keyframes=ex.commanded, measured=ex.keyframe_ee_pose,
-                      labels=labels, success=bool(final is not None and final.success),
+                      labels=labels, task_success=bool(final is not None and final.success),
                       n_samples=len(ex.t_ns))
 
 
@@ -360,7 +360,7 @@ def _start_demo(env: PandaTaskEnv, teacher: str, seed: int,
 
 class _Attempt(Protocol):
     @property
-    def success(self) -> bool: ...
+    def task_success(self) -> bool: ...
 
 
 _A = TypeVar("_A", bound=_Attempt)
@@ -378,7 +378,7 @@ def _kept_demos(n_demos: int, redo_failed: int, attempt: Callable[[int], _A],
     for d in range(n_demos):
         r = attempt(d)
         for _ in range(redo_failed):
-            if r.success:
+            if r.task_success:
                 break
             reject(r)
             r = attempt(spare)

@@ -25,7 +25,7 @@ class _SimDemo:
     demo_index: int
     poses: np.ndarray
     clouds: list[np.ndarray]
-    success: bool
+    task_success: bool
 
 
 def learn_sim_skill(task: str, *, seed: int, n_demos: int = N_DEMOS,

@@ -57,8 +57,9 @@ class ImproveResult:
 
     Attributes
     ----------
-    success : bool
-        The sub-goal assessment of the final mean skill reports no failure.
+    assessed_success : bool
+        The method's own test on the final mean skill: the sub-goal assessment reports no
+        failure (or kflog's goal-return stop is met).
     task_success : bool
         The simulator's physical success test on the final mean skill (evaluation only).
     progress : float
@@ -96,7 +97,7 @@ class ImproveResult:
         The method's settings as they ran (the preset with the overrides).
     """
 
-    success: bool
+    assessed_success: bool
     task_success: bool
     progress: float
     episodes: int
@@ -198,7 +199,7 @@ def improve(
     max_episodes: int | None = None,
     out: str | None = None,
     camera=None,
-    progress: bool = True,
+    show_progress: bool = True,
     reset: str = "snapshot",
     robot: ResettableRobot | None = None,
     overwrite: bool = False,
@@ -284,7 +285,7 @@ def improve(
         check_commanded(ready.means[runner.traj.action_states], robot_workspace(env),
                         "keyframe")  # the perturbed skill, before anything is written
         writer = LogWriter(out, session=info, overwrite=overwrite) if out else None
-        bar = progress_bar(enabled=progress, total=None, desc=f"{preset.name} {task} s{seed}",
+        bar = progress_bar(enabled=show_progress, total=None, desc=f"{preset.name} {task} s{seed}",
                            unit="episode")
         try:
             log.writer = writer
@@ -308,9 +309,10 @@ def improve(
             env.close()
     runs = [m.world.mean.run for m in result.mean_executions]
     final = runs[-1]
-    passed = [e for e, r in enumerate(runs) if r.success]
+    passed = [e for e, r in enumerate(runs) if r.task_success]
     return ImproveResult(
-        success=result.success, task_success=final.success, progress=final.progress,
+        assessed_success=result.success, task_success=final.task_success,
+        progress=final.progress,
         episodes=result.episodes, final_return=result.final_return,
         initial_return=result.initial_return,
         euclidean_displacement=result.euclidean_displacement,
@@ -319,6 +321,6 @@ def improve(
         method=preset.name, task=task, seed=seed, rules=cfg.rules.name, reset=reset,
         robot=name, cumulative_return=cumulative_return(final.rewards),
         initial_cumulative_return=cumulative_return(runs[0].rewards),
-        task_success_per_episode=[bool(r.success) for r in runs],
+        task_success_per_episode=[bool(r.task_success) for r in runs],
         episodes_to_task_success=passed[0] if passed else None,
         settings=resolved)

@@ -74,4 +74,4 @@ def run(args: argparse.Namespace) -> int:
         if drawn is not None:
             print(drawn.describe())
         print(format_result(result))
-    return 0 if result.success else 3
+    return 0 if result.task_success else 3

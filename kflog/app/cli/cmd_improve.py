@@ -93,7 +93,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--perturb", default="paper", help=PERTURB_HELP + " (default: paper)")
     p.add_argument("--method", type=method_name, choices=METHODS, default=DEFAULT_METHOD,
                    help="policy search method, a preset of learners.policy_search.METHODS "
-                        f"(its sampler and settings; default {DEFAULT_METHOD})")
+                        f"(its sampler and settings) (default {DEFAULT_METHOD})")
     p.add_argument("--rules", choices=sorted(RULES), default=DEFAULT_RULES,
                    help="the loop's rules: 'kflog' (upstream states, flat-episode holding, "
                         "widening, leaving a flat sub-goal, the goal-return stop) or 'paper' "
@@ -196,7 +196,7 @@ def run(args: argparse.Namespace) -> int:
                              camera=CameraConfig(width=args.width, height=args.height),
                              settings=settings, rules=args.rules,
                              max_episodes=args.max_episodes,
-                             progress=not args.no_progress and sys.stderr.isatty(),
+                             show_progress=not args.no_progress and sys.stderr.isatty(),
                              reset=reset, robot=robot, overwrite=args.overwrite)
     finally:
         close = getattr(robot, "close", None)
@@ -208,7 +208,7 @@ def run(args: argparse.Namespace) -> int:
             out["perturbation"] = drawn.to_json()
         print(json.dumps(out))
     else:
-        verdict = "repaired" if result.success else "NOT repaired"
+        verdict = "repaired" if result.assessed_success else "NOT repaired"
         print(f"{args.method} ({args.rules} rules, {reset} resets) on {args.task} "
               f"(seed {args.seed}): "
               f"{verdict} after "

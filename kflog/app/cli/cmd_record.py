@@ -69,8 +69,8 @@ def run(args: argparse.Namespace) -> int:
                                         redo_failed=args.redo_failed,
                                         overwrite=args.overwrite)
     for r in results:
-        status = "success" if r.success else "FAILED"
+        status = "success" if r.task_success else "FAILED"
         print(f"{r.path}  {len(r.labels)} keyframes  {r.n_samples} samples  {status}")
-    n_ok = sum(r.success for r in results)
+    n_ok = sum(r.task_success for r in results)
     print(f"{n_ok}/{len(results)} demonstrations succeeded")
     return 0

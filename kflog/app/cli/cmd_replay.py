@@ -82,20 +82,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _segment(args: argparse.Namespace):  # -> replay.reexecute.Segment
+    """The demonstration of a demonstration log, to re-execute."""
     from kflog.log import LogReader, RecoveredLogWarning
-    from replay.reexecute import demonstration_segment, rollout_segment
+    from replay.reexecute import demonstration_segment
 
     if not args.log.is_file():
         raise InputError(f"log file {args.log} does not exist (check the path)")
-    if (args.episode is None) != (args.rollout is None):
-        raise InputError("give both --episode and --rollout to replay a rollout (or neither)")
+    if args.episode is not None or args.rollout is not None:
+        raise InputError(f"{args.log}: --episode and --rollout select an execution of a repair "
+                         "log (kflog improve --out); this log's keyframes replay as a whole")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RecoveredLogWarning)
         reader = LogReader(args.log)
-    if args.episode is None:
-        seg = demonstration_segment(reader)
-    else:
-        seg = rollout_segment(reader, args.episode, args.rollout)
+    seg = demonstration_segment(reader)
     if args.seed is not None:
         from dataclasses import replace
 

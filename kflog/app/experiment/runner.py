@@ -240,7 +240,7 @@ def run_sweep(
     *,
     jobs: int = JOBS,
     backend: Backend = "local",
-    progress: bool = True,
+    show_progress: bool = True,
     ray_address: str | None = None,
 ) -> list[CaseOutcome]:
     """Run every unfinished case of ``config``, writing results below ``out``.
@@ -251,17 +251,17 @@ def run_sweep(
     127.0.0.1. Returns the outcome of each case (finished ones as ``skipped``).
     """
     with sweep_lock(out), WallClock(out) as clock:
-        return _sweep(config, out, jobs=jobs, backend=backend, progress=progress,
+        return _sweep(config, out, jobs=jobs, backend=backend, show_progress=show_progress,
                       ray_address=ray_address, clock=clock)
 
 
 def _sweep(config: ExperimentConfig, out: Path, *, jobs: int, backend: Backend,
-           progress: bool, ray_address: str | None, clock: WallClock) -> list[CaseOutcome]:
+           show_progress: bool, ray_address: str | None, clock: WallClock) -> list[CaseOutcome]:
     prepare_output(config, out)
     all_cases = cases_of(config)
     todo = [c for c in all_cases if not is_finished(c, config, out)]
     outcomes = [CaseOutcome(c, "skipped", 0.0) for c in all_cases if c not in todo]
-    bar = progress_bar(enabled=None if progress else False, total=len(all_cases),
+    bar = progress_bar(enabled=None if show_progress else False, total=len(all_cases),
                        initial=len(outcomes), desc="sweep", unit="case")
 
     def done(o: CaseOutcome) -> None:

@@ -43,7 +43,7 @@ def _prepare_skill(case: Case, config: ExperimentConfig, d: Path) -> dict:
     demos = record_demonstrations(
         task=case.task, teacher=teacher, n_demos=config.n_demos, seed=case.seed,
         out_dir=d / "demos", width=config.camera_width, height=config.camera_height,
-        progress=False, redo_failed=config.redo_failed_demos,
+        show_progress=False, redo_failed=config.redo_failed_demos,
         overwrite=True,  # a case without case.json is redone from scratch (resume)
     )
     learn_skill_from_logs(demos, out=d / "skill.json", learn_log=d / "learn.mcap",

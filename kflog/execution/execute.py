@@ -20,6 +20,7 @@ import numpy as np
 
 from kflog import __version__
 from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH
+from kflog.errors import InputError
 from kflog.execution import prepare
 from kflog.skill import Skill
 from learners.subgoals import Assessment
@@ -120,14 +121,17 @@ def execute_skill(
     from kflog.log import LogWriter
     from kflog.record import DemoStream
     from kflog.record.frames import scene_frames
+    from kflog.robot import robot_timing
     from kflog.sim import CameraConfig, PandaTaskEnv
 
     task = task or skill.task
     if log_path is not None:
         check_new(log_path, overwrite=overwrite, what="log")
-    ready = prepare(skill, perturbations, task=task)
-    executor = ready.executor
+    if task != skill.task:  # before the simulation starts
+        raise InputError(f"the skill was learned for {skill.task!r}, not {task!r}")
     with PandaTaskEnv(task, camera=CameraConfig(width=width, height=height)) as env:
+        ready = prepare(skill, perturbations, task=task, timing=robot_timing(env))
+        executor = ready.executor
         env.reset(seed=seed)
         t0 = env.clock_ns
         if log_path is None:

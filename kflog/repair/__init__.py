@@ -9,8 +9,7 @@
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from kflog._lazy import lazy_getattr
 
 #: Public name -> the module that defines it; imported on first use, so that importing
 #: a light sub-module (e.g. for ``kflog --help``) does not load the learners.
@@ -22,12 +21,7 @@ _WHERE = {
     "RobotRunner": "kflog.repair.runner",
 }
 
-
-
-def __getattr__(name: str) -> Any:
-    if name in _WHERE:
-        return getattr(importlib.import_module(_WHERE[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _WHERE)
 
 
 __all__ = sorted(_WHERE)

@@ -11,8 +11,7 @@ definitions, no ROS install), MCAP or sqlite3 storage.
 - :mod:`kflog.ros2.pointcloud2`: PointCloud2 in any common layout <-> arrays.
 """
 
-import importlib
-from typing import Any
+from kflog._lazy import lazy_getattr
 
 # Imported lazily (PEP 562), as kflog.sim: `kflog --help` does not load rosbags or open3d.
 _WHERE = {
@@ -25,11 +24,7 @@ _WHERE = {
     "TfBuffer": "kflog.ros2.tf_buffer",
 }
 
-
-def __getattr__(name: str) -> Any:
-    if name in _WHERE:
-        return getattr(importlib.import_module(_WHERE[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _WHERE)
 
 
 __all__ = [

@@ -12,8 +12,7 @@ Quick use::
 Poses are (x, y, z, qx, qy, qz, qw) in the object frame; see ``docs/simulation.md``.
 """
 
-import importlib
-from typing import Any
+from kflog._lazy import lazy_getattr
 
 # Imported lazily (PEP 562): ``kflog --help`` and ``kflog.sim.tasks`` users do not pay
 # for pybullet and open3d until they use the simulation.
@@ -32,11 +31,7 @@ _WHERE = {
     "perturb": "kflog.sim.teachers",
 }
 
-
-def __getattr__(name: str) -> Any:
-    if name in _WHERE:
-        return getattr(importlib.import_module(_WHERE[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _WHERE)
 
 
 __all__ = [

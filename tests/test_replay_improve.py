@@ -161,3 +161,27 @@ def test_check_exits_3_when_the_log_differs_from_the_replay(improve_log, tmp_pat
                  "--rollout", str(target[1]), "--check"])
     assert code == 3
     assert "DIFFERS" in capsys.readouterr().out
+
+
+def test_a_repair_with_replay_resets_replays_exactly_too(tmp_path):
+    # replay resets draw a new start state each time (a person putting the lid back);
+    # the log records each reset's seed, so the replay reproduces every one of them
+    from kflog.record import learn_sim_skill
+    from kflog.repair import improve
+    from kflog.sim.camera import CameraConfig
+    from kflog.sim.teachers import PAPER_PERTURBATIONS
+    from replay.repair_replay import replay_repair
+
+    cam = CameraConfig(width=32, height=24)
+    path = tmp_path / "replay_resets.mcap"
+    improve(learn_sim_skill(TASK, seed=2, n_demos=3, camera=cam), TASK,
+            dict(PAPER_PERTURBATIONS[TASK]), "pi2-es-cov", seed=2, out=str(path), camera=cam,
+            settings={"rollouts_per_episode": 2}, max_episodes=1, reset="replay",
+            show_progress=False)
+    executions = [m.message for m in LogReader(path).messages("/repair/execution")]
+    seeds = [e.reset_seed for e in executions]
+    assert seeds[0] == 2 and len(set(seeds)) == len(seeds)  # every reset its own start
+    checks = replay_repair(LogReader(path))
+    assert len(checks) == len(executions) >= 4
+    assert all(c.matches and c.max_deviation_mm <= 0.01 for c in checks), [
+        c.format() for c in checks]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import unicodedata
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -32,6 +33,47 @@ class InputError(KflogError):
     """Bad user input (files, arguments, data) with the file and value that are wrong."""
 
 
+class OutputError(KflogError):
+    """An output file could not be written (full disk, read-only folder, permissions).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file that was being written (its final name).
+    what : str
+        What it is, for the message (``"log"``, ``"skill file"``, ``"recording"``).
+    reason : str
+        Why, e.g. ``No space left on device`` (``OSError.strerror``) and a hint.
+    """
+
+    def __init__(self, path: str | Path, what: str, reason: str) -> None:
+        self.path = str(path)
+        self.what = what
+        self.reason = reason
+        super().__init__(f"{self.path}: cannot write {what}: {reason}")
+
+
+def printable(text: str) -> str:
+    """``text`` with control and format characters escaped, line breaks kept.
+
+    A value echoed in a message (a key, a topic or a file name from someone else's file)
+    cannot then move the cursor, clear the terminal (``ESC[2J``) or reorder text (bidi
+    controls): each such character is shown as ``\\xNN``, ``\\uNNNN`` or ``\\UNNNNNNNN``.
+
+    >>> printable("key \\x1b[2J")
+    'key \\\\x1b[2J'
+    """
+    out = []
+    for ch in text:
+        if ch != "\n" and unicodedata.category(ch) in ("Cc", "Cf", "Cs", "Zl", "Zp"):
+            code = ord(ch)
+            out.append(f"\\x{code:02x}" if code < 0x100 else
+                       f"\\u{code:04x}" if code < 0x10000 else f"\\U{code:08x}")
+        else:
+            out.append(ch)
+    return "".join(out)
+
+
 def describe_validation_error(err: pydantic.ValidationError, source: str, *,
                               limit: int = 5) -> str:
     """A pydantic validation error as lines ``source: field a.b: message (got value)``.
@@ -53,7 +95,7 @@ def describe_validation_error(err: pydantic.ValidationError, source: str, *,
     errors = err.errors()
     lines = []
     for e in errors[:limit]:
-        loc = ".".join(str(p) for p in e["loc"]) or "(top level)"
+        loc = printable(".".join(str(p) for p in e["loc"])) or "(top level)"
         value = e.get("input")
         got = "" if isinstance(value, dict | list) else f" (got {value!r:.80})"
         lines.append(f"{source}: field {loc}: {e['msg']}{got}")

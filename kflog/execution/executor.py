@@ -89,7 +89,8 @@ def parse_perturbations(text: str, paper: dict[int, np.ndarray] | None = None) -
                 f"number, offsets in m), e.g. '3:0,0,0.09;4:0,0,0.06'") from None
         if offset.shape != (3,) or k < 1 or not np.all(np.isfinite(offset)):
             raise InputError(f"--perturb item {item!r}: need K >= 1 and three finite offsets")
-        length = float(np.sqrt(np.sum(np.minimum(np.abs(offset), 1e100) ** 2)))
+        with np.errstate(over="ignore"):  # no clamp: 1e150 m reads 1e+150 m, 2e308 inf
+            length = float(np.hypot.reduce(offset))
         if k > MAX_PERTURB_KEYFRAME:
             raise InputError(f"--perturb item {item!r}: K must be at most "
                              f"{MAX_PERTURB_KEYFRAME} (got {k})")

@@ -12,6 +12,7 @@ import os
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import BinaryIO
 
 from mcap.data_stream import ReadDataStream
 from mcap.records import Attachment
@@ -19,7 +20,14 @@ from mcap.writer import LIBRARY_IDENTIFIER, CompressionType
 from mcap.writer import Writer as McapWriter
 
 from kflog import __version__
-from kflog._files import check_new, final_path, publish
+from kflog._files import (
+    RECOVERING_SUFFIX,
+    check_new,
+    check_outputs,
+    final_path,
+    output_error,
+    publish,
+)
 from kflog.constants import MCAP_PROFILE
 from kflog.errors import InputError
 from kflog.log import _index
@@ -84,8 +92,11 @@ def recover(in_path: str | Path, out_path: str | Path | None = None, *,
     LogFormatError
         If ``in_path`` is not MCAP or a complete record in it is corrupt.
     InputError
-        If ``out_path`` is ``in_path``, exists (without ``overwrite``) or cannot be
-        written, or is missing for an input that is not a ``.partial``.
+        If ``out_path`` is ``in_path`` (any spelling or link), exists (without
+        ``overwrite``), or is missing for an input that is not a ``.partial``.
+    OutputError
+        If ``out_path`` cannot be written (full disk, read-only folder); an earlier
+        ``out_path`` and ``in_path`` are left as they were, the temporary file removed.
     """
     in_path = Path(in_path)
     if out_path is None:
@@ -94,36 +105,30 @@ def recover(in_path: str | Path, out_path: str | Path | None = None, *,
             raise InputError(f"{in_path}: give the output file (only a NAME.partial log "
                              "recovers to NAME by default)")
     out_path = Path(out_path)
-    if out_path.exists() and out_path.resolve() == in_path.resolve():
-        raise InputError(f"recover needs a new output file (got {out_path} for both)")
+    check_outputs([("the input", in_path)], [("output", out_path)],
+                  temporaries=(RECOVERING_SUFFIX,))
     check_new(out_path, overwrite=overwrite, what="log")
-    tmp = out_path.with_name(out_path.name + ".recovering")  # not NAME.partial: the input
-    if tmp.exists() and tmp.resolve() == in_path.resolve():
-        raise InputError(f"recover would write {tmp}, its own input: choose another output")
+    tmp = out_path.with_name(out_path.name + RECOVERING_SUFFIX)  # not NAME.partial: the input
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RecoveredLogWarning)
         reader = LogReader(in_path)
-    index = reader._index
     try:
         out = open(tmp, "wb")  # noqa: SIM115
     except OSError as exc:
-        raise InputError(f"cannot create {tmp}: {exc}") from exc
+        raise output_error(out_path, exc, what="log") from exc
     try:
         with out:
-            w = McapWriter(out, chunk_size=4 << 20, compression=CompressionType.ZSTD)
-            w.start(profile=MCAP_PROFILE,
-                    library=f"kflog/{__version__} recover {LIBRARY_IDENTIFIER}")
-            for m in index.metadata:
-                w.add_metadata(m.name, m.metadata)
-            n_attach = _copy_attachments(index, w)
-            topics = _copy_messages(reader, w)
-            w.finish()
-            out.flush()
-            os.fsync(out.fileno())
+            try:
+                topics, n_attach = _copy(reader, out)
+            except OSError as exc:
+                if exc.filename not in (None, str(tmp)):  # reading the input's attachments
+                    raise InputError(f"{in_path}: cannot read log ({exc.strerror})") from exc
+                raise output_error(out_path, exc, what="log") from exc
         publish(tmp, out_path, overwrite=overwrite, what="log")
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+    index = reader._index
     removed = False
     if not keep_partial and final_path(in_path) == out_path:
         in_path.unlink()
@@ -139,6 +144,22 @@ def recover(in_path: str | Path, out_path: str | Path | None = None, *,
         attachments=n_attach,
         removed_input=removed,
     )
+
+
+def _copy(reader: LogReader, out: BinaryIO) -> tuple[dict[str, int], int]:
+    """Write every complete record of ``reader`` to ``out`` as a finalised MCAP file,
+    synced to disk; return the messages per topic and the number of attachments."""
+    index = reader._index
+    w = McapWriter(out, chunk_size=4 << 20, compression=CompressionType.ZSTD)
+    w.start(profile=MCAP_PROFILE, library=f"kflog/{__version__} recover {LIBRARY_IDENTIFIER}")
+    for m in index.metadata:
+        w.add_metadata(m.name, m.metadata)
+    n_attach = _copy_attachments(index, w)
+    topics = _copy_messages(reader, w)
+    w.finish()
+    out.flush()
+    os.fsync(out.fileno())
+    return topics, n_attach
 
 
 def _copy_messages(reader: LogReader, w: McapWriter) -> dict[str, int]:

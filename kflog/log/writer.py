@@ -36,7 +36,7 @@ from mcap.writer import LIBRARY_IDENTIFIER
 
 import schemas as s
 from kflog import __version__
-from kflog._files import check_new, partial_path, publish
+from kflog._files import check_new, output_error, partial_path, publish
 from kflog.constants import MCAP_PROFILE, SESSION_METADATA, Topic
 from kflog.errors import InputError, KflogError, TopicSchemaError
 from kflog.log import _signals
@@ -154,15 +154,21 @@ class LogWriter:
         try:
             self._fh = open(self._partial, "wb" if overwrite else "xb")  # noqa: SIM115
         except OSError as exc:  # closed in close()
-            raise InputError(f"cannot create log {self._partial}: {exc}") from exc
+            raise output_error(self._partial, exc, what="log") from exc
         self._mcap = ChunkedMcapWriter(
             self._fh,
             chunk_bytes=flush_bytes,
             compress_threads=compress_threads if threaded else 0,
             level=compression_level,
         )
-        self._mcap.start(profile=MCAP_PROFILE, library=f"kflog/{__version__} {LIBRARY_IDENTIFIER}")
-        self._fh.flush()  # a crash from now on leaves a recognisable MCAP file
+        try:
+            self._mcap.start(profile=MCAP_PROFILE,
+                             library=f"kflog/{__version__} {LIBRARY_IDENTIFIER}")
+            self._fh.flush()  # a crash from now on leaves a recognisable MCAP file
+        except OSError as exc:
+            with contextlib.suppress(OSError):
+                self._fh.close()
+            raise output_error(self.path, exc, what="log") from exc
         self._topics: dict[str, tuple[type[s.KflogMessage], int]] = {}
         self._schema_ids: dict[type[s.KflogMessage], int] = {}
         self._ops: collections.deque[tuple[Any, ...]] = collections.deque()
@@ -357,6 +363,8 @@ class LogWriter:
                 on_close = getattr(observer, "on_close", None)
                 if callable(on_close):
                     self._observe(on_close)
+        if isinstance(self._error, OSError):  # a full disk, a read-only folder
+            raise output_error(self.path, self._error, what="log") from self._error
         if self._error is not None:
             raise KflogError(f"writing {self.path} failed (what was written is in "
                              f"{self._partial}): {self._error}") from self._error
@@ -384,6 +392,8 @@ class LogWriter:
     def _check_open(self) -> None:
         if self._closed:
             raise InputError(f"log {self.path} is closed; open a new LogWriter to write more")
+        if isinstance(self._error, OSError):
+            raise output_error(self.path, self._error, what="log") from self._error
         if self._error is not None:
             raise KflogError(f"writing {self.path} failed: {self._error}") from self._error
 

@@ -8,6 +8,7 @@ them is read with the standard ROS 2 Jazzy definitions.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -79,6 +80,7 @@ def diagnose(path: Path) -> str | None:
             continue
         try:
             magic, closed, profile, library = _mcap_header(f)
+            size = f.stat().st_size
         except OSError:
             continue
         if library.startswith("kflog/"):
@@ -86,6 +88,9 @@ def diagnose(path: Path) -> str | None:
                     "`kflog view` as it is (`kflog export ros2` makes a bag of it)")
         if not magic:
             return f"{f} is not an MCAP file (it does not start with the MCAP magic bytes)"
+        if size <= 2 * len(MCAP_MAGIC):
+            return (f"{f} holds no records ({size} bytes: the MCAP magic bytes and nothing "
+                    "else, so not a recording): record the demonstration again")
         if profile != "ros2" and closed:
             return (f"{f} is an MCAP file of another tool (profile {profile!r}, library "
                     f"{library!r}), not a ROS 2 bag (rosbag2 writes profile 'ros2')")
@@ -96,6 +101,14 @@ def diagnose(path: Path) -> str | None:
                     "https://mcap.dev/guides/cli) and import the repaired file, or record "
                     "the demonstration again")
     return None
+
+
+_LIBRARY_ERRORS = (AnyReaderError, ReaderError, SerdeError, OSError, ValueError, KeyError)
+
+
+def _reason(exc: Exception) -> str:
+    """``exc`` as a reason: rosbags' own errors as they read, others with their type."""
+    return str(exc) if isinstance(exc, _LIBRARY_ERRORS) else f"{type(exc).__name__}: {exc}"
 
 
 class Bag:
@@ -132,13 +145,19 @@ class Bag:
         if self.path.is_file() and self.path.suffix not in (".mcap", ".db3"):
             raise InputError(f"{self.path}: not a rosbag2 bag: give a folder with metadata.yaml, "
                              f"a .mcap or a .db3 file (got suffix {self.path.suffix!r})")
-        self.storage = storage_of(self.path)
+        self._reader = None
+        reader = None
         try:
-            self._reader = AnyReader([self.path], default_typestore=typestore())
-            self._reader.open()
-        except (AnyReaderError, ReaderError, SerdeError, OSError, ValueError, KeyError) as exc:
+            self.storage = storage_of(self.path)
+            reader = AnyReader([self.path], default_typestore=typestore())
+            reader.open()
+        except Exception as exc:  # rosbags' parsers raise anything on a malformed file
+            with contextlib.suppress(Exception):
+                if reader is not None:
+                    reader.close()
             raise InputError(diagnose(self.path) or
-                             f"{self.path}: cannot read the bag: {exc}") from None
+                             f"{self.path}: cannot read the bag: {_reason(exc)}") from None
+        self._reader = reader
         self.topics = {name: info.msgtype or "?" for name, info in self._reader.topics.items()}
         self.start_ns = int(self._reader.start_time) if self._reader.message_count else 0
         self.end_ns = int(self._reader.end_time) if self._reader.message_count else 0
@@ -187,16 +206,17 @@ class Bag:
         try:
             for conn, t, data in self._reader.messages(connections=conns):
                 yield conn.topic, int(t), data, conn.msgtype
-        except (AnyReaderError, ReaderError, OSError, ValueError) as exc:
+        except Exception as exc:  # a truncated or corrupt chunk, whatever rosbags raises
             raise InputError(f"{self.path}: cannot read messages of {', '.join(topics)}: "
-                             f"{exc}") from None
+                             f"{_reason(exc)}") from None
 
     def deserialize(self, data: bytes, msgtype: str, topic: str) -> Any:
         """A message object from CDR bytes; errors name the bag and topic."""
         try:
             return self._reader.deserialize(data, msgtype)
-        except (AnyReaderError, SerdeError, ValueError, KeyError) as exc:
-            raise InputError(f"{self.path}: {topic}: cannot decode a {msgtype}: {exc}") from None
+        except Exception as exc:  # a corrupt message: IndexError, struct.error, ...
+            raise InputError(f"{self.path}: {topic}: cannot decode a {msgtype}: "
+                             f"{_reason(exc)}") from None
 
     def messages(self, topics: Sequence[str]) -> Iterator[tuple[str, int, Any]]:
         """``(topic, receive time ns, message)`` in receive-time order."""

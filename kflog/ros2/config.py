@@ -17,13 +17,13 @@ key is optional. Example::
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Annotated, Literal
 
 import pydantic
 from pydantic import BaseModel, ConfigDict, Field
 
+from kflog import _json as strict_json
 from kflog.errors import InputError, describe_validation_error
 from schemas import Pose
 from schemas.session import Vec3
@@ -136,7 +136,7 @@ def load_config(path: str | Path | None) -> ImportConfig:
             except YAMLError as exc:
                 raise ValueError(str(exc).replace("\n", " ")) from None
         elif path.suffix == ".json":
-            data = json.loads(text)
+            data = strict_json.loads(text, str(path))  # InputError names the file itself
         else:
             raise ValueError(f"unknown config format {path.suffix!r} (use .json, .yaml or .yml)")
     except ValueError as exc:

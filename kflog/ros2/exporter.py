@@ -27,6 +27,11 @@ export adds the table but not the arm.
 
 from __future__ import annotations
 
+import contextlib
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -34,6 +39,7 @@ from typing import Any, Literal
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from kflog._files import check_outputs, output_error
 from kflog.constants import Topic
 from kflog.errors import InputError, KflogError
 from kflog.ros2.bag import typestore
@@ -276,11 +282,14 @@ def export_log(log: str | Path, out: str | Path, *, storage: str = "mcap",
                          f"{layout.joy_buttons} buttons")
     _check_names(layout)
     out = Path(out)
-    if out.exists():
+    check_outputs([("the log", log)], [("--out", out)], temporaries=())
+    if out.exists() or out.is_symlink():
         raise InputError(f"{out} exists; rosbag2 bags are written into a new folder")
     demo = _read_log(Path(log))
     epoch = int(epoch_ns if epoch_ns is not None else (demo.origin_ns or DEFAULT_EPOCH_NS))
-    counts = _write_bag(out, storage, _messages(demo, layout, epoch), layout.latency_ns)
+    msgs = _messages(demo, layout, epoch)
+    with _new_folder(out) as tmp:
+        counts = _write_bag(tmp, storage, msgs, layout.latency_ns)
     suffix = ".mcap" if storage == "mcap" else ".db3"
     return ExportResult(bag=out, storage_file=out / f"{out.name}{suffix}", counts=counts,
                         epoch_ns=epoch, task=demo.task)
@@ -342,9 +351,33 @@ def _write_bag(out: Path, storage: str, msgs: list[tuple[int, str, str, Any]],
                     conns[topic] = writer.add_connection(topic, msgtype, typestore=types)
                 writer.write(conns[topic], s + latency_ns, types.serialize_cdr(msg, msgtype))
                 counts[topic] = counts.get(topic, 0) + 1
-    except (WriterError, OSError) as exc:
+    except OSError as exc:
+        raise output_error(out, exc, what="bag") from exc
+    except WriterError as exc:
         raise InputError(f"{out}: cannot write the bag: {exc}") from exc
     return counts
+
+
+@contextlib.contextmanager
+def _new_folder(out: Path) -> Iterator[Path]:
+    """A folder named like ``out`` inside a temporary folder next to it, renamed to
+    ``out`` when the block succeeds; on any failure removed, so no half-written bag
+    is left (the bag's files are named after its folder, hence the same name)."""
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        holder = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".part", dir=out.parent))
+    except OSError as exc:
+        raise output_error(out, exc, what="bag") from exc
+    try:
+        yield holder / out.name
+        if out.exists() or out.is_symlink():  # appeared meanwhile
+            raise InputError(f"{out} appeared while the bag was written; not replacing it")
+        try:
+            os.rename(holder / out.name, out)
+        except OSError as exc:
+            raise output_error(out, exc, what="bag") from exc
+    finally:
+        shutil.rmtree(holder, ignore_errors=True)
 
 
 __all__ = ["DEFAULT_EPOCH_NS", "BagLayout", "ExportResult", "export_log"]

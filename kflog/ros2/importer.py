@@ -46,6 +46,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from kflog import __version__
+from kflog._files import PARTIAL_SUFFIX, STAGED_SUFFIX, check_outputs, publish, staged_path
 from kflog.constants import STREAM_PERIOD_NS, Frame, Topic
 from kflog.errors import InputError, KflogError
 from kflog.ros2.bag import Bag
@@ -459,17 +460,21 @@ def _session(opts: ImportOptions, source: SourceInfo, object_name: str, demo_ind
 
 
 def _write(path: Path, session: SessionInfo, rows: list[tuple[int, int, str, Any]]) -> None:
+    """Write the log as ``NAME.part``, then rename it to ``path``; a failure (a full disk)
+    leaves neither ``NAME.part`` nor its ``.partial`` (the bag can be imported again)."""
     from kflog.log import LogWriter
 
     rows.sort(key=lambda r: (r[0], r[1]))
-    tmp = path.with_name(path.name + ".part")
+    tmp = staged_path(path)
+    w = LogWriter(tmp, session=session)  # refuses an existing NAME.part(.partial)
     try:
-        with LogWriter(tmp, session=session) as w:
+        with w:
             for t, _, topic, msg in rows:
                 w.write(topic, msg, t)
-        tmp.replace(path)
+        publish(tmp, path, overwrite=True, what="log")  # existing logs: import_bags
     finally:
         tmp.unlink(missing_ok=True)
+        w.partial_path.unlink(missing_ok=True)
 
 
 def import_bags(bags: Sequence[str | Path], out_dir: str | Path, opts: ImportOptions, *,
@@ -510,6 +515,9 @@ def import_bags(bags: Sequence[str | Path], out_dir: str | Path, opts: ImportOpt
                              "one")
         names[n] = str(bag)
     out = Path(out_dir)
+    check_outputs([*(("the bag", b) for b in bags), ("--config", opts.config_path or None)],
+                  [(f"imported log of {bag}", out / log_name(bag)) for bag in bags],
+                  temporaries=(PARTIAL_SUFFIX, STAGED_SUFFIX, STAGED_SUFFIX + PARTIAL_SUFFIX))
     existing = [str(out / n) for n in names if (out / n).exists()]
     if existing and not overwrite:
         raise InputError(f"{', '.join(existing)}: log exists; not overwriting it (pass "
@@ -525,6 +533,8 @@ def import_bags(bags: Sequence[str | Path], out_dir: str | Path, opts: ImportOpt
                                                       demo_index=i)
         except KflogError as exc:
             r = exc
+        except Exception as exc:  # rosbags on a malformed file: this bag only
+            r = InputError(f"{bag}: cannot import the bag ({type(exc).__name__}: {exc})")
         results.append(r)
         if on_result is not None:
             on_result(Path(bag), r)

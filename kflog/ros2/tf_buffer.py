@@ -154,10 +154,14 @@ class TfBuffer:
         """
         parent, child = strip_frame(parent), strip_frame(child)
         q = np.asarray(rotation, dtype=float)
+        translation = np.asarray(translation, dtype=float)
+        where = f"{self.source}: {topic}: transform {parent} -> {child} at {stamp_ns} ns"
+        if not np.isfinite(translation).all():
+            raise InputError(f"{where}: translation {translation.tolist()} is not finite")
         n = float(np.linalg.norm(q))
-        if not np.isfinite(n) or n < 1e-9 or not np.isfinite(translation).all():
-            raise InputError(f"{self.source}: {topic}: transform {parent} -> {child} at "
-                             f"{stamp_ns} ns is not finite or has a zero quaternion ({q})")
+        if not np.isfinite(n) or n < 1e-9:
+            raise InputError(f"{where}: rotation {q.tolist()} is not finite or a zero "
+                             "quaternion")
         edge = self._edges.get(child)
         if edge is None:
             edge = self._edges[child] = _Edge(parent=parent, static=static, topic=topic)

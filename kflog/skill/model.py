@@ -8,7 +8,6 @@ only ever be data.
 from __future__ import annotations
 
 import hashlib
-import json
 import re
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -18,6 +17,7 @@ import numpy as np
 import pydantic
 
 from kflog import __version__
+from kflog import _json as strict_json
 from kflog._files import write_text
 from kflog.errors import InputError, describe_validation_error
 from learners.dbn import KeyframeDBN, Trajectory
@@ -226,17 +226,14 @@ def skill_from_json(text: str, source: str = "<string>") -> Skill:
     if deep is not None:
         raise InputError(f"{source}: JSON nested more than {MAX_JSON_DEPTH} levels deep (at "
                          f"character {deep}); not a kflog skill file")
-    try:
-        raw = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise InputError(f"{source}: not valid JSON (line {e.lineno}, column {e.colno}: "
-                         f"{e.msg})") from None
-    except RecursionError:  # pragma: no cover - _too_deep refuses it first
-        raise InputError(f"{source}: JSON nested too deeply") from None
+    raw = strict_json.loads(text, source)  # duplicate keys and huge integers refused
     if not isinstance(raw, dict) or raw.get("format") != SKILL_FORMAT:
         got = raw.get("format") if isinstance(raw, dict) else type(raw).__name__
         raise InputError(f"{source}: field format: not a kflog skill file "
                          f"(expected {SKILL_FORMAT!r}, got {got!r})")
+    if "schema_version" not in raw:
+        raise InputError(f"{source}: field schema_version: missing (every kflog skill file "
+                         f"has one; this kflog reads 1 to {SKILL_SCHEMA_VERSION})")
     version = raw.get("schema_version")
     if type(version) is int and version > SKILL_SCHEMA_VERSION:
         raise InputError(f"{source}: field schema_version: {version} is newer than this kflog "

@@ -21,7 +21,8 @@ import sys
 from typing import Any
 
 from kflog import __version__
-from kflog.errors import KflogError
+from kflog._files import cleanup_on_write_failure, declared_outputs, is_disk_error, output_error
+from kflog.errors import KflogError, printable
 
 
 def _shown_default(value: Any) -> str | None:
@@ -103,14 +104,38 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    removed: list = []
     try:
-        return int(args.func(args) or 0)
+        with cleanup_on_write_failure() as removed:
+            return int(args.func(args) or 0)
     except KflogError as exc:
-        print(f"kflog {args.command}: error: {exc}", file=sys.stderr)
-        return 1
+        return _fail(args.command, str(exc), removed)
+    except OSError as exc:  # a write (or read) that no kflog code turned into a KflogError
+        return _fail(args.command, describe_os_error(exc), removed)
     except KeyboardInterrupt:
         print(f"kflog {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+def describe_os_error(exc: OSError) -> str:
+    """One line for an ``OSError``: the file it names (else the command's outputs when it
+    is a failed write), the reason and a hint."""
+    name = exc.filename if exc.filename is not None else None
+    if name is None and is_disk_error(exc):
+        name = ", ".join(str(p) for p in declared_outputs()) or None
+    if name is None:
+        return exc.strerror or str(exc) or type(exc).__name__
+    if is_disk_error(exc):
+        return str(output_error(name, exc, what="output"))
+    return f"{name}: {exc.strerror or exc}"
+
+
+def _fail(command: str, message: str, removed: list) -> int:
+    """Print ``kflog COMMAND: error: MESSAGE`` (control characters escaped); exit code 1."""
+    if removed:
+        message += f" (removed the incomplete {', '.join(str(p) for p in removed)})"
+    print(f"kflog {command}: error: {printable(message)}", file=sys.stderr)
+    return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -7,6 +7,7 @@ import contextlib
 import sys
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 HELP = (
     "watch it live in Rerun while it runs: no TARGET spawns the viewer; 'serve' serves the "
@@ -24,6 +25,12 @@ def add_live_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument("--live-linger", type=nonneg_float, default=None, metavar="S", help=(
         "with --live serve, keep serving this many seconds after the run (default: until "
         "Ctrl-C)"))
+
+
+def live_file(args: argparse.Namespace) -> Path | None:
+    """The file ``--live FILE.rrd`` writes (an output of the command), else None."""
+    target = getattr(args, "live", None)
+    return Path(target) if target is not None and target.endswith(".rrd") else None
 
 
 @contextlib.contextmanager

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from kflog.app.cli import _types as ty
-from kflog.app.cli._live import add_live_argument, live_session
+from kflog.app.cli._live import add_live_argument, live_file, live_session
 from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH
 from kflog.errors import InputError
 from kflog.execution import PERTURB_HELP
@@ -51,10 +51,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Execute and print the report; exit 0 on success, 3 when the task failed."""
+    from kflog._files import check_outputs
     from kflog.execution.execute import execute_skill, format_result
     from kflog.execution.perturbation import resolve
     from kflog.skill import load_skill
 
+    check_outputs([("the skill file", args.skill)],
+                  [("--log", args.log), ("--live", live_file(args))])
     skill = load_skill(args.skill)
     task = args.task or skill.task
     offsets, drawn = resolve(args.perturb, task, skill, args.seed, width=args.width,

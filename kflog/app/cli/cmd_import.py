@@ -72,6 +72,7 @@ def run(args: argparse.Namespace) -> int:
     """Import every bag; print one line per bag; exit 1 if any failed."""
     import sys
 
+    from kflog.errors import printable
     from kflog.ros2 import ImportOptions, import_bags, load_config
 
     opts = ImportOptions(
@@ -82,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
 
     def report(bag: Path, r: object) -> None:
         if isinstance(r, Exception):
-            print(f"kflog import: error: {r}", file=sys.stderr)
+            print(f"kflog import: error: {printable(str(r))}", file=sys.stderr)
         else:
             print(f"{bag} -> {r.log}  {len(r.poses)} keyframes  {r.n_ee_samples} poses  "
                   f"object points per keyframe {r.cloud_points}")

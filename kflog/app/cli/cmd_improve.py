@@ -7,7 +7,7 @@ import json
 import sys
 
 from kflog.app.cli import _types as ty
-from kflog.app.cli._live import add_live_argument, live_session
+from kflog.app.cli._live import add_live_argument, live_file, live_session
 from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH
 from kflog.errors import InputError
 from kflog.execution import PERTURB_HELP
@@ -123,6 +123,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``kflog improve``."""
+    from kflog._files import check_outputs
     from kflog.app import pipeline
     from kflog.app.experiment.config import BO_ONLY_SETTINGS, TUNED_SETTINGS
     from kflog.execution.perturbation import resolve
@@ -131,6 +132,7 @@ def run(args: argparse.Namespace) -> int:
     from kflog.sim.tasks import TASKS
     from kflog.skill import load_skill
 
+    check_outputs([("--skill", args.skill)], [("--out", args.out), ("--live", live_file(args))])
     skill = load_skill(args.skill)  # once: the task check, random draws and the repair
     if args.task is not None and args.task != skill.task:
         raise InputError(f"{args.skill}: the skill was learned for {skill.task!r}, not "

@@ -11,7 +11,10 @@ from kflog.app.cli import _types as ty
 from kflog.errors import InputError
 
 if TYPE_CHECKING:
+    from collections.abc import Sequence
+
     from kflog.skill import Skill
+    from kflog.skill.demos import Demonstration
     from kflog.skill.learn import LearnSummary
 
 EXAMPLE = """\
@@ -66,23 +69,23 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Learn and save the skill."""
-    from kflog._files import check_new
-    from kflog.skill import save_skill
+    from kflog._files import STAGED_SUFFIX, check_new, check_outputs
     from kflog.skill.demos import read_demonstrations
-    from kflog.skill.learn import format_summary, learn_skill, write_learn_log
+    from kflog.skill.learn import format_summary, learn_skill
 
     if args.out.suffix != ".json":
         raise InputError(f"--out must be a .json skill file (got {args.out})")
     ty.unique_paths(args.logs, "demonstration logs")
     learn_log = args.learn_log or args.out.with_suffix(".learn.mcap")
+    check_outputs([("the demonstration log", p) for p in args.logs],
+                  [("--out", args.out), ("--learn-log", learn_log)],
+                  temporaries=(".partial", STAGED_SUFFIX, STAGED_SUFFIX + ".partial"))
     check_new(args.out, overwrite=args.overwrite, what="skill file")  # before learning
     check_new(learn_log, overwrite=args.overwrite, what="log")
     demos = read_demonstrations(args.logs)
     skill, summary = learn_skill(demos, n_goal_states=args.goal_states, random_state=args.seed,
                                  keep_flagged=args.keep_flagged)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    save_skill(args.out, skill, overwrite=args.overwrite)
-    write_learn_log(learn_log, skill, demos, summary, overwrite=args.overwrite)
+    save_both(args.out, learn_log, skill, demos, summary, overwrite=args.overwrite)
     if args.json:
         print(json.dumps(learn_report(skill, summary, args.out, learn_log)))
         return 0
@@ -90,6 +93,29 @@ def run(args: argparse.Namespace) -> int:
     print(format_summary(summary))
     print(f"skill: {args.out}\nlearn log: {learn_log}")
     return 0
+
+
+def save_both(out: Path, learn_log: Path, skill: Skill, demos: Sequence[Demonstration],
+              summary: LearnSummary, *, overwrite: bool = False) -> None:
+    """Write the learn log, then the skill file; publish the log only once both are written.
+
+    The learn log is written as ``NAME.part`` first, so a write that fails (a full disk)
+    leaves neither a new skill file without its log nor a log without its skill, and
+    any earlier files under both names as they were.
+    """
+    from kflog._files import publish, staged_path
+    from kflog.skill import save_skill
+    from kflog.skill.learn import write_learn_log
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staged = staged_path(learn_log)
+    write_learn_log(staged, skill, demos, summary, overwrite=overwrite)
+    try:
+        save_skill(out, skill, overwrite=overwrite)
+    except BaseException:
+        staged.unlink(missing_ok=True)  # written just now
+        raise
+    publish(staged, learn_log, overwrite=overwrite, what="log")
 
 
 def learn_report(skill: Skill, summary: LearnSummary, out: Path, learn_log: Path) -> dict:

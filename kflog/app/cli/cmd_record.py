@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from kflog.app.cli import _types as ty
-from kflog.app.cli._live import add_live_argument, live_session
+from kflog.app.cli._live import add_live_argument, live_file, live_session
 from kflog.constants import N_DEMOS, RECORD_CAMERA_HEIGHT, RECORD_CAMERA_WIDTH
 from kflog.sim.tasks import TASK_NAMES
 from kflog.sim.teachers import TEACHERS
@@ -50,13 +51,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Record the demonstrations and print one line per log."""
+    from kflog._files import check_outputs
     from kflog.errors import InputError
     from kflog.progress_bar import progress_bar
-    from kflog.record import record_demonstrations
+    from kflog.record import demo_filename, record_demonstrations
     from kflog.sim.camera import CameraConfig
 
     if args.seed < 0:
         raise InputError(f"--seed must be >= 0 (got {args.seed})")
+    logs = [Path(args.out) / demo_filename(args.task, args.teacher, args.seed, d)
+            for d in range(args.demos)]  # no inputs: declared for the clean-up on a full disk
+    check_outputs([], [*((f"log {p.name}", p) for p in logs), ("--live", live_file(args))])
     try:
         camera = CameraConfig(width=args.width, height=args.height, noise_std=args.noise)
     except ValueError as exc:

@@ -7,7 +7,7 @@ import warnings
 from pathlib import Path
 
 from kflog.app.cli import _types as ty
-from kflog.app.cli._live import add_live_argument
+from kflog.app.cli._live import add_live_argument, live_file
 from kflog.errors import InputError
 
 EXAMPLE = """\
@@ -92,9 +92,10 @@ def _segment(args: argparse.Namespace):  # -> replay.reexecute.Segment
 
 def run(args: argparse.Namespace) -> int:
     """Re-execute and print the report."""
-    from kflog._files import check_new
+    from kflog._files import check_new, check_outputs
     from replay.reexecute import reexecute
 
+    check_outputs([("the log", args.log)], [("--save", args.save), ("--live", live_file(args))])
     seg = _segment(args)
     if args.save is not None:  # before the re-execution, not after it
         check_new(args.save, overwrite=args.overwrite, what="recording")
@@ -141,17 +142,17 @@ def _live_end(args: argparse.Namespace, live, report) -> None:
 
 
 def _save(args: argparse.Namespace, report) -> None:
+    from kflog.app.cli._rrd import RrdFile
     from replay.blueprint import build_blueprint
     from replay.log_to_rerun import log_session
     from replay.view import log_files, new_stream
 
     rec = new_stream()
-    rec.save(args.save)
+    rrd = RrdFile(rec)  # written at the end, atomically
     viewed = log_files(rec, [args.log])
     replayed = log_session(rec, report.messages(), run="replayed", label="replayed")
     rec.send_blueprint(build_blueprint([viewed[0].summary, replayed]))
-    rec.flush()
-    rec.disconnect()
+    rrd.write(args.save, overwrite=args.overwrite)
     print(
         f"saved {args.save}: the log as '{viewed[0].summary.label}', the re-execution as 'replayed'"
     )

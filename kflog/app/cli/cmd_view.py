@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from kflog.app.cli import _types as ty
+from kflog.app.cli._rrd import RrdFile
 from kflog.errors import InputError
 
 if TYPE_CHECKING:
@@ -72,7 +73,7 @@ def _check(args: argparse.Namespace) -> Path | None:
     for log in args.logs:
         if not log.is_file():
             raise InputError(f"log file {log} does not exist (check the path)")
-    from kflog._files import check_new
+    from kflog._files import check_new, check_outputs
 
     save = args.save
     if save is None and not (args.web or args.spawn):
@@ -80,6 +81,8 @@ def _check(args: argparse.Namespace) -> Path | None:
     if save is not None and save.suffix != ".rrd":
         raise InputError(f"--save needs a .rrd path (got {save})")
     if save is not None:
+        check_outputs([("the log", log) for log in args.logs],
+                      [("--save" if args.save else "recording (default --save)", save)])
         check_new(save, overwrite=args.overwrite, what="recording")
     return save
 
@@ -113,9 +116,10 @@ def run(args: argparse.Namespace) -> int:
     server = None
     if save is None:
         check_bind(args.bind)
+    rrd = None
     try:
         if save is not None:
-            rec.save(save)
+            rrd = RrdFile(rec)
         elif args.spawn:
             spawn_viewer(rec, bind=args.bind, port=args.grpc_port)
         else:
@@ -124,15 +128,15 @@ def run(args: argparse.Namespace) -> int:
     except (OSError, RuntimeError) as exc:
         raise InputError(f"cannot start the Rerun viewer on {args.bind} ({exc})") from exc
     try:
-        _log_and_serve(args, rec, save, server, is_loopback(args.bind))
+        _log_and_serve(args, rec, rrd, save, server, is_loopback(args.bind))
     finally:
         if server is not None:
             server.close()
     return 0
 
 
-def _log_and_serve(args: argparse.Namespace, rec: RecordingStream, save: Path | None,
-                   server: ViewerServer | None, local: bool) -> None:
+def _log_and_serve(args: argparse.Namespace, rec: RecordingStream, rrd: RrdFile | None,
+                   save: Path | None, server: ViewerServer | None, local: bool) -> None:
     from replay.view import log_files
 
     start = time.perf_counter()
@@ -150,8 +154,8 @@ def _log_and_serve(args: argparse.Namespace, rec: RecordingStream, save: Path | 
         if s.unreadable_snapshots:
             print(f"  {s.unreadable_snapshots} model snapshots had no readable action emissions")
     print(f"logged in {time.perf_counter() - start:.1f} s", file=sys.stderr)
-    if save is not None:
-        rec.disconnect()
+    if rrd is not None and save is not None:
+        rrd.write(save, overwrite=args.overwrite)
         print(f"saved {save}; open it with: rerun {save}")
     elif server is not None:
         host = "localhost" if local else server.host

@@ -53,7 +53,7 @@ _HINTS = {
     errno.EROFS: "the file system is read-only: write to another folder",
     errno.EACCES: "check the folder's permissions, or write to another folder",
     errno.EPERM: "check the folder's permissions, or write to another folder",
-    errno.EFBIG: "the file system (or a size limit) does not allow a file this large",
+    errno.EFBIG: "the file system or a size limit does not allow a file this large",
 }
 
 _umask_lock = threading.Lock()

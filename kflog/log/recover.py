@@ -117,13 +117,13 @@ def recover(in_path: str | Path, out_path: str | Path | None = None, *,
     except OSError as exc:
         raise output_error(out_path, exc, what="log") from exc
     try:
-        with out:
-            try:
+        try:
+            with out:  # closing flushes too
                 topics, n_attach = _copy(reader, out)
-            except OSError as exc:
-                if exc.filename not in (None, str(tmp)):  # reading the input's attachments
-                    raise InputError(f"{in_path}: cannot read log ({exc.strerror})") from exc
-                raise output_error(out_path, exc, what="log") from exc
+        except OSError as exc:
+            if exc.filename not in (None, str(tmp)):  # reading the input's attachments
+                raise InputError(f"{in_path}: cannot read log ({exc.strerror})") from exc
+            raise output_error(out_path, exc, what="log") from exc
         publish(tmp, out_path, overwrite=overwrite, what="log")
     except BaseException:
         tmp.unlink(missing_ok=True)

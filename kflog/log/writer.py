@@ -357,7 +357,10 @@ class LogWriter:
             elif self._error is None:
                 self._guarded(self._finish)
         finally:
-            self._fh.close()
+            try:
+                self._fh.close()  # flushes what the buffer still holds
+            except OSError as exc:  # a full disk: reported below, like any write error
+                self._error = self._error or exc
             _signals.unregister(self)
             for observer in list(self._observers):
                 on_close = getattr(observer, "on_close", None)

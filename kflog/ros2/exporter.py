@@ -41,7 +41,7 @@ from scipy.spatial.transform import Rotation
 
 from kflog._files import check_outputs, output_error
 from kflog.constants import Topic
-from kflog.errors import InputError, KflogError
+from kflog.errors import InputError, KflogError, OutputError
 from kflog.ros2.bag import typestore
 from kflog.ros2.pointcloud2 import CLOUD_LAYOUTS, encode, header
 from kflog.ros2.scene import LINK_T_OPTICAL, camera_pose, scene_cloud
@@ -369,7 +369,10 @@ def _new_folder(out: Path) -> Iterator[Path]:
     except OSError as exc:
         raise output_error(out, exc, what="bag") from exc
     try:
-        yield holder / out.name
+        try:
+            yield holder / out.name
+        except OutputError as exc:  # named by its final name
+            raise OutputError(out, exc.what, exc.reason) from exc
         if out.exists() or out.is_symlink():  # appeared meanwhile
             raise InputError(f"{out} appeared while the bag was written; not replacing it")
         try:

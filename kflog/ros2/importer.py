@@ -48,7 +48,7 @@ from scipy.spatial.transform import Rotation
 from kflog import __version__
 from kflog._files import PARTIAL_SUFFIX, STAGED_SUFFIX, check_outputs, publish, staged_path
 from kflog.constants import STREAM_PERIOD_NS, Frame, Topic
-from kflog.errors import InputError, KflogError
+from kflog.errors import InputError, KflogError, OutputError
 from kflog.ros2.bag import Bag
 from kflog.ros2.clouds import CloudSegmenter, read_clouds
 from kflog.ros2.config import ImportConfig
@@ -472,6 +472,8 @@ def _write(path: Path, session: SessionInfo, rows: list[tuple[int, int, str, Any
             for t, _, topic, msg in rows:
                 w.write(topic, msg, t)
         publish(tmp, path, overwrite=True, what="log")  # existing logs: import_bags
+    except OutputError as exc:  # named by its final name, not NAME.part
+        raise OutputError(path, exc.what, exc.reason) from exc
     finally:
         tmp.unlink(missing_ok=True)
         w.partial_path.unlink(missing_ok=True)

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from kflog.app.cli import _types as ty
-from kflog.errors import InputError
+from kflog.errors import InputError, OutputError
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -109,7 +109,10 @@ def save_both(out: Path, learn_log: Path, skill: Skill, demos: Sequence[Demonstr
 
     out.parent.mkdir(parents=True, exist_ok=True)
     staged = staged_path(learn_log)
-    write_learn_log(staged, skill, demos, summary, overwrite=overwrite)
+    try:
+        write_learn_log(staged, skill, demos, summary, overwrite=overwrite)
+    except OutputError as exc:  # named by its final name, not NAME.part
+        raise OutputError(learn_log, exc.what, exc.reason) from exc
     try:
         save_skill(out, skill, overwrite=overwrite)
     except BaseException:

@@ -173,7 +173,6 @@ def test_skill_logs_and_learn_outputs_are_never_overwritten(tmp_path, capsys):
         ["improve", "--skill", str(skill_path), "--task", "close-box-1", "--perturb", "none",
          "--method", "bo-pi2", "--out", str(taken)],
         ["learn", str(taken), "--out", str(skill_path)],
-        ["learn", str(taken), "--out", str(tmp_path / "new.json"), "--learn-log", str(taken)],
     ]
     for argv in cases:
         with warnings.catch_warnings():
@@ -181,6 +180,10 @@ def test_skill_logs_and_learn_outputs_are_never_overwritten(tmp_path, capsys):
             assert cli_main(argv) == 1, argv
         err = capsys.readouterr().err
         assert "exists" in err and "--overwrite" in err, (argv, err)
+    # the learn log is the demonstration itself: refused as such (tests/test_same_file.py)
+    assert cli_main(["learn", str(taken), "--out", str(tmp_path / "new.json"),
+                     "--learn-log", str(taken)]) == 1
+    assert "is the same file as the demonstration log" in capsys.readouterr().err
     assert taken.read_bytes() == b"mine" and skill_path.read_text() == text
     assert not (tmp_path / "new.json").exists()
 

@@ -115,7 +115,9 @@ def test_the_recorded_skill_is_valid_and_the_bounds_are_not_reached():
     (SKILL[: len(SKILL) // 2], "not valid JSON (line"),
     ("", "not valid JSON"),
     ("[1, 2]", "field format: not a kflog skill file"),
-    (json.dumps({"format": "kflog.skill"}), "field software_version: Field required"),
+    (json.dumps({"format": "kflog.skill"}), "field schema_version: missing"),
+    (json.dumps({"format": "kflog.skill", "schema_version": 2}),
+     "field software_version: Field required"),
 ])
 def test_parse_errors_name_the_file(text, fragment):
     with pytest.raises(InputError) as err:
@@ -129,7 +131,7 @@ def test_brackets_inside_strings_do_not_count_as_nesting():
 
 
 def test_unreadable_and_oversized_files(tmp_path, monkeypatch):
-    import kflog.skill as ks
+    import kflog.skill.model as ks  # where load_skill reads MAX_SKILL_BYTES
 
     with pytest.raises(InputError, match="cannot read skill file"):
         load_skill(tmp_path / "missing.json")

@@ -239,12 +239,14 @@ def check_outputs(inputs: Iterable[Named], outputs: Iterable[Named], *,
 
 
 # ---------------------------------------------------------- cleaning up after failure
-class _Watch:
-    """The outputs a command declared, and which of their temporary files existed then."""
+class Watch:
+    """The outputs a command declared (``outputs``), which of their temporary files
+    existed then, and those removed after a failed write (``removed``)."""
 
     def __init__(self) -> None:
         self.outputs: list[Path] = []
         self.temporaries: list[tuple[Path, bool]] = []
+        self.removed: list[Path] = []
 
     def add(self, out: Path) -> None:
         self.outputs.append(out)
@@ -262,7 +264,7 @@ class _Watch:
         return removed
 
 
-_watch: _Watch | None = None
+_watch: Watch | None = None
 
 
 def _watch_outputs(outputs: Iterable[Path]) -> None:
@@ -272,32 +274,27 @@ def _watch_outputs(outputs: Iterable[Path]) -> None:
 
 
 @contextlib.contextmanager
-def cleanup_on_write_failure() -> Iterator[list[Path]]:
+def cleanup_on_write_failure() -> Iterator[Watch]:
     """Remove the temporary files of a command's outputs when a write fails.
 
     Inside the block, :func:`check_outputs` notes each output's temporary files
     (``NAME.partial``, ``NAME.part`` ...). When the block raises an exception for which
     :func:`is_disk_error` holds (a full disk, a read-only folder), those that did not
     exist when they were noted are removed (a crash or a signal still leaves
-    ``NAME.partial`` for ``kflog recover``); the yielded list then names them.
+    ``NAME.partial`` for ``kflog recover``). The yielded :class:`Watch` names the
+    declared outputs and the removed files.
     """
     global _watch
-    outer, _watch = _watch, _Watch()
+    outer, _watch = _watch, Watch()
     watch = _watch
-    removed: list[Path] = []
     try:
-        yield removed
+        yield watch
     except BaseException as exc:
         if is_disk_error(exc):
-            removed += watch.remove_new_temporaries()
+            watch.removed += watch.remove_new_temporaries()
         raise
     finally:
         _watch = outer
-
-
-def declared_outputs() -> list[Path]:
-    """The outputs :func:`check_outputs` declared in the running command (for messages)."""
-    return list(_watch.outputs) if _watch is not None else []
 
 
 # ------------------------------------------------------------------------ writing
@@ -373,5 +370,5 @@ def write_text(path: str | Path, text: str, *, overwrite: bool = False,
 
 __all__ = ["DISK_ERRNOS", "PARTIAL_SUFFIX", "RECOVERING_SUFFIX", "STAGED_SUFFIX",
            "TEMPORARY_SUFFIXES", "check_new", "check_outputs", "cleanup_on_write_failure",
-           "declared_outputs", "default_mode", "final_path", "is_disk_error", "output_error",
+           "Watch", "default_mode", "final_path", "is_disk_error", "output_error",
            "partial_path", "publish", "staged_path", "write_bytes", "write_text"]

@@ -154,7 +154,7 @@ class LogWriter:
         try:
             self._fh = open(self._partial, "wb" if overwrite else "xb")  # noqa: SIM115
         except OSError as exc:  # closed in close()
-            raise output_error(self._partial, exc, what="log") from exc
+            raise output_error(self.path, exc, what="log") from exc
         self._mcap = ChunkedMcapWriter(
             self._fh,
             chunk_bytes=flush_bytes,
@@ -165,9 +165,11 @@ class LogWriter:
             self._mcap.start(profile=MCAP_PROFILE,
                              library=f"kflog/{__version__} {LIBRARY_IDENTIFIER}")
             self._fh.flush()  # a crash from now on leaves a recognisable MCAP file
-        except OSError as exc:
+        except OSError as exc:  # e.g. a full disk: nothing that could be recovered
             with contextlib.suppress(OSError):
                 self._fh.close()
+            with contextlib.suppress(OSError):
+                self._partial.unlink()
             raise output_error(self.path, exc, what="log") from exc
         self._topics: dict[str, tuple[type[s.KflogMessage], int]] = {}
         self._schema_ids: dict[type[s.KflogMessage], int] = {}

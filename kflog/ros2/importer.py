@@ -466,13 +466,16 @@ def _write(path: Path, session: SessionInfo, rows: list[tuple[int, int, str, Any
 
     rows.sort(key=lambda r: (r[0], r[1]))
     tmp = staged_path(path)
-    w = LogWriter(tmp, session=session)  # refuses an existing NAME.part(.partial)
+    try:
+        w = LogWriter(tmp, session=session)  # refuses an existing NAME.part(.partial)
+    except OutputError as exc:  # named by its final name, not NAME.part
+        raise OutputError(path, exc.what, exc.reason) from exc
     try:
         with w:
             for t, _, topic, msg in rows:
                 w.write(topic, msg, t)
         publish(tmp, path, overwrite=True, what="log")  # existing logs: import_bags
-    except OutputError as exc:  # named by its final name, not NAME.part
+    except OutputError as exc:
         raise OutputError(path, exc.what, exc.reason) from exc
     finally:
         tmp.unlink(missing_ok=True)

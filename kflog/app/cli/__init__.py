@@ -18,10 +18,11 @@ import copy
 import importlib
 import pkgutil
 import sys
+from pathlib import Path
 from typing import Any
 
 from kflog import __version__
-from kflog._files import cleanup_on_write_failure, declared_outputs, is_disk_error, output_error
+from kflog._files import Watch, cleanup_on_write_failure, is_disk_error, output_error
 from kflog.errors import KflogError, printable
 
 
@@ -104,25 +105,25 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    removed: list = []
+    watch = Watch()
     try:
-        with cleanup_on_write_failure() as removed:
+        with cleanup_on_write_failure() as watch:
             return int(args.func(args) or 0)
     except KflogError as exc:
-        return _fail(args.command, str(exc), removed)
+        return _fail(args.command, str(exc), watch)
     except OSError as exc:  # a write (or read) that no kflog code turned into a KflogError
-        return _fail(args.command, describe_os_error(exc), removed)
+        return _fail(args.command, describe_os_error(exc, watch.outputs), watch)
     except KeyboardInterrupt:
         print(f"kflog {args.command}: interrupted", file=sys.stderr)
         return 130
 
 
-def describe_os_error(exc: OSError) -> str:
-    """One line for an ``OSError``: the file it names (else the command's outputs when it
-    is a failed write), the reason and a hint."""
-    name = exc.filename if exc.filename is not None else None
-    if name is None and is_disk_error(exc):
-        name = ", ".join(str(p) for p in declared_outputs()) or None
+def describe_os_error(exc: OSError, outputs: list[Path]) -> str:
+    """One line for an ``OSError``: the file it names (else, for a failed write, the
+    command's ``outputs``), the reason and a hint."""
+    name = exc.filename
+    if name is None and is_disk_error(exc) and outputs:
+        name = ", ".join(str(p) for p in outputs)
     if name is None:
         return exc.strerror or str(exc) or type(exc).__name__
     if is_disk_error(exc):
@@ -130,10 +131,10 @@ def describe_os_error(exc: OSError) -> str:
     return f"{name}: {exc.strerror or exc}"
 
 
-def _fail(command: str, message: str, removed: list) -> int:
+def _fail(command: str, message: str, watch: Watch) -> int:
     """Print ``kflog COMMAND: error: MESSAGE`` (control characters escaped); exit code 1."""
-    if removed:
-        message += f" (removed the incomplete {', '.join(str(p) for p in removed)})"
+    if watch.removed:
+        message += f" (removed the incomplete {', '.join(str(p) for p in watch.removed)})"
     print(f"kflog {command}: error: {printable(message)}", file=sys.stderr)
     return 1
 

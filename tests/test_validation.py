@@ -155,6 +155,8 @@ def test_the_encoder_config_is_checked_key_by_key():
 @pytest.mark.parametrize("text, fragment", [
     ("3:0,0,0.1;3:0,0,0.2", "gives keyframe 3 twice"),
     ("3:1e5,0,0", "at most 1 m long"),
+    ("3:1e150,0,0", "at most 1 m long (got 1e+150 m)"),  # the real length, not a clamp
+    ("3:0,-3e200,4e200", "(got 5e+200 m)"),
     ("1001:0,0,0", "K must be at most 1000"),
     ("0:0,0,0", "need K >= 1"),
     ("3:nan,0,0", "three finite offsets"),
@@ -235,3 +237,83 @@ def test_learn_refuses_the_same_log_given_twice_under_any_spelling(tmp_path, cap
         err = capsys.readouterr().err
         assert f"{Path(spelling)} is the same file as demo.mcap; give each file once" in err
     assert not (tmp_path / "s.json").exists()
+
+
+# ------------------------------------------------ skill JSON beyond the schema
+def _cli_error(capsys, argv: list[str]) -> str:
+    """``kflog argv`` fails with exit 1 and exactly one error line (no traceback)."""
+    assert main(argv) == 1, argv
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    return err
+
+
+@pytest.mark.parametrize("where, text", [
+    ("field generation_seed", SKILL.replace('"generation_seed": ', '"generation_seed": '
+                                            + "9" * 4999, 1)),
+    ("field data", SKILL.replace('"data": [', '"data": [-' + "1" * 5000 + ", ", 1)),
+])
+def test_a_5000_digit_integer_is_refused_naming_its_field(tmp_path, capsys, where, text):
+    assert text != SKILL
+    (tmp_path / "big.json").write_text(text)
+    err = _cli_error(capsys, ["execute", str(tmp_path / "big.json")])
+    assert f"big.json: {where}: an integer of 5000 digits (at most 40)" in err
+
+
+def test_a_key_given_twice_is_refused_naming_it(tmp_path, capsys):
+    raw = SKILL.replace('"task": ', '"task": "close-box-1", "task": ', 1)
+    (tmp_path / "dup.json").write_text(raw)
+    err = _cli_error(capsys, ["execute", str(tmp_path / "dup.json")])
+    assert "dup.json: key 'task' appears twice in one JSON object" in err
+    nested = SKILL.replace('"encoder": {', '"encoder": {"dim": 1, ', 1)
+    with pytest.raises(InputError, match="key 'dim' appears twice"):
+        skill_from_json(nested, "n.json")
+
+
+def test_a_skill_file_without_schema_version_is_refused(tmp_path, capsys):
+    (tmp_path / "old.json").write_text(_edit(lambda r: r.pop("schema_version")))
+    err = _cli_error(capsys, ["improve", "--skill", str(tmp_path / "old.json"),
+                              "--out", str(tmp_path / "o.mcap")])
+    assert "old.json: field schema_version: missing" in err
+    assert not (tmp_path / "o.mcap").exists()
+
+
+def test_control_characters_from_a_file_are_escaped_in_errors(tmp_path, capsys):
+    (tmp_path / "esc.json").write_text(_edit(lambda r: r.__setitem__("\x1b[2J\u202ekey", 1)))
+    err = _cli_error(capsys, ["execute", str(tmp_path / "esc.json")])
+    assert "field \\x1b[2J\\u202ekey: Extra inputs are not permitted" in err
+    assert "\x1b" not in err and "\u202e" not in err
+
+
+def test_printable_keeps_text_and_line_breaks():
+    from kflog.errors import printable
+
+    assert printable("a.json: field é ünï\nnext line") == "a.json: field é ünï\nnext line"
+    assert printable("\x1b[2J\r\x00\u200f\U000e0001") == "\\x1b[2J\\x0d\\x00\\u200f\\U000e0001"
+
+
+def test_an_import_config_with_a_duplicate_key_or_huge_number_is_refused(tmp_path):
+    from kflog.ros2 import load_config
+
+    (tmp_path / "c.json").write_text('{"teacher": "a", "teacher": "b"}')
+    with pytest.raises(InputError, match=r"c.json: key 'teacher' appears twice"):
+        load_config(tmp_path / "c.json")
+    (tmp_path / "n.json").write_text('{"crop_min": [' + "1" * 5000 + ", 0, 0]}")
+    with pytest.raises(InputError, match=r"n.json: field crop_min: an integer of 5000 digits"):
+        load_config(tmp_path / "n.json")
+
+
+def test_a_nan_translation_is_reported_as_the_translation():
+    import numpy as np
+
+    from kflog.ros2.tf_buffer import TfBuffer
+
+    tf = TfBuffer(source="bag0")
+    with pytest.raises(InputError) as err:
+        tf.add("base", "hand", 5, np.array([np.nan, 0.0, 0.1]), np.array([0.0, 0, 0, 1]),
+               static=False)
+    assert str(err.value) == ("bag0: /tf: transform base -> hand at 5 ns: translation "
+                              "[nan, 0.0, 0.1] is not finite")
+    with pytest.raises(InputError, match=r"rotation \[0.0, 0.0, 0.0, 0.0\] is not finite or a "
+                                         "zero quaternion"):
+        tf.add("base", "hand", 5, np.zeros(3), np.zeros(4), static=False)

@@ -54,6 +54,8 @@ _HINTS = {
     errno.EACCES: "check the folder's permissions, or write to another folder",
     errno.EPERM: "check the folder's permissions, or write to another folder",
     errno.EFBIG: "the file system or a size limit does not allow a file this large",
+    errno.ENOTDIR: "a file stands where a folder is needed",
+    errno.EEXIST: "a file stands where a folder is needed",
 }
 
 _umask_lock = threading.Lock()
@@ -161,6 +163,20 @@ def check_new(path: str | Path, *, overwrite: bool = False, what: str = "file") 
     if not overwrite and (path.exists() or path.is_symlink()):
         raise InputError(f"{path}: {what} exists; not overwriting it (pass --overwrite to "
                          "replace it, or choose another output)")
+    folder = _first_existing_parent(path)
+    if folder is not None and not folder.is_dir():
+        raise InputError(f"{path}: cannot write the {what} there: {folder} is a file, not a "
+                         "folder")
+
+
+def _first_existing_parent(path: Path) -> Path | None:
+    """The nearest folder above ``path`` that exists (or the file in its place)."""
+    for parent in path.absolute().parents:
+        if parent.exists():
+            return parent
+        if parent.is_symlink():  # dangling: whatever it points to is missing
+            return None
+    return None
 
 
 # -------------------------------------------------------------- inputs vs outputs

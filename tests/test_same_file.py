@@ -193,3 +193,16 @@ def test_check_new_refuses_what_is_not_a_regular_file(tmp_path):
     with pytest.raises(InputError, match="/dev/null: is a character device"):
         check_new("/dev/null", overwrite=True)
     check_new(tmp_path / "new.mcap")
+
+
+@pytest.mark.parametrize("out", ["skill.json/x.json", "skill.json/sub/x.json"])
+def test_an_output_under_a_file_is_refused_before_learning(work, capsys, out):
+    _refused(["learn", "demos/demo0.mcap", "demos/demo1.mcap", "--out", out], work, capsys,
+             f"{out}: cannot write the skill file there: {work / 'skill.json'} is a file, "
+             "not a folder")
+
+
+def test_a_missing_input_is_named_before_the_output(work, capsys):
+    (work / "o.mcap").write_bytes(b"an earlier log")
+    _refused(["recover", "missing.mcap", "o.mcap"], work, capsys,
+             "missing.mcap: no such log (check the path)")

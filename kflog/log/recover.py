@@ -99,6 +99,8 @@ def recover(in_path: str | Path, out_path: str | Path | None = None, *,
         ``out_path`` and ``in_path`` are left as they were, the temporary file removed.
     """
     in_path = Path(in_path)
+    if not in_path.exists():
+        raise InputError(f"{in_path}: no such log (check the path)")
     if out_path is None:
         out_path = final_path(in_path)
         if out_path is None:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import errno
 import importlib
 import pkgutil
 import sys
@@ -128,6 +129,8 @@ def describe_os_error(exc: OSError, outputs: list[Path]) -> str:
         return exc.strerror or str(exc) or type(exc).__name__
     if is_disk_error(exc):
         return str(output_error(name, exc, what="output"))
+    if exc.errno in (errno.EEXIST, errno.ENOTDIR):  # a file where a folder is needed
+        return f"{name}: {exc.strerror}: a file stands where a folder is needed"
     return f"{name}: {exc.strerror or exc}"
 
 

@@ -103,11 +103,14 @@ def save_both(out: Path, learn_log: Path, skill: Skill, demos: Sequence[Demonstr
     leaves neither a new skill file without its log nor a log without its skill, and
     any earlier files under both names as they were.
     """
-    from kflog._files import publish, staged_path
+    from kflog._files import output_error, publish, staged_path
     from kflog.skill import save_skill
     from kflog.skill.learn import write_learn_log
 
-    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise output_error(out, exc, what="skill file") from exc
     staged = staged_path(learn_log)
     try:
         write_learn_log(staged, skill, demos, summary, overwrite=overwrite)

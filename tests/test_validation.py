@@ -317,3 +317,15 @@ def test_a_nan_translation_is_reported_as_the_translation():
     with pytest.raises(InputError, match=r"rotation \[0.0, 0.0, 0.0, 0.0\] is not finite or a "
                                          "zero quaternion"):
         tf.add("base", "hand", 5, np.zeros(3), np.zeros(4), static=False)
+
+
+def test_names_from_a_log_are_escaped_when_printed(tmp_path, capsys):
+    import schemas as s
+    from kflog.log import LogWriter
+
+    with LogWriter(tmp_path / "esc.mcap", fsync=False) as w:
+        pose = s.Pose(position=[0.0, 0, 0], orientation=[0, 0, 0, 1])
+        w.write("/ee\x1b[2J\x07", s.EndEffectorPose(pose=pose), 1)
+    assert main(["info", str(tmp_path / "esc.mcap")]) == 0
+    out = capsys.readouterr().out
+    assert "/ee\\x1b[2J\\x07" in out and "\x1b" not in out and "\x07" not in out

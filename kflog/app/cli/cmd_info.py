@@ -14,6 +14,7 @@ import json
 import sys
 from pathlib import Path
 
+from kflog.errors import printable
 from kflog.log.info import LogInfo, TopicStats, inspect_log
 
 EXAMPLE = """\
@@ -161,15 +162,15 @@ def run(args: argparse.Namespace) -> int:
         single = len(args.logs) == 1 and len(docs) == 1 and Path(args.logs[0]).is_file()
         print(json.dumps(docs[0] if single else docs, indent=2))
     elif infos:
-        print("\n\n".join(format_info(i) for i in infos))
+        print(printable("\n\n".join(format_info(i) for i in infos)))  # names from the files
         if len(infos) > 1:
             bad = sum(not i.ok for i in infos)
             print(f"\n{len(infos)} files: {len(infos) - bad} fine, {bad} corrupt or unreadable")
     for e in errors:
-        print(f"kflog info: {e}", file=sys.stderr)
+        print(f"kflog info: {printable(str(e))}", file=sys.stderr)
     for i in infos:
         for p in i.problems:
-            print(f"kflog info: {p.describe(i.path)}", file=sys.stderr)
+            print(f"kflog info: {printable(p.describe(i.path))}", file=sys.stderr)
         if i.mcap and not i.finalised:
             print(f"kflog info: warning: {i.path} was not finalised (the recording stopped "
                   f"abruptly): {i.message_count} messages readable; `kflog recover` rewrites "

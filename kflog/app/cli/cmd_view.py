@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 
 from kflog.app.cli import _types as ty
 from kflog.app.cli._rrd import RrdFile
-from kflog.errors import InputError
+from kflog.errors import InputError, printable
 
 if TYPE_CHECKING:
     from rerun import RecordingStream
@@ -146,11 +146,11 @@ def _log_and_serve(args: argparse.Namespace, rec: RecordingStream, rrd: RrdFile 
         s = v.summary
         shown = ", ".join(f"{n} {k}" for k, n in sorted(s.counts.items()))
         print(f"{v.path}: {s.kind} log shown as '{s.label}': {shown}")
-        for f in v.foreign:
-            print(
+        for f in v.foreign:  # names from the file: escaped
+            print(printable(
                 f"  not decoded: {f.topic} ({f.schema_name or 'no schema'}, {f.encoding}, "
                 f"{f.count} messages)"
-            )
+            ))
         if s.unreadable_snapshots:
             print(f"  {s.unreadable_snapshots} model snapshots had no readable action emissions")
     print(f"logged in {time.perf_counter() - start:.1f} s", file=sys.stderr)

@@ -343,8 +343,11 @@ class LogWriter:
 
         Raises
         ------
+        OutputError
+            If the disk refused a write (full, read-only: an ``OSError``), naming ``path``;
+            what was written stays in ``path.partial`` (``kflog`` commands remove it).
         KflogError
-            If writing failed (what was written stays in ``path.partial``).
+            If writing failed otherwise (what was written stays in ``path.partial``).
         InputError
             If ``path`` appeared meanwhile and ``overwrite`` is false (the log stays in
             ``path.partial``).

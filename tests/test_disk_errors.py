@@ -196,3 +196,17 @@ def test_a_bare_os_error_names_the_outputs_and_its_partial_is_removed(tmp_path, 
                    "device (the disk is full: free some space or write to another disk) "
                    f"(removed the incomplete {out}.partial)\n")
     assert files(tmp_path) == {}
+
+
+def test_an_os_error_reads_as_a_write_only_for_an_output():
+    from kflog.app.cli import describe_os_error
+
+    outs = [Path("out/a.mcap")]
+    denied = "Permission denied"
+    assert describe_os_error(OSError(errno.EACCES, denied, "in/demo.mcap"), outs) == \
+        "in/demo.mcap: Permission denied"
+    assert describe_os_error(OSError(errno.EACCES, denied, "out/a.mcap.partial"), outs) == \
+        ("out/a.mcap.partial: cannot write output: Permission denied (check the folder's "
+         "permissions, or write to another folder)")
+    assert describe_os_error(OSError(errno.EIO, "Input/output error"), []) == \
+        "Input/output error"

@@ -121,13 +121,18 @@ def main(argv: list[str] | None = None) -> int:
 
 def describe_os_error(exc: OSError, outputs: list[Path]) -> str:
     """One line for an ``OSError``: the file it names (else, for a failed write, the
-    command's ``outputs``), the reason and a hint."""
-    name = exc.filename
+    command's ``outputs``), the reason and a hint.
+
+    It reads as a failed write (``PATH: cannot write output: REASON (HINT)``) when it
+    names an output or one of its temporary files (``NAME.partial`` ...), or no file.
+    """
+    name = None if exc.filename is None else str(exc.filename)
+    written = name is None or any(name.startswith(str(p)) for p in outputs)
     if name is None and is_disk_error(exc) and outputs:
         name = ", ".join(str(p) for p in outputs)
     if name is None:
         return exc.strerror or str(exc) or type(exc).__name__
-    if is_disk_error(exc):
+    if written and is_disk_error(exc):
         return str(output_error(name, exc, what="output"))
     if exc.errno in (errno.EEXIST, errno.ENOTDIR):  # a file where a folder is needed
         return f"{name}: {exc.strerror}: a file stands where a folder is needed"

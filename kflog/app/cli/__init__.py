@@ -15,13 +15,16 @@ from __future__ import annotations
 
 import argparse
 import copy
+import errno
 import importlib
 import pkgutil
 import sys
+from pathlib import Path
 from typing import Any
 
 from kflog import __version__
-from kflog.errors import KflogError
+from kflog._files import Watch, cleanup_on_write_failure, is_disk_error, output_error
+from kflog.errors import KflogError, printable
 
 
 def _shown_default(value: Any) -> str | None:
@@ -103,14 +106,45 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    watch = Watch()
     try:
-        return int(args.func(args) or 0)
+        with cleanup_on_write_failure() as watch:
+            return int(args.func(args) or 0)
     except KflogError as exc:
-        print(f"kflog {args.command}: error: {exc}", file=sys.stderr)
-        return 1
+        return _fail(args.command, str(exc), watch)
+    except OSError as exc:  # a write (or read) that no kflog code turned into a KflogError
+        return _fail(args.command, describe_os_error(exc, watch.outputs), watch)
     except KeyboardInterrupt:
         print(f"kflog {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+def describe_os_error(exc: OSError, outputs: list[Path]) -> str:
+    """One line for an ``OSError``: the file it names (else, for a failed write, the
+    command's ``outputs``), the reason and a hint.
+
+    It reads as a failed write (``PATH: cannot write output: REASON (HINT)``) when it
+    names an output or one of its temporary files (``NAME.partial`` ...), or no file.
+    """
+    name = None if exc.filename is None else str(exc.filename)
+    written = name is None or any(name.startswith(str(p)) for p in outputs)
+    if name is None and is_disk_error(exc) and outputs:
+        name = ", ".join(str(p) for p in outputs)
+    if name is None:
+        return exc.strerror or str(exc) or type(exc).__name__
+    if written and is_disk_error(exc):
+        return str(output_error(name, exc, what="output"))
+    if exc.errno in (errno.EEXIST, errno.ENOTDIR):  # a file where a folder is needed
+        return f"{name}: {exc.strerror}: a file stands where a folder is needed"
+    return f"{name}: {exc.strerror or exc}"
+
+
+def _fail(command: str, message: str, watch: Watch) -> int:
+    """Print ``kflog COMMAND: error: MESSAGE`` (control characters escaped); exit code 1."""
+    if watch.removed:
+        message += f" (removed the incomplete {', '.join(str(p) for p in watch.removed)})"
+    print(f"kflog {command}: error: {printable(message)}", file=sys.stderr)
+    return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,10 +1,7 @@
 """kflog: typed MCAP logs for keyframe skill learning, with a built-in Panda simulation."""
 
-from importlib.metadata import PackageNotFoundError, version
-
-try:
-    __version__ = version("kflog")
-except PackageNotFoundError:  # pragma: no cover - running from a source tree
-    __version__ = "0.0.0+unknown"
+#: The package version (pyproject.toml reads it from here; a literal, so that importing
+#: kflog, e.g. for ``kflog --help``, reads no package metadata).
+__version__ = "0.1.0"
 
 __all__ = ["__version__"]

@@ -62,3 +62,29 @@ RECORD_CAMERA_HEIGHT = 120
 #: Demonstrations recorded per skill (the paper used 6): ``kflog record``, the pipeline,
 #: ``kflog experiment`` and ``make demo``.
 N_DEMOS = 6
+
+#: The built-in simulation's tasks (``kflog.sim.tasks.TASKS`` holds their specs, in this
+#: order; written out here, with the other names below, so that ``kflog --help`` builds
+#: its parser without importing numpy).
+TASK_NAMES: tuple[str, ...] = ("close-box-1", "close-box-2", "open-box-2", "open-drawer")
+#: The simulated teachers (``kflog.sim.teachers.TEACHERS``).
+TEACHER_NAMES: tuple[str, ...] = ("expert", "naive")
+#: How a repair's rollouts reach their window (``kflog.robot``): restore a simulator
+#: snapshot, or reset the scene and re-execute the mean skill up to it.
+RESET_MODES: tuple[str, ...] = ("snapshot", "replay")
+#: How the expert suite perturbs a skill (``kflog.execution.perturbation``), and the
+#: random draws tried before a case counts as one no random perturbation breaks.
+PERTURBATION_PROTOCOLS: tuple[str, ...] = ("paper", "random")
+MAX_PERTURBATION_DRAWS = 20
+#: ``--perturb`` help, shared by every command that takes it.
+PERTURB_HELP = ("'none', 'paper' (the task's failure-inducing offsets), 'random' (the paper's "
+                "magnitudes in random directions drawn from --seed until the skill fails; "
+                "simulation only), or 'K:dx,dy,dz;...' "
+                "with K the 1-based keyframe number and offsets in m (object frame), added to "
+                "the mean of the action state keyframe K executes; e.g. '3:0,0,0.09;4:0,0,0.06'")
+#: PointCloud2 layouts ``kflog export ros2`` writes (``kflog.ros2.pointcloud2.CLOUD_LAYOUTS``).
+CLOUD_LAYOUT_NAMES: tuple[str, ...] = ("xyz", "xyzrgb", "xyzrgb-padded", "xyzrgba", "xyzi")
+#: A sweep's seeds (0 .. SWEEP_SEEDS - 1) and worker processes by default
+#: (``kflog experiment``).
+SWEEP_SEEDS = 10
+SWEEP_JOBS = 2

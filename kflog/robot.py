@@ -273,7 +273,6 @@ def robot_name(robot: object) -> str:
 #: How a rollout gets to the start of its window: "snapshot" restores the simulator
 #: state saved during the mean execution; "replay" resets the scene and re-executes the
 #: mean skill up to the window, as on a real robot.
-RESET_MODES: tuple[str, ...] = ("snapshot", "replay")
 
 
 def load_robot(spec: str, task: str) -> ResettableRobot:

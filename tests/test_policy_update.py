@@ -116,7 +116,7 @@ def test_ceiling_keeps_covariance_below_initial_exploration():
 
 
 def test_return_differences_below_resolution_do_not_get_full_eagerness():
-    from learners.policy_search.update import RETURN_RESOLUTION
+    from learners.policy_search.pi2 import RETURN_RESOLUTION
 
     w = rollout_weights(np.array([145.0, 145.0 + 1e-7]))
     np.testing.assert_allclose(w, [0.5, 0.5], atol=1e-6)

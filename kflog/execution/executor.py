@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from kflog.constants import PERTURB_HELP
 from kflog.errors import InputError
 from kflog.robot import DEFAULT_TIMING, Execution, Robot, Timing, Workspace, robot_workspace
 from learners.progress import assess_with_progress
@@ -37,12 +38,6 @@ if TYPE_CHECKING:
     from kflog.skill import Skill
     from learners.dbn import KeyframeDBN
 
-#: ``--perturb`` help, shared by every command that takes it.
-PERTURB_HELP = ("'none', 'paper' (the task's failure-inducing offsets), 'random' (the paper's "
-                "magnitudes in random directions drawn from --seed until the skill fails; "
-                "simulation only), or 'K:dx,dy,dz;...' "
-                "with K the 1-based keyframe number and offsets in m (object frame), added to "
-                "the mean of the action state keyframe K executes; e.g. '3:0,0,0.09;4:0,0,0.06'")
 
 
 #: Largest ``--perturb`` offset (m, Euclidean norm), longest ``--perturb`` text (characters)

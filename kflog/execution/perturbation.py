@@ -20,12 +20,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from kflog.constants import MAX_PERTURBATION_DRAWS, PERTURBATION_PROTOCOLS
 from kflog.errors import InputError
 
 #: The perturbation protocols of ``kflog experiment --perturbation`` (the default first).
-PROTOCOLS: tuple[str, ...] = ("paper", "random")
+PROTOCOLS: tuple[str, ...] = PERTURBATION_PROTOCOLS
 #: Draws tried before a case counts as one whose skill no random perturbation breaks.
-MAX_DRAWS = 20
+MAX_DRAWS = MAX_PERTURBATION_DRAWS
 #: Tag of the random-perturbation stream in the seed sequence ("prtb").
 STREAM = 0x70727462
 

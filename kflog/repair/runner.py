@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 import schemas as s
+from kflog.constants import RESET_MODES
 from kflog.errors import InputError
 from kflog.execution import (
     MeanRun,
@@ -33,7 +34,7 @@ from kflog.execution import (
     window_poses,
 )
 from kflog.repair.log import RepairLog
-from kflog.robot import RESET_MODES, ResettableRobot, SnapshotRobot, robot_workspace
+from kflog.robot import ResettableRobot, SnapshotRobot, robot_workspace
 from learners import quaternion as quat
 from learners.policy_search import Focus, MeanExecution, RolloutContext
 from learners.reward import normalised_return

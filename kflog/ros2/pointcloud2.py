@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from kflog.constants import CLOUD_LAYOUT_NAMES
 from kflog.errors import InputError
 
 #: PointField datatype codes (sensor_msgs/msg/PointField) -> numpy type.
@@ -176,6 +177,8 @@ CLOUD_LAYOUTS: dict[str, CloudLayout] = {
     "xyzrgba": CloudLayout("xyzrgba", "rgba", 12, False, 16),
     "xyzi": CloudLayout("xyzi", "", 0, True, 16),
 }
+if tuple(CLOUD_LAYOUTS) != CLOUD_LAYOUT_NAMES:  # kflog.constants names them for the CLI
+    raise RuntimeError(f"kflog.constants.CLOUD_LAYOUT_NAMES != {tuple(CLOUD_LAYOUTS)}")
 
 
 def encode(types: Any, points: np.ndarray, colors: np.ndarray | None, *, layout: CloudLayout,

@@ -17,6 +17,7 @@ from importlib.resources import files
 
 import numpy as np
 
+from kflog.constants import TASK_NAMES
 from kflog.sim._geometry import pose_to_matrix, tool_quat
 
 #: Distance (m) from the Panda hand frame to the tool centre point along the hand z axis.
@@ -244,7 +245,8 @@ TASKS: dict[str, TaskSpec] = {
     ),
 }
 
-TASK_NAMES: tuple[str, ...] = tuple(TASKS)
+if tuple(TASKS) != TASK_NAMES:  # kflog.constants names them for the command line
+    raise RuntimeError(f"kflog.constants.TASK_NAMES {TASK_NAMES} != the tasks {tuple(TASKS)}")
 
 
 def get_task(name: str) -> TaskSpec:

@@ -6,17 +6,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from learners.policy_search.defaults import POSITION_STD, QUATERNION_STD
 from learners.quaternion import align_hemisphere, normalize_poses
 
 #: Dimension of a policy parameter: position (3, m) and quaternion (4, x y z w).
 POSE_DIM = 7
 
-#: Default initial exploration std of the position (m): see docs/repair.md. The DBN's
-#: action covariance (~5 mm expert noise) cannot reach 5-14 cm perturbations; 4 cm
-#: beat 3 cm on close-box-2 and open-box-2 on held-out seeds (5 cm cost precision).
-POSITION_STD = 0.04
-#: Default initial exploration std of each quaternion component (~2.3 degrees).
-QUATERNION_STD = 0.02
 
 
 def initial_covariance(

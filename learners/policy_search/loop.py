@@ -14,14 +14,20 @@ from typing import Protocol
 
 import numpy as np
 
+from learners.policy_search.defaults import (
+    COVARIANCE_FLOOR,
+    MAX_EPISODES,
+    ROLLOUTS_PER_EPISODE,
+    H,
+)
 from learners.policy_search.distribution import (
     POSITION_STD,
     QUATERNION_STD,
     SearchDistribution,
     initial_covariance,
 )
+from learners.policy_search.pi2 import update
 from learners.policy_search.samplers import Proposal, Sampler
-from learners.policy_search.update import COVARIANCE_FLOOR, H, update
 from learners.quaternion import angle
 from learners.subgoals import Assessment
 
@@ -91,7 +97,6 @@ RULES: dict[str, Rules] = {
 
 
 #: The preset of ``--rules`` when none is given.
-DEFAULT_RULES = "kflog"
 
 
 def rules_preset(name: str) -> Rules:
@@ -129,8 +134,8 @@ class SearchConfig:
         rollouts apply under every preset.
     """
 
-    rollouts_per_episode: int = 6
-    max_episodes: int = 8
+    rollouts_per_episode: int = ROLLOUTS_PER_EPISODE
+    max_episodes: int = MAX_EPISODES
     h: float = H
     cov_floor: float = COVARIANCE_FLOOR
     switch_threshold: float = 5.0

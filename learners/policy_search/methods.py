@@ -9,20 +9,16 @@ the method presets choose how rollouts are sampled and the loop's numbers.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from types import MappingProxyType
+from typing import TYPE_CHECKING, NamedTuple
 
-from learners.policy_search.loop import DEFAULT_RULES, SearchConfig, rules_preset
-from learners.policy_search.samplers import (
-    ALPHA,
-    N_CANDIDATES,
-    GaussianSampler,
-    GPUCBSampler,
-    Sampler,
-)
+from learners.policy_search import defaults
+
+if TYPE_CHECKING:  # the loop and the samplers need numpy and scikit-learn: imported on use
+    from learners.policy_search.loop import SearchConfig
+    from learners.policy_search.samplers import Sampler
 
 #: Settings a method preset (or ``--set``) may give, with their types: the exploration
 #: (``position_std``, ``quaternion_std``), PI2's temperature ``h`` and the rollouts per
@@ -36,8 +32,7 @@ SETTINGS: Mapping[str, type] = MappingProxyType({
 SAMPLER_SETTINGS = ("alpha", "candidates")
 
 
-@dataclass(frozen=True)
-class Method:
+class Method(NamedTuple):
     """A policy-search method: a sampler and the settings it runs with.
 
     Attributes
@@ -54,7 +49,7 @@ class Method:
 
     name: str
     sampler: str
-    settings: Mapping[str, float] = field(default_factory=dict)
+    settings: Mapping[str, float] = MappingProxyType({})
     description: str = ""
 
     def resolve(self, overrides: Mapping[str, float] | None = None) -> dict[str, float]:
@@ -68,20 +63,26 @@ class Method:
                       rules: str | None = None, max_episodes: int | None = None,
                       ) -> SearchConfig:
         """The loop's :class:`SearchConfig` of this method (rules default ``DEFAULT_RULES``)."""
+        from learners.policy_search.loop import SearchConfig, rules_preset
+
         values = {k: v for k, v in self.resolve(overrides).items() if k not in SAMPLER_SETTINGS}
         if "rollouts_per_episode" in values:
             values["rollouts_per_episode"] = int(values["rollouts_per_episode"])
-        config = SearchConfig(rules=rules_preset(rules or DEFAULT_RULES), **values)
+        config = SearchConfig(rules=rules_preset(rules or defaults.DEFAULT_RULES), **values)
         if max_episodes is not None:
+            import dataclasses
+
             config = dataclasses.replace(config, max_episodes=int(max_episodes))
         return config
 
     def make_sampler(self, overrides: Mapping[str, float] | None = None) -> Sampler:
         """This method's sampler, with the preset's and ``overrides``' sampler settings."""
+        from learners.policy_search.samplers import GaussianSampler, GPUCBSampler
+
         values = self.resolve(overrides)
         if self.sampler == "gp-ucb":
-            return GPUCBSampler(n_candidates=int(values.get("candidates", N_CANDIDATES)),
-                                alpha=float(values.get("alpha", ALPHA)), name=self.name)
+            return GPUCBSampler(n_candidates=int(values.get("candidates", defaults.N_CANDIDATES)),
+                                alpha=float(values.get("alpha", defaults.ALPHA)), name=self.name)
         return GaussianSampler(name=self.name)
 
 
@@ -113,7 +114,7 @@ def get_method(name: str | Method) -> Method:
 def library_method(name: str | Method) -> Method:
     """The method with none of its preset's settings: the library defaults (how runs made
     before the presets ran; tests that replay them use it)."""
-    return dataclasses.replace(get_method(name), settings=MappingProxyType({}))
+    return get_method(name)._replace(settings=MappingProxyType({}))
 
 
 def check_settings(method: Method | str, values: Mapping[str, float]) -> None:
@@ -144,10 +145,9 @@ def check_settings(method: Method | str, values: Mapping[str, float]) -> None:
 
 def library_defaults() -> dict[str, float]:
     """Every setting of :data:`SETTINGS` at its library default (no preset applied)."""
-    config = SearchConfig()
-    out = {k: float(getattr(config, k)) for k in SETTINGS if k not in SAMPLER_SETTINGS}
-    out["rollouts_per_episode"] = int(config.rollouts_per_episode)
-    return {**out, "alpha": ALPHA, "candidates": N_CANDIDATES}
+    return {"position_std": defaults.POSITION_STD, "quaternion_std": defaults.QUATERNION_STD,
+            "h": defaults.H, "rollouts_per_episode": defaults.ROLLOUTS_PER_EPISODE,
+            "alpha": defaults.ALPHA, "candidates": defaults.N_CANDIDATES}
 
 
 __all__ = [

@@ -20,15 +20,8 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
+from learners.policy_search.defaults import ALPHA, N_CANDIDATES
 from learners.policy_search.distribution import SearchDistribution
-
-#: Default number of UCB candidates per rollout: cheap to score, dense enough that
-#: the best of them is near the best of the Gaussian's 2-sigma ball in 3-D.
-N_CANDIDATES = 64
-#: Default UCB exploration weight: mu + 1 sigma. The candidates already come from the
-#: search distribution, which does the exploring; with 2 sigma close-box-2 repairs crept
-#: up a few return points per episode (measured in docs/repair.md, hyper-parameters).
-ALPHA = 1.0
 
 
 def ucb(mu: np.ndarray, sigma: np.ndarray, alpha: float = ALPHA) -> np.ndarray:

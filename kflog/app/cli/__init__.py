@@ -17,14 +17,15 @@ import argparse
 import copy
 import errno
 import importlib
-import pkgutil
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from kflog import __version__
-from kflog._files import Watch, cleanup_on_write_failure, is_disk_error, output_error
 from kflog.errors import KflogError, printable
+
+if TYPE_CHECKING:  # imported when a command runs: building the parser stays light
+    from kflog._files import Watch
 
 
 def _shown_default(value: Any) -> str | None:
@@ -90,9 +91,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"kflog {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
-        if info.name.startswith("cmd_"):
-            importlib.import_module(f"{__name__}.{info.name}").register(sub)
+    for name in sorted(p.stem for p in Path(__file__).parent.glob("cmd_*.py")):
+        importlib.import_module(f"{__name__}.{name}").register(sub)
     _use_formatter(parser)
     return parser
 
@@ -106,6 +106,8 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    from kflog._files import Watch, cleanup_on_write_failure
+
     watch = Watch()
     try:
         with cleanup_on_write_failure() as watch:
@@ -126,6 +128,8 @@ def describe_os_error(exc: OSError, outputs: list[Path]) -> str:
     It reads as a failed write (``PATH: cannot write output: REASON (HINT)``) when it
     names an output or one of its temporary files (``NAME.partial`` ...), or no file.
     """
+    from kflog._files import is_disk_error, output_error
+
     name = None if exc.filename is None else str(exc.filename)
     written = name is None or any(name.startswith(str(p)) for p in outputs)
     if name is None and is_disk_error(exc) and outputs:

@@ -8,9 +8,8 @@ from pathlib import Path
 
 from kflog.app.cli import _types as ty
 from kflog.app.cli._live import add_live_argument, live_file, live_session
-from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH
+from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH, PERTURB_HELP
 from kflog.errors import InputError
-from kflog.execution import PERTURB_HELP
 
 EXAMPLE = """\
 examples:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import shlex
 from pathlib import Path
 
@@ -25,11 +24,14 @@ time summed over every invocation.
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``experiment`` subcommand."""
-    from kflog.app.experiment.config import ALL_TASKS, JOBS, N_SEEDS, RULE_PRESETS
-    from kflog.constants import N_DEMOS
-    from kflog.execution.perturbation import MAX_DRAWS, PROTOCOLS
-    from kflog.robot import RESET_MODES
-    from learners.policy_search import SearchConfig
+    from kflog.constants import MAX_PERTURBATION_DRAWS as MAX_DRAWS
+    from kflog.constants import N_DEMOS, RESET_MODES
+    from kflog.constants import PERTURBATION_PROTOCOLS as PROTOCOLS
+    from kflog.constants import SWEEP_JOBS as JOBS
+    from kflog.constants import SWEEP_SEEDS as N_SEEDS
+    from kflog.constants import TASK_NAMES as ALL_TASKS
+    from learners.policy_search.defaults import MAX_EPISODES
+    from learners.policy_search.defaults import RULE_NAMES as RULE_PRESETS
 
     p = sub.add_parser(
         "experiment", help="run the paper's experiments (demos, learn, perturb, repair)",
@@ -54,7 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "files back to this machine")
     p.add_argument("--max-episodes", type=ty.positive_int, default=None,
                    help="episode budget per sub-goal (default "
-                   f"{SearchConfig().max_episodes}, learners.policy_search.SearchConfig's)")
+                   f"{MAX_EPISODES}, learners.policy_search.SearchConfig's)")
     p.add_argument("--demos", type=ty.int_in(2, 1000), default=N_DEMOS,
                    help=f"demonstrations per case (default {N_DEMOS})")
     p.add_argument("--redo-failed-demos", type=ty.int_in(0, 100), default=0, metavar="N",
@@ -128,6 +130,8 @@ def run(args: argparse.Namespace) -> int:
         method_settings=parse_settings(args.settings),
     )
     if args.max_episodes is not None:  # else SearchConfig's budget
+        import dataclasses
+
         config = dataclasses.replace(config, max_episodes=args.max_episodes)
     command = "kflog " + shlex.join(args.argv)
     with sweep_lock(args.out, command=command):  # the report too is written by one run

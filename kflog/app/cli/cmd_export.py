@@ -35,7 +35,7 @@ def _size(text: str) -> tuple[int, int]:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``export`` subcommand and its ``ros2`` target."""
-    from kflog.ros2.pointcloud2 import CLOUD_LAYOUTS
+    from kflog.constants import CLOUD_LAYOUT_NAMES
 
     p = subparsers.add_parser(
         "export", help="write a kflog demonstration log in another tool's format (rosbag2)",
@@ -59,7 +59,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    "std_msgs/Bool; or sensor_msgs/Joy button presses on /joy")
     r.add_argument("--joy-button", type=ty.int_in(0, 1023), default=0, metavar="N",
                    help="the Joy button pressed at each keyframe (default 0)")
-    r.add_argument("--cloud-layout", choices=sorted(CLOUD_LAYOUTS), default="xyzrgb",
+    r.add_argument("--cloud-layout", choices=sorted(CLOUD_LAYOUT_NAMES), default="xyzrgb",
                    help="PointCloud2 fields (default xyzrgb: x y z rgb, 16 bytes a point)")
     r.add_argument("--organised", action="store_true",
                    help="organised clouds (a depth image, NaN where nothing is hit)")

@@ -8,21 +8,13 @@ import sys
 
 from kflog.app.cli import _types as ty
 from kflog.app.cli._live import add_live_argument, live_file, live_session
-from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH
+from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH, PERTURB_HELP, RESET_MODES
 from kflog.errors import InputError
-from kflog.execution import PERTURB_HELP
-from kflog.robot import RESET_MODES
-from learners.policy_search import (
-    DEFAULT_METHOD,
-    DEFAULT_RULES,
-    RULES,
-    SETTINGS,
-    SearchConfig,
-    library_defaults,
-)
-from learners.policy_search import METHODS as PRESETS
+from learners.policy_search import defaults as _DEFAULTS
+from learners.policy_search.defaults import DEFAULT_RULES, RULE_NAMES
+from learners.policy_search.methods import DEFAULT_METHOD, SETTINGS, library_defaults
+from learners.policy_search.methods import METHODS as PRESETS
 
-_DEFAULTS = SearchConfig()
 METHODS = tuple(PRESETS)
 
 
@@ -94,7 +86,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--method", type=method_name, choices=METHODS, default=DEFAULT_METHOD,
                    help="policy search method, a preset of learners.policy_search.METHODS "
                         f"(its sampler and settings) (default {DEFAULT_METHOD})")
-    p.add_argument("--rules", choices=sorted(RULES), default=DEFAULT_RULES,
+    p.add_argument("--rules", choices=RULE_NAMES, default=DEFAULT_RULES,
                    help="the loop's rules: 'kflog' (upstream states, flat-episode holding, "
                         "widening, leaving a flat sub-goal, the goal-return stop) or 'paper' "
                         "(s <-> e switching only); docs/algorithms.md §9 "
@@ -114,9 +106,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--overwrite", action="store_true",
                    help="replace an existing --out log (default: refuse)")
     p.add_argument("--rollouts", type=ty.int_in(1, 1000), default=None,
-                   help=f"rollouts per episode K (default {_DEFAULTS.rollouts_per_episode})")
+                   help=f"rollouts per episode K (default {_DEFAULTS.ROLLOUTS_PER_EPISODE})")
     p.add_argument("--max-episodes", type=ty.int_in(0, 10_000), default=None,
-                   help=f"episode budget per sub-goal (default {_DEFAULTS.max_episodes}; 0 "
+                   help=f"episode budget per sub-goal (default {_DEFAULTS.MAX_EPISODES}; 0 "
                         "only executes and assesses the perturbed skill)")
     p.add_argument("--position-std", type=ty.float_in(1e-4, 1.0), default=None,
                    metavar="M",

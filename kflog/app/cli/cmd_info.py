@@ -13,9 +13,12 @@ import glob
 import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from kflog.errors import printable
-from kflog.log.info import LogInfo, TopicStats, inspect_log
+
+if TYPE_CHECKING:  # kflog.log needs mcap and protobuf: imported when the command runs
+    from kflog.log.info import LogInfo, TopicStats
 
 EXAMPLE = """\
 examples:
@@ -156,6 +159,8 @@ def format_info(info: LogInfo) -> str:
 def run(args: argparse.Namespace) -> int:
     """Inspect every file ``args.logs`` names; print them; 1 if any is bad."""
     files, errors = expand(args.logs)
+    from kflog.log.info import inspect_log
+
     infos = [inspect_log(f, check=not args.fast) for f in files]
     if args.json:
         docs = [i.to_json() for i in infos]

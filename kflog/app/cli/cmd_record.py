@@ -7,9 +7,13 @@ from pathlib import Path
 
 from kflog.app.cli import _types as ty
 from kflog.app.cli._live import add_live_argument, live_file, live_session
-from kflog.constants import N_DEMOS, RECORD_CAMERA_HEIGHT, RECORD_CAMERA_WIDTH
-from kflog.sim.tasks import TASK_NAMES
-from kflog.sim.teachers import TEACHERS
+from kflog.constants import (
+    N_DEMOS,
+    RECORD_CAMERA_HEIGHT,
+    RECORD_CAMERA_WIDTH,
+    TASK_NAMES,
+    TEACHER_NAMES,
+)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -26,7 +30,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "  kflog record --task open-drawer --teacher naive --demos 1 --seed 1 --out naive/\n",
     )
     p.add_argument("--task", required=True, choices=TASK_NAMES)
-    p.add_argument("--teacher", default="expert", choices=sorted(TEACHERS))
+    p.add_argument("--teacher", default="expert", choices=TEACHER_NAMES)
     p.add_argument("--demos", type=ty.int_in(1, 1000), default=N_DEMOS,
                    help=f"number of demonstrations (default {N_DEMOS})")
     p.add_argument("--seed", type=ty.seed, default=0, help="recording seed (default 0)")

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import argparse
 
-from kflog.log import recover
-
 EXAMPLE = """\
 examples:
   kflog record --task close-box-1 --teacher expert --demos 6 --seed 0 --out demos/
@@ -42,6 +40,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Recover ``args.input`` into ``args.output`` and print what was saved."""
+    from kflog.log import recover
+
     rep = recover(args.input, args.output, overwrite=args.overwrite,
                   keep_partial=args.keep_partial)
     state = "was already finalised" if rep.was_finalised else "was not finalised"

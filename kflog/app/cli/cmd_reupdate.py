@@ -5,8 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 
-from kflog.repair.reupdate import reupdate
-
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``reupdate`` subcommand."""
@@ -30,6 +28,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``kflog reupdate``."""
+    from kflog.repair.reupdate import reupdate
+
     report = reupdate(args.log)
     if args.json:
         print(json.dumps(report.to_json()))

@@ -7,22 +7,30 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH, N_DEMOS
-from kflog.execution.perturbation import PROTOCOLS
-from kflog.robot import RESET_MODES
+from kflog.constants import (
+    CAMERA_HEIGHT,
+    CAMERA_WIDTH,
+    N_DEMOS,
+    RESET_MODES,
+    SWEEP_JOBS,
+    SWEEP_SEEDS,
+    TASK_NAMES,
+)
+from kflog.constants import PERTURBATION_PROTOCOLS as PROTOCOLS
+from learners.policy_search.defaults import RULE_NAMES
 
 Suite = Literal["expert", "naive"]
 Backend = Literal["local", "ray"]
 
-ALL_TASKS: tuple[str, ...] = ("close-box-1", "close-box-2", "open-box-2", "open-drawer")
+ALL_TASKS: tuple[str, ...] = TASK_NAMES
 METHODS: tuple[str, ...] = ("bo-pi2", "pi2-es-cov")
 #: Seeds of a sweep by default (0 .. N_SEEDS - 1).
-N_SEEDS = 10
+N_SEEDS = SWEEP_SEEDS
 #: Parallel worker processes of a sweep by default.
-JOBS = 2
+JOBS = SWEEP_JOBS
 #: The repair loop's rule presets (``learners.policy_search.RULES``), the default first;
 #: written out so that ``kflog --help`` need not import the learners (a test checks them).
-RULE_PRESETS: tuple[str, ...] = ("kflog", "paper")
+RULE_PRESETS: tuple[str, ...] = RULE_NAMES
 #: How skills are executed (docs/algorithms.md §10.1): 3 = as 2, and replay resets draw
 #: their seeds from the run's seed, episode and rollout (logged, so a replay reproduces
 #: them); 2 = one keyframe per chunk for the skill check as for the repair (the shared

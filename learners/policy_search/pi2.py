@@ -10,14 +10,10 @@ from __future__ import annotations
 import numpy as np
 
 from learners.policy_search._quat import weighted_mean_pose
+from learners.policy_search.defaults import COVARIANCE_FLOOR, H
 from learners.policy_search.distribution import POSE_DIM, SearchDistribution
 from learners.quaternion import align_hemisphere
 
-#: Eagerness of the reward-weighted average (docs/algorithms.md §7; PI2 literature default).
-H = 10.0
-#: Covariance floor (variance, in pose coordinates): (5 mm)^2. About the expert noise
-#: of the demonstrations; below it rollouts differ less than the execution noise.
-COVARIANCE_FLOOR = 0.005**2
 #: Smallest return difference that counts (units of the [0, 250] scale). Min-max
 #: normalisation would otherwise blow float noise between rollouts that all reached the
 #: same goal state (returns 145.0 and 145.0000001) up to the full eagerness h.

@@ -55,7 +55,8 @@ def main() -> int:
     for name, ts in runs.items():
         m = statistics.median(ts)
         worst = max(worst, m / b)
-        print(f"| `{name}` | {m * 1e3:.0f} | {m / b:.2f} | {'yes' if m / b <= TARGET_RATIO else 'NO'} |")
+        ok = "yes" if m / b <= TARGET_RATIO else "NO"
+        print(f"| `{name}` | {m * 1e3:.0f} | {m / b:.2f} | {ok} |")
     print(f"\nworst ratio {worst:.2f} (target <= {TARGET_RATIO:g})")
     return 0
 

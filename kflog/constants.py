@@ -88,3 +88,5 @@ CLOUD_LAYOUT_NAMES: tuple[str, ...] = ("xyz", "xyzrgb", "xyzrgb-padded", "xyzrgb
 #: (``kflog experiment``).
 SWEEP_SEEDS = 10
 SWEEP_JOBS = 2
+#: ``--perturb``'s default in every command (``kflog execute``, ``kflog improve``).
+DEFAULT_PERTURB = "none"

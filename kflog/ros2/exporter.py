@@ -249,7 +249,8 @@ def _check_names(lay: BagLayout) -> None:
 
 
 def export_log(log: str | Path, out: str | Path, *, storage: str = "mcap",
-               layout: BagLayout | None = None, epoch_ns: int | None = None) -> ExportResult:
+               layout: BagLayout | None = None, epoch_ns: int | None = None,
+               overwrite: bool = False) -> ExportResult:
     """Write a kflog demonstration log as a rosbag2 bag.
 
     Parameters
@@ -257,7 +258,9 @@ def export_log(log: str | Path, out: str | Path, *, storage: str = "mcap",
     log : str or Path
         A demonstration log (``kflog record``, or one imported by ``kflog import ros2``).
     out : str or Path
-        The bag folder to create (must not exist).
+        The bag folder to create. An existing one is replaced only with ``overwrite``
+        and only when it is a rosbag2 bag (it holds ``metadata.yaml``), once the new bag
+        is complete.
     storage : {"mcap", "sqlite3"}
     layout : BagLayout, optional
         Topics, frames and formats (default :class:`BagLayout`).
@@ -284,11 +287,16 @@ def export_log(log: str | Path, out: str | Path, *, storage: str = "mcap",
     out = Path(out)
     check_outputs([("the log", log)], [("--out", out)], temporaries=())
     if out.exists() or out.is_symlink():
-        raise InputError(f"{out} exists; rosbag2 bags are written into a new folder")
+        if not overwrite:
+            raise InputError(f"{out} exists; rosbag2 bags are written into a new folder "
+                             "(--overwrite replaces a bag)")
+        if out.is_symlink() or not (out / "metadata.yaml").is_file():
+            raise InputError(f"{out} exists and is not a rosbag2 bag folder (no "
+                             "metadata.yaml): not replacing it, even with --overwrite")
     demo = _read_log(Path(log))
     epoch = int(epoch_ns if epoch_ns is not None else (demo.origin_ns or DEFAULT_EPOCH_NS))
     msgs = _messages(demo, layout, epoch)
-    with _new_folder(out) as tmp:
+    with _new_folder(out, replace=overwrite) as tmp:
         counts = _write_bag(tmp, storage, msgs, layout.latency_ns)
     suffix = ".mcap" if storage == "mcap" else ".db3"
     return ExportResult(bag=out, storage_file=out / f"{out.name}{suffix}", counts=counts,
@@ -359,10 +367,11 @@ def _write_bag(out: Path, storage: str, msgs: list[tuple[int, str, str, Any]],
 
 
 @contextlib.contextmanager
-def _new_folder(out: Path) -> Iterator[Path]:
+def _new_folder(out: Path, *, replace: bool = False) -> Iterator[Path]:
     """A folder named like ``out`` inside a temporary folder next to it, renamed to
     ``out`` when the block succeeds; on any failure removed, so no half-written bag
-    is left (the bag's files are named after its folder, hence the same name)."""
+    is left (the bag's files are named after its folder, hence the same name). With
+    ``replace``, an existing ``out`` is moved aside only once the new one is complete."""
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         holder = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".part", dir=out.parent))
@@ -373,9 +382,11 @@ def _new_folder(out: Path) -> Iterator[Path]:
             yield holder / out.name
         except OutputError as exc:  # named by its final name
             raise OutputError(out, exc.what, exc.reason) from exc
-        if out.exists() or out.is_symlink():  # appeared meanwhile
+        if (out.exists() or out.is_symlink()) and not replace:  # appeared meanwhile
             raise InputError(f"{out} appeared while the bag was written; not replacing it")
         try:
+            if out.exists():
+                os.rename(out, holder / ".replaced")  # removed with the holder below
             os.rename(holder / out.name, out)
         except OSError as exc:
             raise output_error(out, exc, what="bag") from exc

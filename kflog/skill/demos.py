@@ -75,7 +75,12 @@ def read_demonstration(path: str | Path) -> Demonstration:
         If the file is unreadable, has no session, keyframes lack their cloud, or a
         rollout log's repair did not succeed.
     """
+    from kflog._kinds import not_a_kflog_log
+
     path = Path(path)
+    why = not_a_kflog_log(path)
+    if why is not None:
+        raise InputError(why)
     if not path.is_file():
         raise InputError(f"{path}: no such demonstration log")
     try:

@@ -276,8 +276,14 @@ def load_skill(path: str | Path) -> Skill:
     Raises
     ------
     InputError
-        If the file is missing, not JSON, or any field is invalid (file, field, value).
+        If the file is missing, not JSON, or any field is invalid (file, field, value); a
+        log, a bag or a folder passed instead is named as such, with what to pass.
     """
+    from kflog._kinds import not_a_skill_file
+
+    why = not_a_skill_file(path)
+    if why is not None:
+        raise InputError(why)
     try:
         size = Path(path).stat().st_size
         if size > MAX_SKILL_BYTES:

@@ -7,6 +7,7 @@ import shlex
 from pathlib import Path
 
 from kflog.app.cli import _types as ty
+from kflog.app.cli._grammar import add_json, add_overwrite
 
 EXAMPLE = """\
 examples:
@@ -50,7 +51,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
     r.add_argument("log", type=Path, metavar="LOG", help="a kflog demonstration log (.mcap)")
     r.add_argument("--out", type=Path, required=True, metavar="BAG",
-                   help="the bag folder to create (must not exist)")
+                   help="the bag folder to create")
+    add_overwrite(r, "--out bag (a folder holding a rosbag2 bag's metadata.yaml, replaced "
+                     "once the new bag is complete)")
+    add_json(r, "what was written")
     r.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap",
                    help="rosbag2 storage (default mcap, the default since ROS 2 Iron)")
     r.add_argument("--keyframes", choices=("pose", "header", "joy", "empty", "bool"),
@@ -93,12 +97,20 @@ def run(args: argparse.Namespace) -> int:
                            "/joy" if args.keyframes == "joy" else "/keyframe"),
                        cloud_layout=args.cloud_layout, organised=args.organised,
                        camera_width=args.camera[0], camera_height=args.camera[1], **names)
-    r = export_log(args.log, args.out, storage=args.storage, layout=layout)
+    r = export_log(args.log, args.out, storage=args.storage, layout=layout,
+                   overwrite=args.overwrite)
+    line = ["kflog", "import", "ros2", str(r.bag), "--out", "imported/", "--task", r.task,
+            *layout.import_args()]
+    if args.json:
+        import json
+
+        print(json.dumps({"log": str(args.log), "bag": str(r.bag), "storage": args.storage,
+                          "storage_file": str(r.storage_file), "counts": dict(r.counts),
+                          "import_command": shlex.join(line)}))
+        return 0
     print(f"{args.log} -> {r.bag} ({args.storage}, {r.storage_file.name})")
     for topic, n in sorted(r.counts.items()):
         print(f"  {topic:<48} {n:>6}")
     print("read it back with:")
-    line = ["kflog", "import", "ros2", str(r.bag), "--out", "imported/", "--task", r.task,
-            *layout.import_args()]
     print("  " + shlex.join(line))
     return 0

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from kflog.app.cli import _types as ty
+from kflog.app.cli._grammar import add_json
 
 EXAMPLE = """\
 examples (a bag exported from the simulation, so it runs without ROS):
@@ -43,6 +44,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     r.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     r.add_argument("--overwrite", action="store_true",
                    help="replace logs that exist in --out (default: refuse, naming them)")
+    add_json(r, "one entry per bag (its log, or its error)")
     r.add_argument("--task", required=True, metavar="NAME",
                    help="task name; a kflog task (e.g. close-box-1) also gives the crop box")
     r.add_argument("--cloud-topic", required=True, metavar="TOPIC",
@@ -82,6 +84,8 @@ def run(args: argparse.Namespace) -> int:
         config=load_config(args.config), config_path=str(args.config or ""))
 
     def report(bag: Path, r: object) -> None:
+        if args.json:
+            return
         if isinstance(r, Exception):
             print(f"kflog import: error: {printable(str(r))}", file=sys.stderr)
         else:
@@ -91,5 +95,14 @@ def run(args: argparse.Namespace) -> int:
     results = import_bags(args.bags, args.out, opts, on_result=report,
                           overwrite=args.overwrite)
     failed = sum(isinstance(r, Exception) for r in results)
+    if args.json:
+        import json
+
+        print(json.dumps({"out": str(args.out), "imported": len(results) - failed,
+                          "bags": [{"bag": str(b), "error": printable(str(r))}
+                                   if isinstance(r, Exception) else
+                                   {"bag": str(b), "log": str(r.log), "keyframes": len(r.poses)}
+                                   for b, r in zip(args.bags, results, strict=True)]}))
+        return 1 if failed else 0
     print(f"{len(results) - failed}/{len(results)} bags imported into {args.out}")
     return 1 if failed else 0

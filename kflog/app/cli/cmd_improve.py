@@ -5,10 +5,25 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from kflog.app.cli import _types as ty
+from kflog.app.cli._grammar import (
+    EXIT_CODES,
+    add_alias,
+    add_json,
+    add_out,
+    add_overwrite,
+    add_quiet,
+)
 from kflog.app.cli._live import add_live_argument, live_file, live_session
-from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH, PERTURB_HELP, RESET_MODES
+from kflog.constants import (
+    CAMERA_HEIGHT,
+    CAMERA_WIDTH,
+    DEFAULT_PERTURB,
+    PERTURB_HELP,
+    RESET_MODES,
+)
 from kflog.errors import InputError
 from learners.policy_search import defaults as _DEFAULTS
 from learners.policy_search.defaults import DEFAULT_RULES, RULE_NAMES
@@ -45,15 +60,16 @@ EXAMPLE = """\
 examples:
   kflog record --task close-box-1 --teacher expert --demos 6 --seed 0 --out demos/
   kflog learn demos/*.mcap --out skill.json
-  kflog improve --skill skill.json --perturb paper --method bo-pi2 --seed 0 --out bo.mcap
-  kflog improve --skill skill.json --perturb paper --method pi2-es-cov --seed 0 --out pi2.mcap \\
-      --json
-  kflog improve --skill skill.json --perturb '4:0,0,0.06' --max-episodes 0 --out check.mcap
+  kflog improve skill.json --perturb paper --method bo-pi2 --seed 0 --out bo.mcap
+  kflog improve skill.json --perturb paper --method pi2-es-cov --seed 0 --out pi2.mcap --json
+  kflog improve skill.json --perturb '4:0,0,0.06' --max-episodes 0 --out check.mcap
 
 The task is the skill's. On a robot, add --robot MODULE:CLASS (your class implementing
 kflog.robot.ResettableRobot, built as CLASS(task=TASK)); its rollouts reach their window
 by --reset replay.
-"""
+
+""" + EXIT_CODES + ".\nkflog improve exits 0 whether or not the repair succeeded (the " \
+    "report and --json say which).\n"
 
 
 def method_name(text: str) -> str:
@@ -78,11 +94,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--skill", required=True, help="skill file (JSON) from kflog learn")
+    p.add_argument("skill", type=Path, nargs="?", metavar="SKILL",
+                   help="skill file (JSON) from kflog learn")
+    add_alias(p, "--skill", new="the positional SKILL", dest="skill_option")
     p.add_argument("--task", default=None,
                    help="the task (default: the skill's); another task than the skill's is "
                         "refused, as by kflog execute")
-    p.add_argument("--perturb", default="paper", help=PERTURB_HELP + " (default: paper)")
+    p.add_argument("--perturb", default=DEFAULT_PERTURB,
+                   help=PERTURB_HELP + f" (default: {DEFAULT_PERTURB}; 'paper' to try the "
+                                       "paper's failure-inducing offsets)")
     p.add_argument("--method", type=method_name, choices=METHODS, default=DEFAULT_METHOD,
                    help="policy search method, a preset of learners.policy_search.METHODS "
                         f"(its sampler and settings) (default {DEFAULT_METHOD})")
@@ -102,9 +122,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "(--width and --height are the simulation's and do not apply)")
     p.add_argument("--seed", type=ty.seed, default=0, help="seed of the environment and sampler "
                    "(default 0)")
-    p.add_argument("--out", required=True, help="MCAP log to write")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace an existing --out log (default: refuse)")
+    add_out(p, help="MCAP log to write", metavar="LOG", required=True)
+    add_overwrite(p)
     p.add_argument("--rollouts", type=ty.int_in(1, 1000), default=None,
                    help=f"rollouts per episode K (default {_DEFAULTS.ROLLOUTS_PER_EPISODE})")
     p.add_argument("--max-episodes", type=ty.int_in(0, 10_000), default=None,
@@ -129,8 +148,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help=f"camera width in pixels (default {CAMERA_WIDTH})")
     p.add_argument("--height", type=ty.int_in(1, ty.MAX_CAMERA_PX), default=CAMERA_HEIGHT,
                    help=f"camera height in pixels (default {CAMERA_HEIGHT})")
-    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    add_json(p)
+    add_quiet(p)
+    p.add_argument("--no-progress", dest="quiet", action="store_true", help=argparse.SUPPRESS)
     add_live_argument(p)
     p.set_defaults(func=run)
 
@@ -159,7 +179,11 @@ def run(args: argparse.Namespace) -> int:
     from kflog.sim.tasks import TASKS
     from kflog.skill import load_skill
 
-    check_outputs([("--skill", args.skill)], [("--out", args.out), ("--live", live_file(args))])
+    args.skill = args.skill or getattr(args, "skill_option", None)
+    if args.skill is None:
+        raise InputError("give the skill file to repair: kflog improve SKILL --out LOG.mcap")
+    check_outputs([("the skill file", args.skill)],
+                  [("--out", args.out), ("--live", live_file(args))])
     skill = load_skill(args.skill)  # once: the task check, random draws and the repair
     if args.task is not None and args.task != skill.task:
         raise InputError(f"{args.skill}: the skill was learned for {skill.task!r}, not "
@@ -190,7 +214,7 @@ def run(args: argparse.Namespace) -> int:
                              camera=CameraConfig(width=args.width, height=args.height),
                              settings=settings, rules=args.rules,
                              max_episodes=args.max_episodes,
-                             show_progress=not args.no_progress and sys.stderr.isatty(),
+                             show_progress=not args.quiet,
                              reset=reset, robot=robot, overwrite=args.overwrite)
     finally:
         close = getattr(robot, "close", None)
@@ -203,6 +227,12 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(out))
     else:
         verdict = "repaired" if result.assessed_success else "NOT repaired"
+        if result.episodes == 0 and not result.initial_pairs:
+            verdict = "nothing to repair (no failed sub-goal; --perturb paper tries the " \
+                      "paper's failure-inducing offsets), 0 episodes"
+            print(f"{args.method} on {args.task} (seed {args.seed}): {verdict}; task success "
+                  f"(ground truth) {result.task_success}; log {args.out}")
+            return 0
         print(f"{args.method} ({args.rules} rules, {reset} resets) on {args.task} "
               f"(seed {args.seed}): "
               f"{verdict} after "
@@ -210,5 +240,6 @@ def run(args: argparse.Namespace) -> int:
               f"{result.final_return:.1f} / 250; task success (ground truth) "
               f"{result.task_success}, progress {result.progress:.2f}; displacement "
               f"{100 * result.euclidean_displacement:.1f} cm / "
-              f"{result.angular_displacement * 57.2958:.1f} deg; log {args.out}")
+              f"{result.angular_displacement * 57.2958:.1f} deg (summed change of the "
+              f"action-state means); log {args.out}")
     return 0

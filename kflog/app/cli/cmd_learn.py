@@ -51,7 +51,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "logs; write the skill file and a learn log (per-demo Viterbi estimates, model "
         "snapshot).", epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("logs", nargs="+", type=Path, help="demonstration logs (.mcap)")
+    p.add_argument("logs", nargs="+", type=Path, metavar="LOG",
+                   help="demonstration logs (.mcap), at least 3 (6 in the paper)")
     p.add_argument("--out", type=Path, required=True, help="skill file to write (.json)")
     p.add_argument("--goal-states", type=_goal_states, default="auto",
                    help="number of goal states l_G, or 'auto' (BIC; default)")
@@ -65,6 +66,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true",
                    help="print one JSON object (flagged_demos, states, output paths)")
     p.set_defaults(func=run)
+
+
+#: Fewer demonstrations than this get a warning.
+MIN_DEMOS = 3
 
 
 def run(args: argparse.Namespace) -> int:
@@ -82,7 +87,20 @@ def run(args: argparse.Namespace) -> int:
                   temporaries=(".partial", STAGED_SUFFIX, STAGED_SUFFIX + ".partial"))
     check_new(args.out, overwrite=args.overwrite, what="skill file")  # before learning
     check_new(learn_log, overwrite=args.overwrite, what="log")
+    import sys
+
+    from kflog._kinds import log_kind
+
     demos = read_demonstrations(args.logs)
+    for d in demos:
+        if log_kind(d.path) == "improve":
+            print(f"kflog learn: note: {d.path} is a repair log (kflog improve): the last "
+                  "execution of its repaired skill is used as one demonstration",
+                  file=sys.stderr)
+    if len(demos) < MIN_DEMOS:
+        print(f"kflog learn: warning: {len(demos)} demonstration(s); the skill model learns "
+              f"how much each keyframe varies from several (the paper used 6): give at "
+              f"least {MIN_DEMOS}", file=sys.stderr)
     skill, summary = learn_skill(demos, n_goal_states=args.goal_states, random_state=args.seed,
                                  keep_flagged=args.keep_flagged)
     save_both(args.out, learn_log, skill, demos, summary, overwrite=args.overwrite)

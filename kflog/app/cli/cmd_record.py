@@ -6,14 +6,9 @@ import argparse
 from pathlib import Path
 
 from kflog.app.cli import _types as ty
+from kflog.app.cli._grammar import add_json, add_out, add_quiet
 from kflog.app.cli._live import add_live_argument, live_file, live_session
-from kflog.constants import (
-    N_DEMOS,
-    RECORD_CAMERA_HEIGHT,
-    RECORD_CAMERA_WIDTH,
-    TASK_NAMES,
-    TEACHER_NAMES,
-)
+from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH, N_DEMOS, TASK_NAMES, TEACHER_NAMES
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -34,11 +29,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--demos", type=ty.int_in(1, 1000), default=N_DEMOS,
                    help=f"number of demonstrations (default {N_DEMOS})")
     p.add_argument("--seed", type=ty.seed, default=0, help="recording seed (default 0)")
-    p.add_argument("--out", default="demos", help="output directory (default demos/)")
-    p.add_argument("--width", type=ty.int_in(1, ty.MAX_CAMERA_PX), default=RECORD_CAMERA_WIDTH,
-                   help=f"camera width in pixels (default {RECORD_CAMERA_WIDTH})")
-    p.add_argument("--height", type=ty.int_in(1, ty.MAX_CAMERA_PX), default=RECORD_CAMERA_HEIGHT,
-                   help=f"camera height (default {RECORD_CAMERA_HEIGHT})")
+    add_out(p, help="output folder (default demos/)", metavar="DIR", default="demos", type=str)
+    p.add_argument("--width", type=ty.int_in(1, ty.MAX_CAMERA_PX), default=CAMERA_WIDTH,
+                   help=f"camera width in pixels (default {CAMERA_WIDTH}, as in every command)")
+    p.add_argument("--height", type=ty.int_in(1, ty.MAX_CAMERA_PX), default=CAMERA_HEIGHT,
+                   help=f"camera height in pixels (default {CAMERA_HEIGHT})")
     p.add_argument("--noise", type=ty.float_in(0.0, 0.1), default=0.0,
                    help="depth noise std (m) at 1 m, e.g. 0.0015 for a Kinect v1 (default 0)")
     p.add_argument("--redo-failed", type=ty.int_in(0, 100), default=0, metavar="N",
@@ -49,6 +44,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="replace the logs of an earlier recording with the same task, teacher "
                    "and seed in OUT (default: refuse, naming them)")
     p.add_argument("--gui", action="store_true", help="show the pybullet GUI")
+    add_json(p, "the recorded logs")
+    add_quiet(p)
     add_live_argument(p)
     p.set_defaults(func=run)
 
@@ -70,13 +67,21 @@ def run(args: argparse.Namespace) -> int:
         camera = CameraConfig(width=args.width, height=args.height, noise_std=args.noise)
     except ValueError as exc:
         raise InputError(str(exc)) from exc
-    with live_session(args), progress_bar(total=args.demos, desc=f"record {args.task}",
-                                          unit="demo") as bar:
+    with live_session(args), progress_bar(enabled=not args.quiet, total=args.demos,
+                                          desc=f"record {args.task}", unit="demo") as bar:
         results = record_demonstrations(args.task, args.teacher, args.demos, args.seed, args.out,
                                         camera=camera, gui=args.gui,
                                         on_demo=lambda _r: bar.update(1),
                                         redo_failed=args.redo_failed,
                                         overwrite=args.overwrite)
+    if args.json:
+        import json
+
+        print(json.dumps({"logs": [{"log": str(r.path), "keyframes": len(r.labels),
+                                    "samples": r.n_samples, "task_success": r.task_success}
+                                   for r in results],
+                          "succeeded": sum(r.task_success for r in results)}))
+        return 0
     for r in results:
         status = "success" if r.task_success else "FAILED"
         print(f"{r.path}  {len(r.labels)} keyframes  {r.n_samples} samples  {status}")

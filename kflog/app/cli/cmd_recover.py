@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import argparse
 
+from kflog.app.cli._grammar import add_json, add_out, add_overwrite
+from kflog.errors import InputError
+
 EXAMPLE = """\
 examples:
   kflog record --task close-box-1 --teacher expert --demos 6 --seed 0 --out demos/
   head -c 30000 demos/close-box-1_expert_s0_d00.mcap > crashed.mcap.partial   # a crash
   kflog recover crashed.mcap.partial     # writes crashed.mcap, removes the .partial
-  kflog recover demos/close-box-1_expert_s0_d00.mcap copy.mcap   # a finished log is copied
+  kflog recover demos/close-box-1_expert_s0_d00.mcap --out copy.mcap   # a finished log is copied
   kflog info copy.mcap
 
 A recording that crashed leaves NAME.mcap.partial (kflog info reports it as not
@@ -25,14 +28,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Copy every complete record (schemas, channels, messages, metadata, "
         "attachments) of a log into a new, finalised MCAP file with indexes and a summary. "
         "Messages after the last complete chunk of a crashed recording are lost. A log "
-        "whose run was interrupted is left as NAME.partial; recovering it without OUTPUT "
+        "whose run was interrupted is left as NAME.partial; recovering it without --out "
         "writes NAME and removes NAME.partial.",
         epilog=EXAMPLE,
     )
-    p.add_argument("input", help="the (truncated) .mcap log, e.g. NAME.mcap.partial")
-    p.add_argument("output", nargs="?", default=None,
-                   help="the new .mcap file to write (default for NAME.partial: NAME)")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing OUTPUT")
+    p.add_argument("input", metavar="LOG", help="the (truncated) .mcap log, e.g. "
+                   "NAME.mcap.partial")
+    # the second positional is the old spelling of --out, kept for one release
+    p.add_argument("output", nargs="?", default=None, help=argparse.SUPPRESS)
+    add_out(p, help="the new .mcap file to write (default for NAME.partial: NAME)",
+            metavar="LOG")
+    add_overwrite(p)
+    add_json(p, "what was recovered")
     p.add_argument("--keep-partial", action="store_true",
                    help="keep NAME.partial after recovering it to NAME")
     p.set_defaults(func=run)
@@ -40,10 +47,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Recover ``args.input`` into ``args.output`` and print what was saved."""
+    import json
+    import sys
+
     from kflog.log import recover
 
-    rep = recover(args.input, args.output, overwrite=args.overwrite,
+    if args.output is not None:
+        if args.out is not None:
+            raise InputError("give the output once: --out LOG")
+        print("kflog: the second positional OUTPUT is deprecated and will be removed in the "
+              "next release; use --out", file=sys.stderr)
+        args.out = args.output
+    rep = recover(args.input, args.out, overwrite=args.overwrite,
                   keep_partial=args.keep_partial)
+    if args.json:
+        print(json.dumps({"input": str(rep.in_path), "out": str(rep.out_path),
+                          "was_finalised": rep.was_finalised, "messages": rep.messages,
+                          "metadata": rep.metadata, "attachments": rep.attachments,
+                          "bytes_dropped": rep.bytes_dropped, "topics": dict(rep.topics),
+                          "removed_input": rep.removed_input}))
+        return 0
     state = "was already finalised" if rep.was_finalised else "was not finalised"
     print(f"{rep.in_path} {state}; wrote {rep.out_path}")
     print(

@@ -7,6 +7,7 @@ import warnings
 from pathlib import Path
 
 from kflog.app.cli import _types as ty
+from kflog.app.cli._grammar import EXIT_CODES, add_json, add_out, add_overwrite
 from kflog.app.cli._live import add_live_argument, live_file
 from kflog.errors import InputError
 
@@ -16,7 +17,7 @@ examples:
   kflog replay demos/close-box-1_expert_s0_d00.mcap --in-sim --check   # exit 3 if it differs
   kflog learn demos/*.mcap --out skill.json
   kflog improve --skill skill.json --perturb paper --method bo-pi2 --seed 0 --out bo.mcap
-  kflog replay bo.mcap --in-sim --episode 1 --rollout 0 --save replay.rrd   # a rollout
+  kflog replay bo.mcap --in-sim --episode 1 --rollout 0 --out replay.rrd   # a rollout
   kflog replay bo.mcap --in-sim --all --check --json    # every execution of the repair
 
 Episode 0 is the perturbed skill's first execution; the search's episodes are 1, 2, ...
@@ -25,9 +26,9 @@ has rollout K (the rollouts per episode), as the improve log numbers them. A rep
 executions are re-executed with the reset seeds, windows and commanded poses it records,
 so in snapshot mode the replay equals the log (same path, same return).
 
-exit codes: 0 the replay matches (or no --check), 1 error, 2 usage, 3 --check found a
-difference (success, progress beyond 0.005 or return beyond 1e-6).
-"""
+--check compares success, progress (within 0.005) and return (within 1e-6).
+
+""" + EXIT_CODES + "\n"
 
 #: Exit code of ``--check`` when the replayed outcome differs from the logged one.
 EXIT_MISMATCH = 3
@@ -49,8 +50,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--in-sim",
         action="store_true",
-        required=True,
-        help="re-execute in the built-in simulation (the only target so far)",
+        help="re-execute in the built-in simulation (the only target so far, and the default)",
     )
     p.add_argument("--episode", type=ty.nonneg_int, default=None,
                    help="repair log: episode of the execution to replay")
@@ -59,18 +59,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--all", action="store_true",
                    help="repair log: replay every rollout and mean execution (the default "
                         "for a repair log without --episode/--rollout)")
-    p.add_argument("--json", action="store_true",
-                   help="repair log: print one JSON object with a 'rollouts' list")
+    add_json(p, "the report (repair logs: with a 'rollouts' list)")
     p.add_argument("--seed", type=ty.seed, default=None, help="override the session's seed")
-    p.add_argument(
-        "--save",
-        type=Path,
-        default=None,
-        metavar="OUT.rrd",
-        help="also save the logged and the replayed paths to a Rerun .rrd",
-    )
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace an existing --save file (default: refuse)")
+    add_out(p, help="also save the logged and the replayed paths to a Rerun .rrd",
+            metavar="OUT.rrd", aliases=("--save",))
+    add_overwrite(p)
     p.add_argument(
         "--check",
         action="store_true",
@@ -118,22 +111,22 @@ def run(args: argparse.Namespace) -> int:
     from kflog._files import check_new, check_outputs
     from replay.reexecute import reexecute
 
-    check_outputs([("the log", args.log)], [("--save", args.save), ("--live", live_file(args))])
+    check_outputs([("the log", args.log)], [("--out", args.out), ("--live", live_file(args))])
     if _is_repair_log(args.log):
         return _run_repair(args)
     if args.all or args.json:
         raise InputError(f"{args.log}: --all and --json apply to repair logs (kflog improve "
                          "--out); a demonstration log replays its keyframes")
     seg = _segment(args)
-    if args.save is not None:  # before the re-execution, not after it
-        check_new(args.save, overwrite=args.overwrite, what="recording")
+    if args.out is not None:  # before the re-execution, not after it
+        check_new(args.out, overwrite=args.overwrite, what="recording")
     live = _live_start(args) if args.live is not None else None
     print(f"re-executing {seg.source} of {args.log} in the simulation ...", flush=True)
     report = reexecute(seg)
     if live is not None:
         _live_end(args, live, report)
     print(report.format())
-    if args.save is not None:
+    if args.out is not None:
         _save(args, report.messages())
     if args.check and report.outcome_matches is False:
         return EXIT_MISMATCH
@@ -157,9 +150,9 @@ def _run_repair(args: argparse.Namespace) -> int:
     if args.seed is not None:
         raise InputError("--seed does not apply to a repair log: its resets' seeds are in it")
     if args.live is not None:
-        raise InputError("--live does not apply to a repair log's replay yet; use --save")
-    if args.save is not None:
-        check_new(args.save, overwrite=args.overwrite, what="recording")
+        raise InputError("--live does not apply to a repair log's replay yet; use --out")
+    if args.out is not None:
+        check_new(args.out, overwrite=args.overwrite, what="recording")
     select = None if args.episode is None else [(args.episode, args.rollout)]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RecoveredLogWarning)
@@ -176,7 +169,7 @@ def _run_repair(args: argparse.Namespace) -> int:
         worst = max((c.max_deviation_mm for c in checks), default=0.0)
         print(f"{len(checks)} executions replayed: {sum(c.matches for c in checks)} match the "
               f"log, largest path deviation {worst:.4f} mm")
-    if args.save is not None:
+    if args.out is not None:
         _save(args, _replayed_messages(checks))
     return EXIT_MISMATCH if args.check and not ok else 0
 
@@ -224,7 +217,7 @@ def _live_end(args: argparse.Namespace, live, report) -> None:
 
 
 def _save(args: argparse.Namespace, messages) -> None:
-    """Save the log and the re-execution (``(topic, time, message)`` triples) to --save."""
+    """Save the log and the re-execution (``(topic, time, message)`` triples) to --out."""
     from kflog.app.cli._rrd import RrdFile
     from replay.blueprint import build_blueprint
     from replay.log_to_rerun import log_session
@@ -235,7 +228,7 @@ def _save(args: argparse.Namespace, messages) -> None:
     viewed = log_files(rec, [args.log])
     replayed = log_session(rec, messages, run="replayed", label="replayed")
     rec.send_blueprint(build_blueprint([viewed[0].summary, replayed]))
-    rrd.write(args.save, overwrite=args.overwrite)
+    rrd.write(args.out, overwrite=args.overwrite)
     print(
-        f"saved {args.save}: the log as '{viewed[0].summary.label}', the re-execution as 'replayed'"
+        f"saved {args.out}: the log as '{viewed[0].summary.label}', the re-execution as 'replayed'"
     )

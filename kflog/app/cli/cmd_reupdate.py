@@ -21,7 +21,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--out bo.mcap\n"
         "  kflog reupdate bo.mcap --json\n",
     )
-    p.add_argument("log", help="MCAP log written by kflog improve")
+    p.add_argument("log", metavar="LOG", help="MCAP log written by kflog improve")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     p.set_defaults(func=run)
 

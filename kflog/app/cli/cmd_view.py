@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from kflog.app.cli import _types as ty
+from kflog.app.cli._grammar import add_alias, add_overwrite
 from kflog.app.cli._rrd import RrdFile
 from kflog.errors import InputError, printable
 
@@ -21,14 +22,14 @@ if TYPE_CHECKING:
 EXAMPLE = """\
 examples:
   kflog record --task close-box-1 --teacher expert --demos 6 --seed 0 --out demos/
-  kflog view demos/close-box-1_expert_s0_d00.mcap --save demo.rrd   # then: rerun demo.rrd
+  kflog view demos/close-box-1_expert_s0_d00.mcap --out demo.rrd   # then: rerun demo.rrd
   kflog learn demos/*.mcap --out skill.json
   kflog improve --skill skill.json --perturb paper --method bo-pi2 --seed 0 --out bo.mcap
   kflog improve --skill skill.json --perturb paper --method pi2-es-cov --seed 0 --out pi2.mcap \\
       --json
-  kflog view bo.mcap pi2.mcap --save compare.rrd                    # compare the methods
+  kflog view bo.mcap pi2.mcap --out compare.rrd                    # compare the methods
 
-Instead of --save, --web serves the web viewer (on 127.0.0.1; --bind 0.0.0.0 opens it to
+Instead of --out, --web serves the web viewer (on 127.0.0.1; --bind 0.0.0.0 opens it to
 the network, with a warning) and --spawn starts the native viewer, e.g.
 kflog view bo.mcap pi2.mcap --web.
 """
@@ -46,9 +47,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("logs", nargs="+", type=Path, metavar="LOG", help="MCAP log file(s)")
     out = p.add_mutually_exclusive_group()
-    out.add_argument("--save", type=Path, metavar="OUT.rrd", help="write a Rerun .rrd file")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace an existing .rrd (default: refuse)")
+    out.add_argument("--out", type=Path, metavar="OUT.rrd", help="write a Rerun .rrd file")
+    add_alias(p, "--save", new="--out", dest="out")
+    add_overwrite(p)
     out.add_argument("--web", action="store_true",
                      help="serve the web viewer (on 127.0.0.1 unless --bind is given)")
     out.add_argument("--spawn", action="store_true", help="spawn the native Rerun viewer")
@@ -75,14 +76,14 @@ def _check(args: argparse.Namespace) -> Path | None:
             raise InputError(f"log file {log} does not exist (check the path)")
     from kflog._files import check_new, check_outputs
 
-    save = args.save
+    save = args.out
     if save is None and not (args.web or args.spawn):
         save = Path(args.logs[0].stem + ".rrd")
     if save is not None and save.suffix != ".rrd":
-        raise InputError(f"--save needs a .rrd path (got {save})")
+        raise InputError(f"--out needs a .rrd path (got {save})")
     if save is not None:
         check_outputs([("the log", log) for log in args.logs],
-                      [("--save" if args.save else "recording (default --save)", save)])
+                      [("--out" if args.out else "recording (default --out)", save)])
         check_new(save, overwrite=args.overwrite, what="recording")
     return save
 

@@ -62,7 +62,7 @@ def main(n_clouds: int = 1500, n_points: int = 3000) -> int:
         print(f"{'step':<34}{'seconds':>10}")
         print(f"{'write log (LogWriter)':<34}{t1 - t0:>10.2f}")
         print(f"{'read + decode all messages':<34}{t2 - t1:>10.2f}")
-        print(f"{'kflog view --save (read + log)':<34}{t3 - t2:>10.2f}")
+        print(f"{'kflog view --out (read + log)':<34}{t3 - t2:>10.2f}")
         print(f"{'read .rrd back':<34}{t4 - t3:>10.2f}")
         print(
             f"log {log.stat().st_size / 1e6:.1f} MB, {n_msgs} messages, {clouds} clouds x "

@@ -146,7 +146,7 @@ def test_cli_refuses_huge_perturbations_and_out_of_workspace_skills(tmp_path, ca
     err = capsys.readouterr().err
     assert "--perturb item '3:1e5,0,0': the offset must be at most 1 m long (got 100000 m)" in err
     out = tmp_path / "run.mcap"
-    assert main(["improve", "--skill", str(path), "--task", GOLDEN["task"], "--perturb",
+    assert main(["improve", str(path), "--task", GOLDEN["task"], "--perturb",
                  "2:0.5,0,0", "--out", str(out), "--no-progress"]) == 1
     err = capsys.readouterr().err
     assert "keyframe 2 at position" in err and "outside the robot's workspace" in err

@@ -57,7 +57,7 @@ def test_help_shows_the_defaults_of_improve() -> None:
     cfg = SearchConfig()
     expected = {"--method": "bo-pi2", "--rollouts": str(cfg.rollouts_per_episode),
                 "--max-episodes": str(cfg.max_episodes), "--alpha": str(ALPHA),
-                "--candidates": str(N_CANDIDATES), "--seed": "0", "--perturb": "paper"}
+                "--candidates": str(N_CANDIDATES), "--seed": "0", "--perturb": "none"}
     for option, value in expected.items():
         shown = _option_help(text, option)
         assert re.search(rf"\(default:? {re.escape(value)}\b", shown), (option, shown)
@@ -79,20 +79,20 @@ def test_every_option_with_a_default_shows_it() -> None:
 
 def test_epilog_examples_are_kept_as_written() -> None:
     text = _parsers(build_parser())["kflog improve"].format_help()
-    assert "\n  kflog improve --skill skill.json --perturb paper --method bo-pi2" in text
+    assert "\n  kflog improve skill.json --perturb paper --method bo-pi2" in text
 
 
 def test_both_method_spellings_are_read_and_one_is_printed(skill: Path, tmp_path: Path) -> None:
-    code, out = _run(["improve", "--skill", str(skill), "--method", "bo_pi2", "--perturb",
+    code, out = _run(["improve", str(skill), "--method", "bo_pi2", "--perturb",
                       "none", "--max-episodes", "0", "--out", str(tmp_path / "run.mcap")])
     assert code == 0
-    assert out.startswith("bo-pi2 (kflog rules") and "bo_pi2" not in out
+    assert out.startswith("bo-pi2 ") and "bo_pi2" not in out
     assert parse_settings(["bo_pi2.alpha=2", "pi2_es_cov.h=5"]) == {
         "bo-pi2": {"alpha": 2.0}, "pi2-es-cov": {"h": 5}}
 
 
 def test_improve_takes_the_task_from_the_skill(skill: Path, tmp_path: Path) -> None:
-    code, out = _run(["improve", "--skill", str(skill), "--perturb", "none",
+    code, out = _run(["improve", str(skill), "--perturb", "none",
                       "--max-episodes", "0", "--json", "--out", str(tmp_path / "a.mcap")])
     assert code == 0
     result = json.loads(out)
@@ -102,7 +102,7 @@ def test_improve_takes_the_task_from_the_skill(skill: Path, tmp_path: Path) -> N
 def test_improve_refuses_another_task_than_the_skills(skill: Path, tmp_path: Path,
                                                       capsys: pytest.CaptureFixture) -> None:
     out = tmp_path / "b.mcap"
-    assert main(["improve", "--skill", str(skill), "--task", "close-box-1", "--out",
+    assert main(["improve", str(skill), "--task", "close-box-1", "--out",
                  str(out)]) == 1
     err = capsys.readouterr().err
     assert "learned for 'open-box-2', not 'close-box-1'" in err and str(skill) in err

@@ -95,7 +95,7 @@ def test_execute_log_full_while_it_runs(tmp_path, monkeypatch, capsys):
     out.mkdir()
     (out / "exec.mcap").write_bytes(b"an earlier execution log")
     disk = fail_writes(monkeypatch, out, "full", after_bytes=2_000)  # the header fits
-    err = _fails_cleanly(["execute", str(skill), "--log", str(out / "exec.mcap"),
+    err = _fails_cleanly(["execute", str(skill), "--out", str(out / "exec.mcap"),
                           "--overwrite", "--width", "40", "--height", "30"], out, capsys,
                          out / "exec.mcap", "full")
     assert disk.failures >= 1 and err.endswith(
@@ -108,7 +108,7 @@ def test_improve_out_in_a_read_only_folder(tmp_path, monkeypatch, capsys):
     out = tmp_path / "out"
     out.mkdir()
     fail_writes(monkeypatch, out, "read-only")
-    _fails_cleanly(["improve", "--skill", str(skill), "--out", str(out / "bo.mcap"),
+    _fails_cleanly(["improve", str(skill), "--out", str(out / "bo.mcap"),
                     "--perturb", "none", "--max-episodes", "0", "--width", "40", "--height",
                     "30", "--no-progress"], out, capsys, out / "bo.mcap", "read-only")
 
@@ -121,7 +121,7 @@ def test_view_save(tmp_path, monkeypatch, capsys, fault):
     out.mkdir()
     (out / "demo.rrd").write_bytes(b"a user's recording")
     fail_writes(monkeypatch, out, fault)
-    _fails_cleanly(["view", str(log), "--save", str(out / "demo.rrd"), "--overwrite"], out,
+    _fails_cleanly(["view", str(log), "--out", str(out / "demo.rrd"), "--overwrite"], out,
                    capsys, out / "demo.rrd", fault)
 
 
@@ -180,7 +180,7 @@ def test_write_text_leaves_the_earlier_file_and_no_temporary(tmp_path, monkeypat
 
 def test_a_bare_os_error_names_the_outputs_and_its_partial_is_removed(tmp_path, monkeypatch,
                                                                      capsys):
-    import kflog.app.cli.cmd_recover as cmd
+    import kflog.log as cmd  # the command imports recover from here when it runs
 
     out = tmp_path / "run.mcap"
 
@@ -190,7 +190,7 @@ def test_a_bare_os_error_names_the_outputs_and_its_partial_is_removed(tmp_path, 
         raise OSError(errno.ENOSPC, "No space left on device")  # from write(2): no file
 
     monkeypatch.setattr(cmd, "recover", recover)
-    assert main(["recover", str(tmp_path / "in.mcap"), str(out)]) == 1
+    assert main(["recover", str(tmp_path / "in.mcap"), "--out", str(out)]) == 1
     err = capsys.readouterr().err
     assert err == (f"kflog recover: error: {out}: cannot write output: No space left on "
                    "device (the disk is full: free some space or write to another disk) "

@@ -69,7 +69,7 @@ def test_execute_and_improve_without_episodes_agree(tmp_path, capsys):
     skill, perturb = str(tmp_path / "skill.json"), "2:0,0.05,0;4:0,0,-0.104"
     main(["execute", skill, "--perturb", perturb, "--seed", "301", "--json"])
     ex = json.loads(capsys.readouterr().out)
-    assert main(["improve", "--skill", skill, "--task", "open-box-2", "--perturb", perturb,
+    assert main(["improve", skill, "--task", "open-box-2", "--perturb", perturb,
                  "--seed", "301", "--max-episodes", "0", "--out", str(tmp_path / "i.mcap"),
                  "--json"]) == 0
     im = json.loads(capsys.readouterr().out)

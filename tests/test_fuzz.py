@@ -186,7 +186,7 @@ def test_bad_numbers_stop_the_command_line_with_one_message(option, text):
         pass
     else:
         assume(False)  # only bad values: good ones would start the command
-    required = {"improve": ["--skill", "s.json", "--task", "close-box-1", "--out", "o.mcap"],
+    required = {"improve": ["s.json", "--task", "close-box-1", "--out", "o.mcap"],
                 "record": ["--task", "close-box-1"]}[command]
     with pytest.raises(SystemExit) as exc:
         build_parser().parse_args([command, *required, f"{flag}={text}"])
@@ -299,7 +299,7 @@ def test_kflog_learn_and_view_on_a_corrupted_log_succeed_or_say_why(demo_logs, p
         assert code in (0, 1)
         event(f"learn exit {code}")
         if view:
-            code = main(["view", paths[0], "--save", str(Path(d) / "v.rrd")])
+            code = main(["view", paths[0], "--out", str(Path(d) / "v.rrd")])
             assert code in (0, 1)
 
 

@@ -164,7 +164,7 @@ def test_sigkill_mid_recording_then_recover_keeps_everything_flushed(tmp_path, c
     proc.wait(10)
     assert not path.exists()  # a crashed log keeps its temporary name
     out = tmp_path / "recovered.mcap"
-    assert cli_main(["recover", f"{path}.partial", str(out)]) == 0
+    assert cli_main(["recover", f"{path}.partial", "--out", str(out)]) == 0
     assert "saved" in capsys.readouterr().out
     with warnings.catch_warnings():
         warnings.simplefilter("error")

@@ -116,7 +116,7 @@ def test_python_and_the_cli_run_and_log_the_same_settings(tmp_path, method):
     skill = tmp_path / "skill.json"
     skill.write_text(golden["skill"])
     cli, py = tmp_path / "cli.mcap", tmp_path / "py.mcap"
-    assert main(["improve", "--skill", str(skill), "--method", method, "--max-episodes", "0",
+    assert main(["improve", str(skill), "--method", method, "--max-episodes", "0",
                  "--perturb", "none", "--out", str(cli), "--no-progress"]) == 0
     task = golden["task"]
     result = improve(skill_from_json(golden["skill"]), task, {}, method, 0, max_episodes=0,
@@ -137,7 +137,7 @@ def test_python_and_the_cli_run_and_log_the_same_settings(tmp_path, method):
         assert f"{name}={want[name]!r}" in notes, (name, notes)
     # an override from the command line and from Python alike
     out2 = tmp_path / "run2.mcap"
-    assert main(["improve", "--skill", str(skill), "--method", method, "--max-episodes", "0",
+    assert main(["improve", str(skill), "--method", method, "--max-episodes", "0",
                  "--position-std", "0.05", "--set", "h=7", "--out", str(out2),
                  "--no-progress"]) == 0
     notes2, setup2 = logged(out2)

@@ -169,8 +169,8 @@ def test_skill_logs_and_learn_outputs_are_never_overwritten(tmp_path, capsys):
     taken = tmp_path / "taken.mcap"
     taken.write_bytes(b"mine")
     cases = [
-        ["execute", str(skill_path), "--log", str(taken)],
-        ["improve", "--skill", str(skill_path), "--task", "close-box-1", "--perturb", "none",
+        ["execute", str(skill_path), "--out", str(taken)],
+        ["improve", str(skill_path), "--task", "close-box-1", "--perturb", "none",
          "--method", "bo-pi2", "--out", str(taken)],
         ["learn", str(taken), "--out", str(skill_path)],
     ]
@@ -206,10 +206,10 @@ def test_view_save_refuses_an_existing_recording_unless_overwrite(tmp_path, caps
                                    synthetic_logs.demonstration(seed=0, steps_per_segment=3))
     rrd = tmp_path / "demo.rrd"
     rrd.write_bytes(b"a user's recording")
-    assert cli_main(["view", str(log), "--save", str(rrd)]) == 1
+    assert cli_main(["view", str(log), "--out", str(rrd)]) == 1
     assert "demo.rrd: recording exists" in capsys.readouterr().err
     assert rrd.read_bytes() == b"a user's recording"
-    assert cli_main(["view", str(log), "--save", str(rrd), "--overwrite"]) == 0
+    assert cli_main(["view", str(log), "--out", str(rrd), "--overwrite"]) == 0
     assert rrd.read_bytes() != b"a user's recording"
 
 

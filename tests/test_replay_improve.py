@@ -85,7 +85,7 @@ def test_view_shows_the_ucb_candidates_and_the_chosen_one(improve_log, tmp_path)
 
     path, messages = improve_log
     out = tmp_path / "ucb.rrd"
-    assert main(["view", str(path), "--save", str(out)]) == 0
+    assert main(["view", str(path), "--out", str(out)]) == 0
     rrd = read_rrd(out)
     base = "/bo_pi2/world/object/policy/ucb"
     rollouts = sorted((m for m in messages if isinstance(m, Rollout)),
@@ -134,7 +134,7 @@ def test_every_execution_replays_exactly_as_the_repair_ran_it(improve_log, tmp_p
     multi = next(e for e in executions if not e.is_mean and e.commanded.rows > 1)
     rrd = tmp_path / "one.rrd"
     assert main(["replay", str(path), "--in-sim", "--episode", str(multi.episode),
-                 "--rollout", str(multi.rollout_index), "--check", "--save", str(rrd)]) == 0
+                 "--rollout", str(multi.rollout_index), "--check", "--out", str(rrd)]) == 0
     assert "1 executions replayed: 1 match the log" in capsys.readouterr().out
     assert rrd.stat().st_size > 0
 

@@ -49,7 +49,7 @@ def test_replay_resets_reach_the_rollout_windows_that_snapshots_restore(tmp_path
 def test_a_plugged_in_robot_without_snapshots_repairs_with_replay(tmp_path, capsys):
     skill = skill_from_json(GOLDEN["skill"])
     save_skill(tmp_path / "skill.json", skill)
-    args = ["improve", "--skill", str(tmp_path / "skill.json"), "--task", GOLDEN["task"],
+    args = ["improve", str(tmp_path / "skill.json"), "--task", GOLDEN["task"],
             "--robot", "scene_reset_robot:ResetOnlyPanda", "--max-episodes", "1",
             "--method", "pi2-es-cov", "--seed", str(GOLDEN["seed"]), "--json"]
     assert main([*args, "--reset", "snapshot", "--out", str(tmp_path / "snap.mcap")]) == 1

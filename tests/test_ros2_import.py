@@ -211,7 +211,7 @@ def test_imported_log_keeps_the_bags_tf_and_views_and_learns(demos, tmp_path, ca
                                tf.lookup("world", "object", 0), atol=1e-9)
     # kflog view shows the bag's frames nested in 3D; kflog learn reads the log
     rrd_path = tmp_path / "view.rrd"
-    assert main(["view", str(r.log), "--save", str(rrd_path)]) == 0
+    assert main(["view", str(r.log), "--out", str(rrd_path)]) == 0
     rrd = read_rrd(rrd_path)
     hand = rrd["/demo/world/fr3_link0/fr3_hand"]
     assert len(hand.series("Transform3D:translation", "sim_time")) == len(stamps)

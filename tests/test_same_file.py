@@ -100,25 +100,26 @@ def test_learn_log_whose_partial_is_a_demonstration_is_refused(work, capsys):
                                         ("link.json", "skill.json"),
                                         ("skill.json", "hard.json")])
 def test_execute_log_over_its_skill_is_refused(work, capsys, skill, log):
-    _refused(["execute", skill, "--log", log, "--overwrite"], work, capsys,
-             f"--log {Path(log)} is the same file as the skill file {skill}", SAME_AS_INPUT)
+    _refused(["execute", skill, "--out", log, "--overwrite"], work, capsys,
+             f"--out {Path(log)} is the same file as the skill file {skill}", SAME_AS_INPUT)
 
 
 def test_execute_log_and_live_recording_must_differ(work, capsys):
-    _refused(["execute", "skill.json", "--log", "run.rrd", "--live", "run.rrd"], work, capsys,
-             "--live run.rrd and --log run.rrd are the same file")
+    _refused(["execute", "skill.json", "--out", "run.rrd", "--live", "run.rrd"], work, capsys,
+             "--live run.rrd and --out run.rrd are the same file")
 
 
 def test_improve_out_over_its_skill_is_refused(work, capsys):
     for out in ("skill.json", "hard.json", "link.json"):
-        _refused(["improve", "--skill", "skill.json", "--out", out, "--overwrite"], work,
-                 capsys, f"--out {out} is the same file as --skill skill.json", SAME_AS_INPUT)
+        _refused(["improve", "skill.json", "--out", out, "--overwrite"], work,
+                 capsys, f"--out {out} is the same file as the skill file skill.json",
+                 SAME_AS_INPUT)
 
 
 def test_recover_onto_its_input_is_refused(work, capsys):
     os.link(work / "demos" / "demo0.mcap", work / "copy.mcap")
     for out in ("demos/demo0.mcap", "demos/../demos/demo0.mcap", "copy.mcap"):
-        _refused(["recover", "demos/demo0.mcap", out, "--overwrite"], work, capsys,
+        _refused(["recover", "demos/demo0.mcap", "--out", out, "--overwrite"], work, capsys,
                  f"output {Path(out)} is the same file as the input demos/demo0.mcap")
 
 
@@ -126,10 +127,10 @@ def test_view_and_replay_save_over_the_log_are_refused(work, capsys):
     (work / "demos" / "demo0.mcap").rename(work / "demo.rrd")  # an MCAP log named .rrd
     os.symlink("demo.rrd", work / "link.rrd")
     for save in ("demo.rrd", "link.rrd"):
-        _refused(["view", "demo.rrd", "--save", save, "--overwrite"], work, capsys,
-                 f"--save {save} is the same file as the log demo.rrd")
-        _refused(["replay", "demo.rrd", "--in-sim", "--save", save, "--overwrite"], work,
-                 capsys, f"--save {save} is the same file as the log demo.rrd")
+        _refused(["view", "demo.rrd", "--out", save, "--overwrite"], work, capsys,
+                 f"--out {save} is the same file as the log demo.rrd")
+        _refused(["replay", "demo.rrd", "--in-sim", "--out", save, "--overwrite"], work,
+                 capsys, f"--out {save} is the same file as the log demo.rrd")
 
 
 def test_import_over_the_bag_itself_is_refused(work, capsys):
@@ -159,8 +160,8 @@ def test_export_over_its_log_is_refused(work, capsys):
 
 
 @pytest.mark.parametrize("argv", [
-    ["execute", "skill.json", "--log", "/dev/null", "--overwrite"],
-    ["view", "demos/demo0.mcap", "--save", "folder.rrd", "--overwrite"],
+    ["execute", "skill.json", "--out", "/dev/null", "--overwrite"],
+    ["view", "demos/demo0.mcap", "--out", "folder.rrd", "--overwrite"],
     ["learn", "demos/demo0.mcap", "demos/demo1.mcap", "--out", "new.json", "--learn-log",
      "folder.rrd", "--overwrite"],
 ])
@@ -204,5 +205,5 @@ def test_an_output_under_a_file_is_refused_before_learning(work, capsys, out):
 
 def test_a_missing_input_is_named_before_the_output(work, capsys):
     (work / "o.mcap").write_bytes(b"an earlier log")
-    _refused(["recover", "missing.mcap", "o.mcap"], work, capsys,
+    _refused(["recover", "missing.mcap", "--out", "o.mcap"], work, capsys,
              "missing.mcap: no such log (check the path)")

@@ -272,7 +272,7 @@ def test_a_key_given_twice_is_refused_naming_it(tmp_path, capsys):
 
 def test_a_skill_file_without_schema_version_is_refused(tmp_path, capsys):
     (tmp_path / "old.json").write_text(_edit(lambda r: r.pop("schema_version")))
-    err = _cli_error(capsys, ["improve", "--skill", str(tmp_path / "old.json"),
+    err = _cli_error(capsys, ["improve", str(tmp_path / "old.json"),
                               "--out", str(tmp_path / "o.mcap")])
     assert "old.json: field schema_version: missing" in err
     assert not (tmp_path / "o.mcap").exists()

@@ -150,7 +150,7 @@ def test_cli_view_save_and_foreign(logs, tmp_path, capsys):
     foreign = tmp_path / "foreign.mcap"
     write_foreign(foreign, 50)
     out = tmp_path / "v.rrd"
-    assert main(["view", str(logs["demo"][0]), str(foreign), "--save", str(out)]) == 0
+    assert main(["view", str(logs["demo"][0]), str(foreign), "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "not decoded: /lidar/points (foxglove.PointCloud" in printed
     rrd = read_rrd(out)
@@ -161,7 +161,7 @@ def test_cli_view_save_and_foreign(logs, tmp_path, capsys):
     ]
     assert [len(c) for c in clouds] == [50, 50]
     assert "/demo/world/object/camera_object_cloud" in rrd
-    assert main(["view", str(tmp_path / "missing.mcap"), "--save", str(out)]) == 1
+    assert main(["view", str(tmp_path / "missing.mcap"), "--out", str(out)]) == 1
 
 
 def _free_port() -> int:

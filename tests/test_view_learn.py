@@ -23,7 +23,7 @@ def test_record_and_learn_logs_in_the_viewer(tmp_path):
     assert main(["learn", *paths, "--out", str(skill), "--goal-states", "2"]) == 0
     learn_log = tmp_path / "skill.learn.mcap"
     out = tmp_path / "v.rrd"
-    assert main(["view", paths[0], str(learn_log), "--save", str(out)]) == 0
+    assert main(["view", paths[0], str(learn_log), "--out", str(out)]) == 0
     rrd = read_rrd(out)
 
     # the demonstration: every cloud with the logged point count

@@ -1,4 +1,4 @@
-"""``--save OUT.rrd``: a Rerun recording collected in memory, then written atomically.
+"""``--out OUT.rrd`` (view, replay): a Rerun recording collected in memory, then written atomically.
 
 ``RecordingStream.save`` streams to the file from a Rust thread that reports a full disk
 only in its own log and leaves a truncated ``.rrd`` behind; here the recording goes to an

@@ -50,14 +50,14 @@ def run(args: argparse.Namespace) -> int:
     import json
     import sys
 
-    from kflog.log import recover
-
     if args.output is not None:
         if args.out is not None:
             raise InputError("give the output once: --out LOG")
         print("kflog: the second positional OUTPUT is deprecated and will be removed in the "
               "next release; use --out", file=sys.stderr)
         args.out = args.output
+    from kflog.log import recover
+
     rep = recover(args.input, args.out, overwrite=args.overwrite,
                   keep_partial=args.keep_partial)
     if args.json:

@@ -16,7 +16,7 @@ examples:
   kflog record --task close-box-1 --teacher expert --demos 6 --seed 0 --out demos/
   kflog replay demos/close-box-1_expert_s0_d00.mcap --in-sim --check   # exit 3 if it differs
   kflog learn demos/*.mcap --out skill.json
-  kflog improve --skill skill.json --perturb paper --method bo-pi2 --seed 0 --out bo.mcap
+  kflog improve skill.json --perturb paper --method bo-pi2 --seed 0 --out bo.mcap
   kflog replay bo.mcap --in-sim --episode 1 --rollout 0 --out replay.rrd   # a rollout
   kflog replay bo.mcap --in-sim --all --check --json    # every execution of the repair
 

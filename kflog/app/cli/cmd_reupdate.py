@@ -17,7 +17,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "weights are reproduced bit for bit, 1 otherwise."
         ),
         epilog="examples:\n"
-        "  kflog improve --skill skill.json --perturb paper --method bo-pi2 --seed 0 "
+        "  kflog improve skill.json --perturb paper --method bo-pi2 --seed 0 "
         "--out bo.mcap\n"
         "  kflog reupdate bo.mcap --json\n",
     )

@@ -24,8 +24,8 @@ examples:
   kflog record --task close-box-1 --teacher expert --demos 6 --seed 0 --out demos/
   kflog view demos/close-box-1_expert_s0_d00.mcap --out demo.rrd   # then: rerun demo.rrd
   kflog learn demos/*.mcap --out skill.json
-  kflog improve --skill skill.json --perturb paper --method bo-pi2 --seed 0 --out bo.mcap
-  kflog improve --skill skill.json --perturb paper --method pi2-es-cov --seed 0 --out pi2.mcap \\
+  kflog improve skill.json --perturb paper --method bo-pi2 --seed 0 --out bo.mcap
+  kflog improve skill.json --perturb paper --method pi2-es-cov --seed 0 --out pi2.mcap \\
       --json
   kflog view bo.mcap pi2.mcap --out compare.rrd                    # compare the methods
 

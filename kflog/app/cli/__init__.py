@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from kflog import __version__
+from kflog.app.cli._grammar import EXIT_CODES
 from kflog.errors import KflogError, printable
 
 if TYPE_CHECKING:  # imported when a command runs: building the parser stays light
@@ -87,7 +88,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Record, learn and repair keyframe skills; inspect them in Rerun.",
         epilog="examples:\n"
         "  kflog record --task close-box-1 --teacher expert --demos 6 --seed 0 --out demos/\n"
-        "  kflog record --help   # a command's options and runnable examples\n",
+        "  kflog record --help   # a command's options and runnable examples\n\n"
+        "every command: the main input positional, every output --out (never over an input),\n"
+        "--overwrite, --json, --seed and --quiet where they apply.\n\n" + EXIT_CODES + "\n",
     )
     parser.add_argument("--version", action="version", version=f"kflog {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")

@@ -7,6 +7,7 @@ import shlex
 from pathlib import Path
 
 from kflog.app.cli import _types as ty
+from kflog.app.cli._grammar import add_quiet
 from kflog.errors import InputError
 
 EXAMPLE = """\
@@ -84,6 +85,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "position_std=0.08, chosen as in docs/results/tuning.md)")
     p.add_argument("--out", type=Path, required=True, help="results directory")
     p.add_argument("--no-rrd", action="store_true", help="skip the combined .rrd")
+    add_quiet(p)
     p.set_defaults(func=run)
 
 
@@ -136,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
     command = "kflog " + shlex.join(args.argv)
     with sweep_lock(args.out, command=command):  # the report too is written by one run
         outcomes = run_sweep(config, args.out, jobs=args.jobs, backend=args.backend,
-                             ray_address=args.ray_address)
+                             ray_address=args.ray_address, show_progress=not args.quiet)
         crashed = [f"{o.case.name}: {o.detail}" for o in outcomes if o.status == "crashed"]
         segments = [s["seconds"] for s in wall_times(args.out)]
         md = write_report(args.out, config, command, sum(segments), crashed,

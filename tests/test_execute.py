@@ -42,7 +42,7 @@ def test_cli_execute_exit_codes(tmp_path, capsys):
     assert "success: True" in capsys.readouterr().out
     assert main(["execute", str(tmp_path / "skill.json"), "--perturb", "paper"]) == 3
     out = capsys.readouterr().out
-    assert "sub-goal not reached" in out and "learned progress" in out
+    assert "sub-goal not reached" in out and "progress  (needed)" in out
     assert main(["execute", str(tmp_path / "skill.json"), "--task", "open-drawer"]) == 1
     assert "learned for 'close-box-1'" in capsys.readouterr().err
 

@@ -83,7 +83,7 @@ def test_cli_learn_writes_skill(demo_paths, tmp_path, capsys):
     assert main(["learn", *map(str, demo_paths), "--out", str(out), "--goal-states", "3"]) == 0
     assert load_skill(out).task == "close-box-1"
     printed = capsys.readouterr().out
-    assert "l_A = 5" in printed and "generated keyframe trajectory" in printed
+    assert "5 action states" in printed and "generated keyframe trajectory" in printed
     assert (tmp_path / "skill.learn.mcap").exists()
 
 

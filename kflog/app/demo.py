@@ -67,7 +67,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{method}: success {r['success']}, {r['episodes']} episodes, return "
               f"{r['final_return']:.0f}/250, {time.perf_counter() - t:.0f} s")
     _step("comparison (same skill, same perturbation, same seed)")
-    print("| method | skill success | episodes | final return | euc. disp. cm | ang. disp. deg |")
+    print("| method | task success | episodes | final return / 250 | means moved (cm) | "
+          "means turned (deg) |")
     print("|---|---|---|---|---|---|")
     for m, r in results.items():
         print(f"| {m} | {r['success']} | {r['episodes']} | {r['final_return']:.0f} | "

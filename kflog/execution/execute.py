@@ -162,15 +162,18 @@ def format_result(r: ExecuteResult) -> str:
              "ground truth)",
              f"assessment: {'no failed sub-goal' if r.assessment.success else 'failed'}; "
              f"return {r.skill_return:.1f} / 250",
-             "keyframe  expected goal  observed goal  observed action  learned progress"
-             " (floor)"]
+             "goal state: the object's state the skill expects at the keyframe, and the one "
+             "its camera saw; progress:",
+             "how far along the task the object looks (0 start, 1 goal; may pass 1), and the "
+             "least the expected state needs",
+             "keyframe  expected goal  observed goal  action state  progress  (needed)"]
     failed = set(r.assessment.failed_keyframes)
     for k, (e, g, a) in enumerate(zip(r.expected_goal, r.observed_goal, r.observed_action,
                                       strict=True)):
         prog = ("" if r.goal_progress is None else
-                f"{r.goal_progress[k]:16.2f} ({r.progress_floor[k]:.2f})")
+                f"{r.goal_progress[k]:8.2f}  ({r.progress_floor[k]:.2f})")
         mark = "   <- sub-goal not reached" if k in failed else ""
-        lines.append(f"{k + 1:8d}  {e:13d}  {g:13d}  {a:15d}  {prog}{mark}")
+        lines.append(f"{k + 1:8d}  {e:13d}  {g:13d}  {a:12d}  {prog}{mark}")
     if r.assessment.pairs:
         lines.append("sub-goals to repair (action state pairs): "
                      + ", ".join(f"{s}->{e}" for s, e in r.assessment.pairs))

@@ -300,13 +300,15 @@ def write_learn_log(path: str | Path, skill: Skill, demos: Sequence[Demonstratio
 def format_summary(summary: LearnSummary) -> str:
     """Human-readable summary for the terminal."""
     lines = [
-        f"action states l_A = {summary.n_action_states}, goal states l_G = "
-        f"{summary.n_goal_states}" + (" (chosen by BIC)" if summary.bic else ""),
+        f"{summary.n_action_states} action states (where the arm goes), "
+        f"{summary.n_goal_states} goal states (what the object looks like)"
+        + (" (the number chosen by the Bayesian information criterion, BIC)"
+           if summary.bic else ""),
         f"log-likelihood of the demonstrations: {summary.log_likelihood:.2f}",
     ]
     if summary.bic:
-        lines.append("BIC by l_G: " + ", ".join(f"{k}: {v:.1f}" for k, v in
-                                                 sorted(summary.bic.items())))
+        lines.append("BIC by number of goal states (lower is better): "
+                     + ", ".join(f"{k}: {v:.1f}" for k, v in sorted(summary.bic.items())))
     if summary.final_goal_states:
         lines.append("final goal states: " + ", ".join(map(str, summary.final_goal_states))
                      + " (where at least half of the demonstrations end)")

@@ -55,7 +55,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="demonstration logs (.mcap), at least 3 (6 in the paper)")
     p.add_argument("--out", type=Path, required=True, help="skill file to write (.json)")
     p.add_argument("--goal-states", type=_goal_states, default="auto",
-                   help="number of goal states l_G, or 'auto' (BIC; default)")
+                   help="number of goal states (the object states the skill distinguishes), or "
+                        "'auto': chosen by the Bayesian information criterion (default)")
     p.add_argument("--learn-log", type=Path, default=None,
                    help="learn log to write (default: next to --out, <name>.learn.mcap)")
     p.add_argument("--seed", type=ty.seed, default=0, help="random seed (default 0)")

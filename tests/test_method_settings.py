@@ -37,7 +37,8 @@ def test_set_items_become_per_method_settings():
     ("pi2-es-cov.h=-1", "> 0"),
     ("pi2-es-cov.alpha=1", r"only methods with the GP-UCB sampler \(bo-pi2\)"),
     ("bo-pi2.temperature=1", "unknown setting"),
-    ("cma-es.h=1", "unknown method"),
+    ("nelder-mead.h=1", "unknown method"),
+    ("cma-es.h=1", "cma-es owns its update"),
     ("bo-pi2.candidates=2.5", "not a number"),
 ])
 def test_bad_set_items_are_refused_with_the_item(item, message):
@@ -147,3 +148,38 @@ def test_python_and_the_cli_run_and_log_the_same_settings(tmp_path, method):
 
 def setup_settings(setup: dict) -> dict[str, float]:
     return {s["name"]: s["value"] for s in setup["settings"]}
+
+
+def test_baselines_repair_through_the_cli_and_python(tmp_path):
+    """One cma-es episode of K = 3 on a 32 x 24 camera through the CLI (CMA-ES's own update
+    in the shared loop; reupdate refuses its log), and random search from Python."""
+    from pathlib import Path
+
+    from kflog.app.cli import main
+    from kflog.constants import Topic
+    from kflog.log import LogReader
+    from kflog.repair import improve
+    from kflog.repair.reupdate import reupdate
+    from kflog.sim.camera import CameraConfig
+    from kflog.skill import skill_from_json
+
+    golden = json.loads((Path(__file__).parent / "data" / "repair_558b771.json").read_text())
+    skill = tmp_path / "skill.json"
+    skill.write_text(golden["skill"])
+    cli = tmp_path / "cli.mcap"
+    assert main(["improve", "--skill", str(skill), "--method", "cma-es", "--max-episodes", "1",
+                 "--rollouts", "3", "--width", "32", "--height", "24", "--out", str(cli),
+                 "--perturb", "4:0,0,0.06", "--no-progress", "--camera-noise", "0"]) == 0
+    setup = next(m.message for m in LogReader(cli).messages(Topic.REPAIR_SETUP))
+    assert (setup.method, setup.sampler, setup.rollouts_per_episode) == ("cma-es", "cma-es", 3)
+    rollouts = [m.message for m in LogReader(cli).messages(Topic.ROLLOUT)]
+    searched = [r for r in rollouts if not r.is_mean_rollout]
+    assert searched and len(searched) % 3 == 0  # K = 3 per episode
+    assert {r.sampler for r in searched} == {"cma-es"}
+    with pytest.raises(InputError, match="a cma-es repair"):
+        reupdate(cli)
+    result = improve(skill_from_json(golden["skill"]), golden["task"], {3: [0.0, 0.0, 0.06]},
+                     "random", 0, settings={"rollouts_per_episode": 3}, max_episodes=0,
+                     camera=CameraConfig(width=32, height=24), progress=False)
+    assert result.method == "random" and result.episodes == 0
+    assert result.settings == {"rollouts_per_episode": 3}

@@ -73,16 +73,28 @@ def _read(path: Path) -> tuple[list[s.PolicyUpdate], dict, dict]:
     updates: list[s.PolicyUpdate] = []
     rollouts: dict[tuple[int, int], s.Rollout] = {}
     rewards: dict[tuple[int, int], list[tuple[int, float]]] = defaultdict(list)
-    topics = [Topic.POLICY_UPDATE, Topic.ROLLOUT, Topic.STEP_REWARD]
+    topics = [Topic.REPAIR_SETUP, Topic.POLICY_UPDATE, Topic.ROLLOUT, Topic.STEP_REWARD]
     for lm in LogReader(path).messages(topics):
         m = lm.message
-        if isinstance(m, s.PolicyUpdate):
+        if isinstance(m, s.RepairSetup):
+            _check_pi2(path, m.method)
+        elif isinstance(m, s.PolicyUpdate):
             updates.append(m)
         elif isinstance(m, s.Rollout):
             rollouts[(m.episode, m.rollout_index)] = m
         elif isinstance(m, s.StepReward):
             rewards[(m.episode, m.rollout)].append((m.step, m.reward))
     return updates, rollouts, rewards
+
+
+def _check_pi2(path: Path, method: str) -> None:
+    """Refuse a log of a method whose update is not PI2-ES-Cov's (CMA-ES, random search)."""
+    from learners.policy_search import METHODS
+
+    preset = METHODS.get(method)
+    if preset is not None and preset.owns_update:
+        raise InputError(f"{path}: a {method} repair; its updates are {method}'s own, not the "
+                         "PI2-ES-Cov update that reupdate recomputes (docs/algorithms.md §8)")
 
 
 def _recomputed_return(key: tuple[int, int], rewards: dict) -> float:

@@ -1,8 +1,10 @@
-"""Policy search on keyframe skills: PI2-ES-Cov and BO-PI2 (docs/algorithms.md §7-§9).
+"""Policy search on keyframe skills: PI2-ES-Cov and BO-PI2 (docs/algorithms.md §7-§9),
+with CMA-ES and random search as further baselines in the same loop.
 
 Three objects and a loop: an immutable :class:`SearchDistribution`, the pure
 :func:`update`, a swappable sampler (:class:`GaussianSampler` or
-:class:`GPUCBSampler`) and :func:`run_search`, which talks to the world through a
+:class:`GPUCBSampler`; :class:`CMAESSampler` and :class:`RandomSearchSampler` also own
+the update) and :func:`run_search`, which talks to the world through a
 :class:`SegmentRunner`.
 """
 
@@ -32,7 +34,10 @@ from learners.policy_search.loop import (
 from learners.policy_search.methods import (
     DEFAULT_METHOD,
     METHODS,
+    OWN_UPDATE,
+    PI2_SETTINGS,
     SAMPLER_SETTINGS,
+    SAMPLERS,
     SETTINGS,
     Method,
     canonical_method,
@@ -48,9 +53,11 @@ from learners.policy_search.samplers import (
     GPUCBSampler,
     Proposal,
     Sampler,
+    UpdatingSampler,
     gp_predict,
     ucb,
 )
+from learners.policy_search.strategies import CMAESSampler, RandomSearchSampler
 from learners.policy_search.update import (
     COVARIANCE_FLOOR,
     H,
@@ -61,8 +68,13 @@ from learners.policy_search.update import (
 
 __all__ = [
     "ALPHA",
+    "CMAESSampler",
     "DEFAULT_METHOD",
     "METHODS",
+    "OWN_UPDATE",
+    "PI2_SETTINGS",
+    "RandomSearchSampler",
+    "SAMPLERS",
     "SAMPLER_SETTINGS",
     "SETTINGS",
     "Method",
@@ -87,6 +99,7 @@ __all__ = [
     "RolloutContext",
     "Rules",
     "Sampler",
+    "UpdatingSampler",
     "SearchConfig",
     "SearchDistribution",
     "SearchObserver",

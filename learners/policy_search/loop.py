@@ -4,7 +4,9 @@ The loop owns all learning state (search distributions, GP data, the switch rule
 follows the :class:`Rules` it is given (kflog's or the paper's) and talks to the world
 through a :class:`SegmentRunner` (executes rollouts and the mean skill, computes
 returns and the sub-goal assessment) and an optional :class:`SearchObserver` (logging).
-The sampler is the only method-specific piece.
+The sampler is the only method-specific piece; a sampler that owns its update
+(:class:`UpdatingSampler`: CMA-ES, random search) replaces the PI2-ES-Cov update too
+(docs/algorithms.md §8).
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from learners.policy_search.distribution import (
     SearchDistribution,
     initial_covariance,
 )
-from learners.policy_search.samplers import Proposal, Sampler
+from learners.policy_search.samplers import Proposal, Sampler, UpdatingSampler
 from learners.policy_search.update import COVARIANCE_FLOOR, H, update
 from learners.quaternion import angle
 from learners.subgoals import Assessment
@@ -422,7 +424,8 @@ def _switch(ps: _PairState, mean_return: float, returns: np.ndarray,
 class _Search:
     """One run of the loop; see :func:`run_search`."""
 
-    def __init__(self, runner: SegmentRunner, sampler: Sampler, config: SearchConfig,
+    def __init__(self, runner: SegmentRunner, sampler: Sampler | UpdatingSampler,
+                 config: SearchConfig,
                  observer: SearchObserver | None, rng: np.random.Generator,
                  means: np.ndarray) -> None:
         self.runner, self.sampler, self.config = runner, sampler, config
@@ -433,6 +436,9 @@ class _Search:
         self.dists: dict[int, SearchDistribution] = {}
         self.scale: dict[int, float] = {}  # exploration std factor per state (widen)
         self.gp_data: dict[tuple[Pair, int], tuple[list[np.ndarray], list[float]]] = {}
+        # an UpdatingSampler's state per (pair, state), made when the pair first updates it
+        self.owns_update = isinstance(sampler, UpdatingSampler)
+        self.sampler_states: dict[tuple[Pair, int], object] = {}
         self.episode = 0
 
     @property
@@ -453,13 +459,27 @@ class _Search:
             return dist
         return SearchDistribution(dist.mean, dist.covariance * scale**2)
 
+    def sampler_state(self, ps: _PairState) -> object:
+        """The :class:`UpdatingSampler`'s state of (pair, state), made on first use."""
+        key = (ps.pair, ps.state)
+        if key not in self.sampler_states:
+            self.sampler_states[key] = self.sampler.start(self.distribution(ps.state),
+                                                          self.rng)
+        return self.sampler_states[key]
+
+    def propose(self, ps: _PairState, dist: SearchDistribution, xs: list, ys: list) -> Proposal:
+        if self.owns_update:
+            return self.sampler.propose_from(self.sampler_state(ps),
+                                             self.scale.get(ps.state, 1.0), self.rng)
+        pos = np.asarray(xs).reshape(-1, 3)
+        return self.sampler.propose(dist, pos, np.asarray(ys, dtype=float), self.rng)
+
     def rollouts(self, ps: _PairState) -> tuple[np.ndarray, np.ndarray]:
         dist = self.sampling(ps.state)
         xs, ys = self.gp_data.setdefault((ps.pair, ps.state), ([], []))
         thetas, returns = [], []
         for k in range(self.config.rollouts_per_episode):
-            pos = np.asarray(xs).reshape(-1, 3)
-            prop = self.sampler.propose(dist, pos, np.asarray(ys, dtype=float), self.rng)
+            prop = self.propose(ps, dist, xs, ys)
             ctx = RolloutContext(self.episode, k, ps.pair, ps.state, prop, self.sampler.name,
                                  ps.keyframe, mean=self.latest)
             ret = float(self.runner.rollout(ctx, self.means, prop.theta))
@@ -468,6 +488,25 @@ class _Search:
             thetas.append(prop.theta)
             returns.append(ret)
         return np.asarray(thetas), np.asarray(returns)
+
+    def own_update(self, ps: _PairState, old: SearchDistribution, thetas: np.ndarray,
+                   returns: np.ndarray) -> None:
+        """The :class:`UpdatingSampler`'s update in place of PI2-ES-Cov's (docs/algorithms.md
+        §8); h, floor and ceiling are not used and are logged as 0, 0 and the initial
+        covariance."""
+        told = self.sampler.tell(self.sampler_state(ps), thetas, returns, ps.last_return)
+        if told is None:
+            return
+        new, weights = told
+        self.commit(UpdateRecord(self.episode, ps.pair, ps.state, old, new, weights, returns,
+                                 0.0, 0.0, self.initial_cov))
+
+    def commit(self, record: UpdateRecord) -> None:
+        """Make ``record.new`` the state's distribution and its mean the policy's."""
+        self.dists[record.state] = record.new
+        self.means[record.state] = record.new.mean  # the policy is the model
+        if self.observer is not None:
+            self.observer.on_update(record, self.means.copy())
 
     def episode_step(self, ps: _PairState, initial: np.ndarray) -> EpisodeRecord:
         cfg = self.config
@@ -478,15 +517,14 @@ class _Search:
             # no update; the state's next rollouts are drawn wider
             scale = self.scale.get(ps.state, 1.0) * rules.widen
             self.scale[ps.state] = min(scale, rules.max_widen)
+        elif self.owns_update:
+            self.scale.pop(ps.state, None)
+            self.own_update(ps, old, thetas, returns)
         else:
             self.scale.pop(ps.state, None)
             new, weights = update(old, thetas, returns, cfg.h, cfg.cov_floor, self.initial_cov)
-            self.dists[ps.state] = new
-            self.means[ps.state] = new.mean  # the policy is the model
-            if self.observer is not None:
-                self.observer.on_update(
-                    UpdateRecord(self.episode, ps.pair, ps.state, old, new, weights, returns,
-                                 cfg.h, cfg.cov_floor, self.initial_cov), self.means.copy())
+            self.commit(UpdateRecord(self.episode, ps.pair, ps.state, old, new, weights,
+                                     returns, cfg.h, cfg.cov_floor, self.initial_cov))
         focus = Focus(ps.pair, ps.state, self.sampler.name, ps.keyframe)
         result = self.runner.execute_mean(self.episode, self.means.copy(), focus)
         self.latest = result
@@ -519,7 +557,7 @@ def _cycle(runner: SegmentRunner, pair: Pair, keyframe: int,
 
 def run_search(
     runner: SegmentRunner,
-    sampler: Sampler,
+    sampler: Sampler | UpdatingSampler,
     initial_means: np.ndarray,
     *,
     config: SearchConfig | None = None,
@@ -531,8 +569,11 @@ def run_search(
     Parameters
     ----------
     runner : SegmentRunner
-    sampler : Sampler
-        :class:`GaussianSampler` (PI2-ES-Cov) or :class:`GPUCBSampler` (BO-PI2).
+    sampler : Sampler or UpdatingSampler
+        :class:`GaussianSampler` (PI2-ES-Cov) or :class:`GPUCBSampler` (BO-PI2), whose
+        rollouts the PI2-ES-Cov update learns from; or a sampler that owns its update
+        (:class:`learners.policy_search.strategies.CMAESSampler`,
+        :class:`~learners.policy_search.strategies.RandomSearchSampler`).
     initial_means : array of shape (l_A, 7)
         Action-state means of the (perturbed) skill.
     config : SearchConfig, optional

@@ -22,18 +22,28 @@ from learners.policy_search.samplers import (
     GaussianSampler,
     GPUCBSampler,
     Sampler,
+    UpdatingSampler,
 )
+from learners.policy_search.strategies import CMAESSampler, RandomSearchSampler
 
 #: Settings a method preset (or ``--set``) may give, with their types: the exploration
 #: (``position_std``, ``quaternion_std``), PI2's temperature ``h`` and the rollouts per
 #: episode ``rollouts_per_episode`` (K) of :class:`SearchConfig`, and the GP-UCB
-#: sampler's weight ``alpha`` and ``candidates`` (N).
+#: sampler's weight ``alpha`` and ``candidates`` (N). CMA-ES and random search have the
+#: exploration (their initial distribution) and K (CMA-ES's population) only.
 SETTINGS: Mapping[str, type] = MappingProxyType({
     "position_std": float, "quaternion_std": float, "h": float,
     "rollouts_per_episode": int, "alpha": float, "candidates": int,
 })
 #: Settings only the GP-UCB sampler has.
 SAMPLER_SETTINGS = ("alpha", "candidates")
+#: Settings of the PI2-ES-Cov update (§7), which only methods without an update of their
+#: own use.
+PI2_SETTINGS = ("h",)
+#: The samplers: how rollouts are drawn (and, for the last two, how the mean is updated).
+SAMPLERS = ("gp-ucb", "gaussian", "cma-es", "random")
+#: Samplers that own the update (``learners.policy_search.UpdatingSampler``, §8).
+OWN_UPDATE = ("cma-es", "random")
 
 
 @dataclass(frozen=True)
@@ -44,9 +54,11 @@ class Method:
     ----------
     name : str
         What users type (``--method``) and what logs and tables print.
-    sampler : {"gp-ucb", "gaussian"}
+    sampler : {"gp-ucb", "gaussian", "cma-es", "random"}
         How rollout parameters are drawn: the best of N candidates by the UCB of a GP
-        (BO-PI2) or one draw from the search distribution (PI2-ES-Cov).
+        (BO-PI2) or one draw from the search distribution (PI2-ES-Cov), both updated by
+        PI2-ES-Cov; or CMA-ES's generation, or a draw from the sub-goal's initial
+        distribution (random search), each with its own update (docs/algorithms.md §8).
     settings : mapping of str to float
         Values of :data:`SETTINGS` that differ from the library defaults.
     description : str
@@ -56,6 +68,19 @@ class Method:
     sampler: str
     settings: Mapping[str, float] = field(default_factory=dict)
     description: str = ""
+
+    @property
+    def owns_update(self) -> bool:
+        """True when the sampler replaces the PI2-ES-Cov update (CMA-ES, random search)."""
+        return self.sampler in OWN_UPDATE
+
+    def has_setting(self, name: str) -> bool:
+        """True when ``name`` (a key of :data:`SETTINGS`) applies to this method."""
+        if name in SAMPLER_SETTINGS:
+            return self.sampler == "gp-ucb"
+        if name in PI2_SETTINGS:
+            return not self.owns_update
+        return name in SETTINGS
 
     def resolve(self, overrides: Mapping[str, float] | None = None) -> dict[str, float]:
         """The preset's settings with ``overrides`` over them (checked, ValueError)."""
@@ -76,12 +101,18 @@ class Method:
             config = dataclasses.replace(config, max_episodes=int(max_episodes))
         return config
 
-    def make_sampler(self, overrides: Mapping[str, float] | None = None) -> Sampler:
+    def make_sampler(self, overrides: Mapping[str, float] | None = None,
+                     ) -> Sampler | UpdatingSampler:
         """This method's sampler, with the preset's and ``overrides``' sampler settings."""
         values = self.resolve(overrides)
         if self.sampler == "gp-ucb":
             return GPUCBSampler(n_candidates=int(values.get("candidates", N_CANDIDATES)),
                                 alpha=float(values.get("alpha", ALPHA)), name=self.name)
+        if self.sampler == "cma-es":
+            k = values.get("rollouts_per_episode", SearchConfig.rollouts_per_episode)
+            return CMAESSampler(popsize=int(k), name=self.name)
+        if self.sampler == "random":
+            return RandomSearchSampler(name=self.name)
         return GaussianSampler(name=self.name)
 
 
@@ -92,6 +123,12 @@ METHODS: Mapping[str, Method] = MappingProxyType({
                      "PI2-ES-Cov with a GP, UCB-chosen rollout (the paper's method)"),
     "pi2-es-cov": Method("pi2-es-cov", "gaussian", MappingProxyType({"position_std": 0.08}),
                          "PI2 with evolution-strategy covariance adaptation (the baseline)"),
+    # not tuned yet: the library's exploration and K (docs/algorithms.md §10.8)
+    "cma-es": Method("cma-es", "cma-es", MappingProxyType({}),
+                     "CMA-ES (pycma), one generation of K per episode, its own update"),
+    "random": Method("random", "random", MappingProxyType({}),
+                     "pure random search from the sub-goal's initial distribution, "
+                     "keeping the best rollout"),
 })
 #: The method of ``kflog improve`` and of :func:`kflog.repair.improve` when none is named.
 DEFAULT_METHOD = "bo-pi2"
@@ -132,6 +169,9 @@ def check_settings(method: Method | str, values: Mapping[str, float]) -> None:
         if name in SAMPLER_SETTINGS and m.sampler != "gp-ucb":
             raise ValueError(f"{m.name}.{name}: only methods with the GP-UCB sampler "
                              f"(bo-pi2) have {name}")
+        if name in PI2_SETTINGS and m.owns_update:
+            raise ValueError(f"{m.name}.{name}: only methods with the PI2-ES-Cov update "
+                             f"(bo-pi2, pi2-es-cov) have {name}; {m.name} owns its update")
         kind = SETTINGS[name]
         if isinstance(value, bool) or not isinstance(value, int | float) or (
                 kind is int and not float(value).is_integer()):
@@ -140,6 +180,9 @@ def check_settings(method: Method | str, values: Mapping[str, float]) -> None:
         if not (math.isfinite(value) and low_ok):
             raise ValueError(f"{m.name}.{name}: must be finite and "
                              f"{'>= 0' if name == 'alpha' else '> 0'} (got {value!r})")
+        if name == "rollouts_per_episode" and m.sampler == "cma-es" and value < 3:
+            raise ValueError(f"{m.name}.{name}: CMA-ES (pycma) needs a population of at least 3 "
+                             f"(got {value!r})")
 
 
 def library_defaults() -> dict[str, float]:
@@ -153,6 +196,9 @@ def library_defaults() -> dict[str, float]:
 __all__ = [
     "DEFAULT_METHOD",
     "METHODS",
+    "OWN_UPDATE",
+    "PI2_SETTINGS",
+    "SAMPLERS",
     "SAMPLER_SETTINGS",
     "SETTINGS",
     "Method",

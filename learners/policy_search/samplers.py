@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from sklearn.exceptions import ConvergenceWarning
@@ -81,6 +81,34 @@ class Sampler(Protocol):
         rng: np.random.Generator,
     ) -> Proposal:
         """Return the next parameter given the data (positions (n, 3), returns (n,))."""
+        ...
+
+
+@runtime_checkable
+class UpdatingSampler(Protocol):
+    """Chooses rollouts and also owns the update (CMA-ES, random search; docs §8).
+
+    The loop keeps one opaque state per (sub-goal, action state), made by :meth:`start`
+    when the pair first updates the state, and hands it back on every call; after an
+    episode's K rollouts :meth:`tell` returns the state's new search distribution (and
+    each rollout's weight in it) instead of the PI2-ES-Cov update of §7, or None to
+    leave the distribution as it is.
+    """
+
+    name: str
+
+    def start(self, distribution: SearchDistribution, rng: np.random.Generator) -> Any:
+        """A new state at the action state's current search distribution."""
+        ...
+
+    def propose_from(self, state: Any, widen: float, rng: np.random.Generator) -> Proposal:
+        """The next rollout parameter; ``widen`` scales the exploration std (§9.2.4)."""
+        ...
+
+    def tell(self, state: Any, thetas: np.ndarray, returns: np.ndarray, reference: float,
+             ) -> tuple[SearchDistribution, np.ndarray] | None:
+        """The new distribution and weights (K,) after rollouts thetas (K, 7) with returns
+        (K,); ``reference`` is the current mean's return."""
         ...
 
 

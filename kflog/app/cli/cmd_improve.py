@@ -1,4 +1,5 @@
-"""``kflog improve``: repair a skill in simulation with BO-PI2 or PI2-ES-Cov, logging everything."""
+"""``kflog improve``: repair a skill in simulation with BO-PI2, PI2-ES-Cov, CMA-ES or random
+search, logging everything."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import json
 import sys
 
 from kflog.app.cli import _types as ty
+from kflog.app.cli._camera import add_camera_noise_argument
 from kflog.app.cli._live import add_live_argument, live_session
 from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH
 from kflog.errors import InputError
@@ -29,7 +31,8 @@ METHODS = tuple(PRESETS)
 def _tuned(name: str, methods: list[str] | None = None) -> str:
     """The default of one setting per method (its preset's), as help text."""
     library = library_defaults()
-    vals = [(m, PRESETS[m].settings.get(name, library[name])) for m in (methods or METHODS)]
+    vals = [(m, PRESETS[m].settings.get(name, library[name])) for m in (methods or METHODS)
+            if PRESETS[m].has_setting(name)]
     if len(vals) == 1:
         return str(vals[0][1])
     return " and ".join(f"{v} for {m}" for m, v in vals)
@@ -65,7 +68,8 @@ by --reset replay.
 
 
 def method_name(text: str) -> str:
-    """A policy-search method name: 'bo-pi2' or 'pi2-es-cov' ('bo_pi2' is read as 'bo-pi2')."""
+    """A policy-search method name, a key of ``learners.policy_search.METHODS`` ('bo_pi2' is
+    read as 'bo-pi2')."""
     name = text.strip().lower().replace("_", "-")
     if name not in METHODS:
         raise argparse.ArgumentTypeError(f"must be one of {', '.join(METHODS)} (got {text!r})")
@@ -79,7 +83,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="repair a (perturbed) skill by policy search, in simulation or on a robot",
         description=(
             "Perturb a learned skill, find its failed sub-goals (paper Alg. 1) and repair "
-            "them with BO-PI2 or PI2-ES-Cov, in the built-in simulation or on a robot "
+            "them with BO-PI2 or PI2-ES-Cov (or the baselines CMA-ES and random search), "
+            "in the built-in simulation or on a robot "
             "(--robot), logging every rollout, reward, belief, update, failure, episode "
             "summary and model snapshot to an MCAP file."
         ),
@@ -137,6 +142,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help=f"camera width in pixels (default {CAMERA_WIDTH})")
     p.add_argument("--height", type=ty.int_in(1, ty.MAX_CAMERA_PX), default=CAMERA_HEIGHT,
                    help=f"camera height in pixels (default {CAMERA_HEIGHT})")
+    add_camera_noise_argument(p)
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     add_live_argument(p)
@@ -176,7 +182,8 @@ def run(args: argparse.Namespace) -> int:
                          f"task ({', '.join(TASKS)}); to repair on your own robot give "
                          "--robot MODULE:CLASS")
     perturbations, drawn = resolve(args.perturb, args.task, skill, args.seed, width=args.width,
-                                   height=args.height, robot=args.robot is not None)
+                                   height=args.height, robot=args.robot is not None,
+                                   noise_std=args.camera_noise)
     if drawn is not None:
         print(drawn.describe(), file=sys.stderr)
     reset = args.reset or ("replay" if args.robot is not None else RESET_MODES[0])
@@ -193,7 +200,8 @@ def run(args: argparse.Namespace) -> int:
         with live_session(args, label=args.method):  # the run label of `kflog view`
             result = improve(skill, args.task, perturbations, args.method, args.seed,
                              out=args.out,
-                             camera=CameraConfig(width=args.width, height=args.height),
+                             camera=CameraConfig(width=args.width, height=args.height,
+                                                 noise_std=args.camera_noise),
                              settings=settings, rules=args.rules,
                              max_episodes=args.max_episodes,
                              progress=not args.no_progress and sys.stderr.isatty(),

@@ -2,7 +2,10 @@
 
 Per (task, method): skill success (Wilson 95% CI), final return (t 95% CI), termination
 time in episodes (episodes used until success, the budget when never successful), and
-Euclidean (cm) / angular (deg) displacement of the updated means, beside the paper's.
+Euclidean (cm) / angular (deg) displacement of the updated means, beside the paper's;
+then the pre-registered comparison (docs/algorithms.md §10.8): the primary metric, robot
+executions to physical success, per (task, method), and the paired tests of every pair
+of methods (:mod:`kflog.app.experiment.stats`).
 """
 
 from __future__ import annotations
@@ -13,9 +16,16 @@ from pathlib import Path
 
 import numpy as np
 
-from kflog.app.experiment.config import METHODS, ExperimentConfig
+from kflog.app.experiment.config import ALL_METHODS, ExperimentConfig
 from kflog.app.experiment.paper import PAPER_EXPERT, PAPER_EXPERT_AVG, PAPER_NAIVE_AVG
-from kflog.app.experiment.stats import Interval, mean_ci, wilson
+from kflog.app.experiment.stats import (
+    Interval,
+    format_tests,
+    mean_ci,
+    scored,
+    tests_of,
+    wilson,
+)
 
 RESULT_FIELDS = {
     "success": "skill success after repair: the simulator's physical test (bool)",
@@ -43,6 +53,19 @@ RESULT_FIELDS = {
     "rules": "the repair loop's rule preset, 'kflog' or 'paper' (docs/algorithms.md §9.3)",
     "reset": "how rollouts reached their window: 'snapshot' or 'replay' (kflog.robot)",
     "robot": "what ran the skill (SessionInfo.robot)",
+    "rollouts_per_episode": "K, rollouts per episode the run had",
+    "max_episodes": "the run's episode budget per sub-goal",
+    "camera_noise": "the simulated camera's depth noise (m, std at 1 m; 0 noise-free)",
+    "executions": "every robot execution the run made: 1 + episodes (K + 1) (the first "
+                  "execution, then K rollouts and one mean execution per episode)",
+    "executions_to_task_success": "executions up to and including the first mean execution "
+                                  "that passes the physical test, 1 + e (K + 1); null when "
+                                  "none does",
+    "execution_budget": "most executions the run could make on the sub-goals of its first "
+                        "assessment: 1 + max_episodes * len(initial_pairs) * (K + 1)",
+    "primary_executions": "the primary metric (docs/algorithms.md §10.8): "
+                          "executions_to_task_success, or max(execution_budget, executions) "
+                          "+ 1 for a run that never passes the physical test",
 }
 
 
@@ -54,7 +77,7 @@ def load_runs(out: Path, suite: str) -> tuple[list[dict], list[dict]]:
         data = json.loads(p.read_text())
         if p.name == "case.json":
             cases.append(data)
-        elif p.stem in METHODS:
+        elif p.stem in ALL_METHODS:
             runs.append(data)
     return runs, cases
 
@@ -109,7 +132,7 @@ def results_table(suite: str, runs: list[dict], tasks: list[str]) -> str:
             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
     rows = []
     for task in [*tasks, "all"]:
-        for method in METHODS:
+        for method in _methods(runs):
             g = groups.get((task, method), [])
             if not g:
                 continue
@@ -126,32 +149,40 @@ def results_table(suite: str, runs: list[dict], tasks: list[str]) -> str:
     return head + "\n".join(rows) + "\n"
 
 
-#: Returns closer than this (on the [0, 250] scale) are a tie in :func:`head_to_head`:
-#: two repairs that both reach the goal end at 250 minus float noise (249.99999 vs 250.0).
-RETURN_TIE = 0.5
+def _methods(runs: list[dict]) -> list[str]:
+    """The methods of ``runs``, in the order of :data:`ALL_METHODS` (unknown ones last)."""
+    seen = list(dict.fromkeys(r["method"] for r in runs))
+    return [m for m in ALL_METHODS if m in seen] + [m for m in seen if m not in ALL_METHODS]
 
 
-def head_to_head(runs: list[dict]) -> str:
-    """Seed-for-seed comparison: on how many cases BO-PI2 beat, tied or lost to PI2-ES-Cov.
+def primary_table(runs: list[dict], tasks: list[str]) -> str:
+    """Markdown table of the primary metric per (task, method): its median and quartiles,
+    the runs that never pass the physical test (counted at their budget + 1), and the mean
+    of every execution the runs made. ``runs`` must be scored
+    (:func:`kflog.app.experiment.stats.scored`)."""
+    groups = _group(runs)
+    head = ("| task | method | n | executions to phys. success, median [q1, q3] "
+            "| never succeed | executions made, mean [95% CI] |\n|---|---|---|---|---|---|\n")
+    rows = []
+    for task in [*tasks, "all"]:
+        for method in _methods(runs):
+            g = groups.get((task, method), [])
+            vals = [r["primary_executions"] for r in g if r.get("primary_executions") is not None]
+            if not g:
+                continue
+            q = (f"{np.median(vals):g} [{np.percentile(vals, 25):g}, "
+                 f"{np.percentile(vals, 75):g}]") if vals else "-"
+            never = sum(r.get("executions_to_task_success") is None for r in g)
+            rows.append(f"| {task} | {method} | {len(g)} | {q} | {never} | "
+                        f"{mean_ci([r['executions'] for r in g]).fmt(1, 1)} |")
+    return head + "\n".join(rows) + "\n"
 
-    Success first, then fewer episodes, then the return (a tie within ``RETURN_TIE``).
-    """
-    by_case: dict[str, dict[str, dict]] = defaultdict(dict)
-    for r in runs:
-        by_case[r["case"]][r["method"]] = r
-    win = tie = loss = 0
-    for methods in by_case.values():
-        if len(methods) < 2:
-            continue
-        a, b = methods["bo-pi2"], methods["pi2-es-cov"]
-        ra, rb = a["final_return"], b["final_return"]
-        if abs(ra - rb) <= RETURN_TIE:
-            ra = rb
-        ka = (a["success"], -a["episodes"], ra)
-        kb = (b["success"], -b["episodes"], rb)
-        win, tie, loss = win + (ka > kb), tie + (ka == kb), loss + (ka < kb)
-    return (f"Seed for seed (success, then fewer episodes, then return within {RETURN_TIE:g}): "
-            f"BO-PI2 ahead on {win}, tied on {tie}, behind on {loss} cases.\n")
+
+def head_to_head(tests) -> str:
+    """One line per paired test: seed for seed, on how many cases A needed fewer, as many
+    or more robot executions to physical success than B (no tie-break)."""
+    return "".join(f"Seed for seed ({t.sweep}): {t.a} ahead on {t.ahead}, tied on {t.tied}, "
+                   f"behind on {t.behind} cases against {t.b}.\n" for t in tests)
 
 
 def _curve(run: dict, with_start: bool) -> list[float]:
@@ -178,7 +209,7 @@ def returns_figure(runs: list[dict], tasks: list[str]):
     groups = _group(runs)
     fig, axes = plt.subplots(1, len(tasks), figsize=(4 * len(tasks), 3.2), squeeze=False)
     for ax, task in zip(axes[0], tasks, strict=True):
-        for method in METHODS:
+        for method in _methods(runs):
             group = groups.get((task, method), [])
             with_start = all(r.get("initial_return") is not None for r in group)
             curves = [c for r in group if (c := _curve(r, with_start))]
@@ -227,12 +258,16 @@ def write_report(out: Path, config: ExperimentConfig, command: str, wall_seconds
     each invocation that worked on ``out`` (a resumed sweep has several; they sum to it).
     """
     runs, cases = load_runs(out, config.suite)
+    runs = [scored(r, config.max_episodes) for r in runs]
+    sweep = f"{out.name or out.resolve().name}/{config.suite}"
+    tests = tests_of({sweep: (runs, config.max_episodes)}, list(config.methods))
     tasks = [t for t in config.tasks if any(r["task"] == t for r in runs)] or list(config.tasks)
     if runs:
         plot_returns(runs, tasks, out / f"returns_{config.suite}.png")
     excluded = [c for c in cases if c.get("excluded")]
     md = [f"# kflog results: {config.suite} suite\n\n",
-          f"Command: `{command}`  \nRules: {config.rules}; reset: {config.reset}; "
+          f"Command: `{command}`  \nMethods: {', '.join(config.methods)}; camera noise: "
+          f"{config.camera_noise:g} m at 1 m  \nRules: {config.rules}; reset: {config.reset}; "
           f"perturbation: {config.perturbation if config.suite == 'expert' else 'none'}; episode "
           f"budget per sub-goal: {config.max_episodes}  \nWall time: {wall_seconds:.0f} s"
           f"{_segments_text(wall_segments)}  \n"
@@ -244,7 +279,20 @@ def write_report(out: Path, config: ExperimentConfig, command: str, wall_seconds
           "episodes to phys. success the first episode after which the physical test passes "
           "(mean over the runs that reach it; evaluation only). "
           "Paper: real robot, 5 repeats.\n\n",
-          results_table(config.suite, runs, tasks), "\n", head_to_head(runs)]
+          results_table(config.suite, runs, tasks), "\n",
+          "## Primary metric: robot executions to physical success\n\n"
+          "Every rollout and every mean-skill execution counts, from the first execution "
+          "(1) to the first mean execution that passes the physical test (1 + e (K + 1) "
+          "after episode e); a run that never passes counts its budget plus one, "
+          "max(1 + max_episodes * P * (K + 1), executions) + 1 with P the sub-goals of its "
+          "first assessment (docs/algorithms.md §10.8).\n\n",
+          primary_table(runs, tasks), "\n",
+          "Paired tests on the primary metric (cases both methods ran): Wilcoxon signed-rank, "
+          "two-sided, Holm-corrected over the pairs of this sweep (a report over several "
+          "sweeps: `kflog compare --within DIR...`); median paired difference A - B with a "
+          "seeded bootstrap 95% CI (negative: A needs fewer executions).\n\n",
+          format_tests(tests) if tests else "(fewer than two methods: no test)\n", "\n",
+          head_to_head(tests)]
     if runs:
         md.append(f"\n![returns](returns_{config.suite}.png)\n")
     if excluded:
@@ -256,8 +304,10 @@ def write_report(out: Path, config: ExperimentConfig, command: str, wall_seconds
     (out / "results.md").write_text("".join(md))
     summary = {
         "suite": config.suite, "rules": config.rules, "reset": config.reset,
-        "perturbation": config.perturbation,
+        "perturbation": config.perturbation, "methods": list(config.methods),
+        "camera_noise": config.camera_noise, "method_settings": config.method_settings,
         "max_episodes": config.max_episodes,
+        "tests": [t.to_json() for t in tests],
         "command": command, "wall_seconds": wall_seconds, "wall_segments": wall_segments,
         "fields": RESULT_FIELDS, "runs": runs, "cases": cases, "crashed": crashed,
     }

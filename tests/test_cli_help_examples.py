@@ -34,7 +34,7 @@ from kflog.app.cli import build_parser, main
 
 #: The commands, in the order their examples run (each needs the files of earlier ones).
 ORDER = ["", "record", "info", "learn", "execute", "improve", "reupdate", "view", "replay",
-         "recover", "export ros2", "import ros2", "experiment"]
+         "recover", "export ros2", "import ros2", "experiment", "compare"]
 
 #: Per command, options whose values are lowered (or added) to keep the test fast.
 SMALLER: dict[str, dict[str, list[str]]] = {

@@ -54,6 +54,12 @@ MCAP_PROFILE = ""
 CAMERA_WIDTH = 80
 CAMERA_HEIGHT = 60
 
+#: Depth noise (m, std of the axial noise at 1 m depth, growing with depth squared) of the
+#: camera of learning, execution and repair (``learning_camera()``; ``--camera-noise``):
+#: Kinect v1-like (about 1.5 mm at 1 m; Nguyen, Izadi and Lovell 2012), the paper's
+#: sensor. 0 is the noise-free camera that runs before the flag existed used.
+CAMERA_NOISE_STD = 0.0015
+
 #: Default resolution (pixels) of the simulated camera itself (``CameraConfig()``, so of
 #: ``PandaTaskEnv``) and of ``kflog record``, whose logs are also for people to look at.
 RECORD_CAMERA_WIDTH = 160

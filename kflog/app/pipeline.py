@@ -10,17 +10,18 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 
-from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH
+from kflog.constants import CAMERA_HEIGHT, CAMERA_NOISE_STD, CAMERA_WIDTH
 
 
 def record_demonstrations(
     *, task: str, teacher: str, n_demos: int, seed: int, out_dir: str | Path,
     width: int = CAMERA_WIDTH, height: int = CAMERA_HEIGHT, progress: bool = True,
-    redo_failed: int = 0, overwrite: bool = False,
+    redo_failed: int = 0, overwrite: bool = False, noise_std: float = CAMERA_NOISE_STD,
 ) -> list[Path]:
     """Record ``n_demos`` demonstrations in simulation; return their log paths.
 
-    ``redo_failed``, ``overwrite``: see :func:`kflog.record.record_demonstrations`.
+    ``redo_failed``, ``overwrite``: see :func:`kflog.record.record_demonstrations`;
+    ``noise_std``: the camera's depth noise (m at 1 m; 0 noise-free).
     """
     from kflog.progress_bar import progress_bar
     from kflog.record import record_demonstrations as _record
@@ -29,7 +30,8 @@ def record_demonstrations(
     with progress_bar(enabled=None if progress else False, total=n_demos,
                       desc=f"record {task}", unit="demo") as bar:
         results = _record(task, teacher, n_demos, seed, out_dir,
-                          camera=CameraConfig(width=width, height=height),
+                          camera=CameraConfig(width=width, height=height,
+                                              noise_std=noise_std),
                           on_demo=lambda _r: bar.update(1), redo_failed=redo_failed,
                           overwrite=overwrite)
     return [r.path for r in results]
@@ -63,16 +65,17 @@ def learn_skill_from_logs(
 
 def check_skill(skill_path: str | Path, *, task: str, seed: int, width: int = CAMERA_WIDTH,
                 height: int = CAMERA_HEIGHT, log_path: str | Path | None = None,
-                overwrite: bool = False) -> dict:
+                overwrite: bool = False, noise_std: float = CAMERA_NOISE_STD) -> dict:
     """Execute an unperturbed skill once; return success, progress and failed sub-goals.
 
-    An existing ``log_path`` raises InputError unless ``overwrite``.
+    An existing ``log_path`` raises InputError unless ``overwrite``; ``noise_std`` is the
+    camera's depth noise.
     """
     from kflog.execution.execute import execute_skill
     from kflog.skill import load_skill
 
     r = execute_skill(load_skill(skill_path), task=task, seed=seed, width=width, height=height,
-                      log_path=log_path, overwrite=overwrite)
+                      log_path=log_path, overwrite=overwrite, noise_std=noise_std)
     return {"success": r.success, "progress": r.progress,
             "failed_pairs": [list(p) for p in r.assessment.pairs]}
 
@@ -82,6 +85,7 @@ def repair_skill(
     out: str | Path | None = None, width: int = CAMERA_WIDTH, height: int = CAMERA_HEIGHT,
     max_episodes: int | None = None, rules: str | None = None, reset: str = "snapshot",
     progress: bool = False, overwrite: bool = False, settings: dict[str, float] | None = None,
+    noise_std: float = CAMERA_NOISE_STD,
 ) -> dict:
     """Perturb and repair a skill with one method; return the result as a JSON-able dict.
 
@@ -92,7 +96,7 @@ def repair_skill(
     ``rules`` names the loop's rule preset (``learners.policy_search.RULES``; default
     ``DEFAULT_RULES``); ``reset`` how rollouts reach their window (``--reset``);
     ``settings`` overrides of the method's preset (:data:`learners.policy_search.METHODS`;
-    unset ones keep the preset's).
+    unset ones keep the preset's); ``noise_std`` the camera's depth noise (m at 1 m).
     """
     import numpy as np
 
@@ -106,7 +110,7 @@ def repair_skill(
     r = improve(load_skill(skill_path), task, perturbations, method, seed,
                 settings=settings, rules=rules, max_episodes=max_episodes,
                 out=None if out is None else str(out),
-                camera=CameraConfig(width=width, height=height),
+                camera=CameraConfig(width=width, height=height, noise_std=noise_std),
                 progress=progress, reset=reset, overwrite=overwrite)
     d = r.to_json()
     d.update(

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from kflog import __version__
-from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH
+from kflog.constants import CAMERA_HEIGHT, CAMERA_NOISE_STD, CAMERA_WIDTH
 from kflog.execution import prepare
 from kflog.skill import Skill
 from learners.subgoals import Assessment
@@ -94,6 +94,7 @@ def execute_skill(
     perturbations: dict[int, np.ndarray] | None = None,
     log_path: str | Path | None = None,
     overwrite: bool = False,
+    noise_std: float = CAMERA_NOISE_STD,
 ) -> ExecuteResult:
     """Run the skill's trajectory once in simulation.
 
@@ -107,6 +108,9 @@ def execute_skill(
         Seed of the environment reset.
     width, height : int
         Camera resolution (default ``kflog.constants.CAMERA_WIDTH`` x ``CAMERA_HEIGHT``).
+    noise_std : float
+        Camera depth noise (m at 1 m; default ``kflog.constants.CAMERA_NOISE_STD``,
+        Kinect-like; 0 is noise-free), drawn from the environment's generator.
     perturbations : dict of int to array of shape (3,), optional
         0-based keyframe index -> offset (m) added to that keyframe's action-state mean
         (:func:`kflog.execution.parse_perturbations`).
@@ -127,7 +131,8 @@ def execute_skill(
         check_new(log_path, overwrite=overwrite, what="log")
     ready = prepare(skill, perturbations, task=task)
     executor = ready.executor
-    with PandaTaskEnv(task, camera=CameraConfig(width=width, height=height)) as env:
+    camera = CameraConfig(width=width, height=height, noise_std=noise_std)
+    with PandaTaskEnv(task, camera=camera) as env:
         env.reset(seed=seed)
         t0 = env.clock_ns
         if log_path is None:

@@ -129,19 +129,22 @@ def draw_failing(paper: dict[int, np.ndarray], seed: int,
     return Draw(None, max_draws)
 
 
-def sim_fails(skill, task: str, seed: int, *, width: int, height: int) -> Callable[
-        [dict[int, np.ndarray]], bool]:
+def sim_fails(skill, task: str, seed: int, *, width: int, height: int,
+              noise_std: float | None = None) -> Callable[[dict[int, np.ndarray]], bool]:
     """``fails`` for :func:`draw_failing`: one execution in simulation on ``seed``.
 
     The execution is the repair's first one (:func:`kflog.execution.execute.execute_skill`, the
     same reset seed and camera), so a kept draw is one whose repair starts from a
-    physical failure.
+    physical failure. ``noise_std`` is the camera's depth noise (None: execute_skill's
+    default, ``kflog.constants.CAMERA_NOISE_STD``).
     """
     from kflog.execution.execute import execute_skill
 
+    noise = {} if noise_std is None else {"noise_std": float(noise_std)}
+
     def fails(offsets: dict[int, np.ndarray]) -> bool:
         r = execute_skill(skill, task=task, seed=seed, width=width, height=height,
-                          perturbations=offsets)
+                          perturbations=offsets, **noise)
         return not r.success
 
     return fails
@@ -158,7 +161,8 @@ def paper_offsets(task: str) -> dict[int, np.ndarray]:
 
 
 def resolve(text: str, task: str, skill, seed: int, *, width: int, height: int,
-            robot: bool = False) -> tuple[dict[int, np.ndarray], Draw | None]:
+            robot: bool = False, noise_std: float | None = None,
+            ) -> tuple[dict[int, np.ndarray], Draw | None]:
     """``--perturb`` text -> offsets, drawing them for ``random``; shared by the commands.
 
     Parameters
@@ -172,6 +176,8 @@ def resolve(text: str, task: str, skill, seed: int, *, width: int, height: int,
         Reset seed of the physical test, and the draws' seed.
     width, height : int
         Camera of the physical test.
+    noise_std : float, optional
+        Its depth noise (m at 1 m; None: ``kflog.constants.CAMERA_NOISE_STD``).
     robot : bool
         True when the skill runs on a user's robot: ``random`` needs the simulator's
         physical test and is refused.
@@ -195,7 +201,8 @@ def resolve(text: str, task: str, skill, seed: int, *, width: int, height: int,
                          "fails, which a robot does not have; give the offsets as "
                          "'K:dx,dy,dz;...' (kflog execute --perturb random --json prints them)")
     drawn = draw_failing(paper_offsets(task), seed,
-                         sim_fails(skill, task, seed, width=width, height=height))
+                         sim_fails(skill, task, seed, width=width, height=height,
+                                   noise_std=noise_std))
     if drawn.offsets is None:
         raise InputError(f"--perturb random: none of {drawn.draws} random directions of the "
                          f"paper's magnitudes makes the {task} skill fail the physical test on "

@@ -94,6 +94,11 @@ class ImproveResult:
         sees it, and ``episodes`` is where the method itself stopped.
     settings : dict of str to float
         The method's settings as they ran (the preset with the overrides).
+    rollouts_per_episode, max_episodes : int
+        K and the episode budget per sub-goal the run had (what the comparison's primary
+        metric counts executions and budgets with, docs/algorithms.md §10.8).
+    camera_noise : float or None
+        The simulated camera's depth noise (m at 1 m); None on a user's robot.
     """
 
     success: bool
@@ -116,6 +121,9 @@ class ImproveResult:
     task_success_per_episode: list[bool] | None = None
     episodes_to_task_success: int | None = None
     settings: dict[str, float] | None = None
+    rollouts_per_episode: int | None = None
+    max_episodes: int | None = None
+    camera_noise: float | None = None
 
     def to_json(self) -> dict:
         """JSON-serialisable dict of the result."""
@@ -216,8 +224,9 @@ def improve(
         frame) added to that keyframe's action-state mean
         (:func:`kflog.execution.parse_perturbations`).
     method : str or learners.policy_search.Method
-        A key of :data:`learners.policy_search.METHODS` ("bo-pi2", "pi2-es-cov"): the
-        sampler and its settings, the same as ``kflog improve --method`` runs.
+        A key of :data:`learners.policy_search.METHODS` ("bo-pi2", "pi2-es-cov", "cma-es",
+        "random"): the sampler and its settings, the same as ``kflog improve --method``
+        runs.
     seed : int
         Seeds the environment (start jitter) and the sampler.
     settings : dict, optional
@@ -231,7 +240,8 @@ def improve(
     out : str, optional
         MCAP log to write (None: no log).
     camera : kflog.sim.camera.CameraConfig, optional
-        Default :func:`kflog.sim.camera.learning_camera` (80 x 60).
+        Default :func:`kflog.sim.camera.learning_camera` (80 x 60, Kinect-like depth
+        noise ``kflog.constants.CAMERA_NOISE_STD``).
     progress : bool
         Show a tqdm bar (one step per episode) on stderr.
     reset : {"snapshot", "replay"}
@@ -306,6 +316,8 @@ def improve(
     finally:
         if robot is None:
             env.close()
+    camera = getattr(env, "camera_config", None) if robot is None else None
+    noise = None if camera is None else float(camera.noise_std)
     runs = [m.world.mean.run for m in result.mean_executions]
     final = runs[-1]
     passed = [e for e, r in enumerate(runs) if r.success]
@@ -321,4 +333,5 @@ def improve(
         initial_cumulative_return=cumulative_return(runs[0].rewards),
         task_success_per_episode=[bool(r.success) for r in runs],
         episodes_to_task_success=passed[0] if passed else None,
-        settings=resolved)
+        settings=resolved, rollouts_per_episode=int(cfg.rollouts_per_episode),
+        max_episodes=int(cfg.max_episodes), camera_noise=noise)

@@ -14,6 +14,7 @@ import numpy as np
 
 from kflog.constants import (
     CAMERA_HEIGHT,
+    CAMERA_NOISE_STD,
     CAMERA_WIDTH,
     RECORD_CAMERA_HEIGHT,
     RECORD_CAMERA_WIDTH,
@@ -61,8 +62,14 @@ class CameraConfig:
 KINECT_V1 = CameraConfig(width=640, height=480, noise_std=0.0015)
 
 
-def learning_camera() -> CameraConfig:
-    """The camera of learning, execution and repair (noise-free).
+def learning_camera(noise_std: float = CAMERA_NOISE_STD) -> CameraConfig:
+    """The camera of learning, execution and repair.
+
+    Parameters
+    ----------
+    noise_std : float
+        Depth noise std (m) at 1 m (``--camera-noise``); default
+        ``kflog.constants.CAMERA_NOISE_STD``, Kinect v1-like. 0 is noise-free.
 
     Returns
     -------
@@ -70,7 +77,7 @@ def learning_camera() -> CameraConfig:
         ``kflog.constants.CAMERA_WIDTH`` x ``CAMERA_HEIGHT`` (80 x 60), lower than the
         class default (160 x 120): the goal features need no more.
     """
-    return CameraConfig(width=CAMERA_WIDTH, height=CAMERA_HEIGHT)
+    return CameraConfig(width=CAMERA_WIDTH, height=CAMERA_HEIGHT, noise_std=noise_std)
 
 _NEAR, _FAR = 0.1, 5.0
 

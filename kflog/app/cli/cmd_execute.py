@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 from kflog.app.cli import _types as ty
+from kflog.app.cli._camera import add_camera_noise_argument
 from kflog.app.cli._live import add_live_argument, live_session
 from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH
 from kflog.errors import InputError
@@ -42,6 +43,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"camera width in pixels (default {CAMERA_WIDTH})")
     p.add_argument("--height", type=ty.int_in(1, ty.MAX_CAMERA_PX), default=CAMERA_HEIGHT,
                    help=f"camera height in pixels (default {CAMERA_HEIGHT})")
+    add_camera_noise_argument(p)
     p.add_argument("--json", action="store_true",
                    help="print the result as one JSON object (task_success, progress, pairs, "
                         "return, keyframes), named as kflog improve --json's initial fields")
@@ -58,13 +60,13 @@ def run(args: argparse.Namespace) -> int:
     skill = load_skill(args.skill)
     task = args.task or skill.task
     offsets, drawn = resolve(args.perturb, task, skill, args.seed, width=args.width,
-                             height=args.height)
+                             height=args.height, noise_std=args.camera_noise)
     if args.live is not None and args.log is None:
         raise InputError("--live streams the log as it is written: give --log LOG.mcap")
     with live_session(args):  # --live streams the --log as it is written
         result = execute_skill(skill, task=task, seed=args.seed, width=args.width,
                                height=args.height, perturbations=offsets, log_path=args.log,
-                               overwrite=args.overwrite)
+                               overwrite=args.overwrite, noise_std=args.camera_noise)
     if args.json:
         out = result.to_json()
         if drawn is not None:

@@ -8,6 +8,7 @@ import shlex
 from pathlib import Path
 
 from kflog.app.cli import _types as ty
+from kflog.app.cli._camera import add_camera_noise_argument
 from kflog.errors import InputError
 
 EXAMPLE = """\
@@ -25,7 +26,14 @@ time summed over every invocation.
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``experiment`` subcommand."""
-    from kflog.app.experiment.config import ALL_TASKS, JOBS, N_SEEDS, RULE_PRESETS
+    from kflog.app.experiment.config import (
+        ALL_METHODS,
+        ALL_TASKS,
+        JOBS,
+        METHODS,
+        N_SEEDS,
+        RULE_PRESETS,
+    )
     from kflog.constants import N_DEMOS
     from kflog.execution.perturbation import MAX_DRAWS, PROTOCOLS
     from kflog.robot import RESET_MODES
@@ -34,7 +42,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "experiment", help="run the paper's experiments (demos, learn, perturb, repair)",
         description="Record demonstrations, learn the skill, check it, perturb it (expert "
-        "suite) and repair it with BO-PI2 and PI2-ES-Cov on the same seeds; write "
+        "suite) and repair it with BO-PI2 and PI2-ES-Cov (--methods: also CMA-ES, random "
+        "search) on the same seeds; write "
         "results.md, results.json, plots, every run's log and one .rrd.",
         epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -43,6 +52,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"number of seeds, 0..N-1 (default {N_SEEDS})")
     p.add_argument("--first-seed", type=ty.seed, default=0, help="first seed (default 0)")
     p.add_argument("--tasks", nargs="+", choices=ALL_TASKS, default=list(ALL_TASKS))
+    p.add_argument("--methods", type=method_list, default=METHODS, metavar="M1,M2,...",
+                   help=f"comma-separated methods to run on every case, of "
+                        f"{', '.join(ALL_METHODS)} (default {','.join(METHODS)}, the "
+                        "paper's two); the config records them")
+    add_camera_noise_argument(p)
     p.add_argument("--jobs", type=ty.int_in(1, 256), default=JOBS,
                    help=f"parallel worker processes (default {JOBS})")
     p.add_argument("--backend", choices=["local", "ray"], default="local",
@@ -85,6 +99,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def method_list(text: str) -> tuple[str, ...]:
+    """``--methods bo-pi2,cma-es`` -> ("bo-pi2", "cma-es"), each a known method, once."""
+    from kflog.app.experiment.config import ALL_METHODS
+
+    names = [t.strip().lower().replace("_", "-") for t in text.split(",") if t.strip()]
+    unknown = [n for n in names if n not in ALL_METHODS]
+    if unknown or not names:
+        raise argparse.ArgumentTypeError(f"expected a comma list of {', '.join(ALL_METHODS)} "
+                                         f"(got {text!r})")
+    if len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(f"a method is named twice in {text!r}")
+    return tuple(names)
+
+
 def parse_settings(items: list[str]) -> dict[str, dict[str, float]]:
     """``--set METHOD.NAME=VALUE`` items -> ``ExperimentConfig.method_settings``."""
     from kflog.app.experiment.config import check_method_settings
@@ -124,8 +152,8 @@ def run(args: argparse.Namespace) -> int:
         suite=args.suite, tasks=tuple(args.tasks),
         seeds=tuple(range(args.first_seed, args.first_seed + args.seeds)),
         n_demos=args.demos, redo_failed_demos=args.redo_failed_demos, rules=args.rules,
-        reset=args.reset, perturbation=args.perturbation,
-        method_settings=parse_settings(args.settings),
+        reset=args.reset, perturbation=args.perturbation, methods=tuple(args.methods),
+        method_settings=parse_settings(args.settings), camera_noise=args.camera_noise,
     )
     if args.max_episodes is not None:  # else SearchConfig's budget
         config = dataclasses.replace(config, max_episodes=args.max_episodes)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from kflog.app.cli import _types as ty
+from kflog.app.cli._camera import add_camera_noise_argument
 from kflog.app.cli._live import add_live_argument, live_session
 from kflog.constants import N_DEMOS, RECORD_CAMERA_HEIGHT, RECORD_CAMERA_WIDTH
 from kflog.sim.tasks import TASK_NAMES
@@ -34,8 +35,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help=f"camera width in pixels (default {RECORD_CAMERA_WIDTH})")
     p.add_argument("--height", type=ty.int_in(1, ty.MAX_CAMERA_PX), default=RECORD_CAMERA_HEIGHT,
                    help=f"camera height (default {RECORD_CAMERA_HEIGHT})")
-    p.add_argument("--noise", type=ty.float_in(0.0, 0.1), default=0.0,
-                   help="depth noise std (m) at 1 m, e.g. 0.0015 for a Kinect v1 (default 0)")
+    add_camera_noise_argument(p, "--noise")
     p.add_argument("--redo-failed", type=ty.int_in(0, 100), default=0, metavar="N",
                    help="repeat a demonstration that fails the physical test, up to N times, "
                    "as a teacher who sees the result would; rejected logs go to OUT/rejected/ "
@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
     if args.seed < 0:
         raise InputError(f"--seed must be >= 0 (got {args.seed})")
     try:
-        camera = CameraConfig(width=args.width, height=args.height, noise_std=args.noise)
+        camera = CameraConfig(width=args.width, height=args.height, noise_std=args.camera_noise)
     except ValueError as exc:
         raise InputError(str(exc)) from exc
     with live_session(args), progress_bar(total=args.demos, desc=f"record {args.task}",

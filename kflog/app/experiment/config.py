@@ -7,7 +7,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH, N_DEMOS
+from kflog.constants import CAMERA_HEIGHT, CAMERA_NOISE_STD, CAMERA_WIDTH, N_DEMOS
 from kflog.execution.perturbation import PROTOCOLS
 from kflog.robot import RESET_MODES
 
@@ -15,7 +15,11 @@ Suite = Literal["expert", "naive"]
 Backend = Literal["local", "ray"]
 
 ALL_TASKS: tuple[str, ...] = ("close-box-1", "close-box-2", "open-box-2", "open-drawer")
+#: The methods of a sweep by default: the paper's two.
 METHODS: tuple[str, ...] = ("bo-pi2", "pi2-es-cov")
+#: Every method preset (``learners.policy_search.METHODS``), written out so that ``kflog
+#: --help`` need not import the learners (a test checks them).
+ALL_METHODS: tuple[str, ...] = ("bo-pi2", "pi2-es-cov", "cma-es", "random")
 #: Seeds of a sweep by default (0 .. N_SEEDS - 1).
 N_SEEDS = 10
 #: Parallel worker processes of a sweep by default.
@@ -54,7 +58,8 @@ class ExperimentConfig:
     seeds : tuple of int
         Experiment seeds; each (task, seed) is one case, shared by both methods.
     methods : tuple of str
-        Policy-search methods, run on the same cases.
+        Policy-search methods (keys of :data:`ALL_METHODS`), run on the same cases in
+        this order; default the paper's two (``--methods``).
     n_demos : int
         Demonstrations recorded per case (default ``kflog.constants.N_DEMOS``, the
         paper's 6).
@@ -88,6 +93,11 @@ class ExperimentConfig:
         random directions drawn from the case seed until the skill fails. Configs saved
         before it existed load as "paper", which they ran. The naive suite is never
         perturbed.
+    camera_noise : float
+        The simulated camera's depth noise (m, std at 1 m; ``CameraConfig.noise_std``) of
+        every demonstration, check and repair of the sweep (default
+        ``kflog.constants.CAMERA_NOISE_STD``, Kinect-like). Configs saved before it existed
+        load as 0.0, the noise-free camera they ran.
     """
 
     suite: Suite = "expert"
@@ -104,8 +114,16 @@ class ExperimentConfig:
     reset: str = RESET_MODES[0]
     perturbation: str = PROTOCOLS[0]
     method_settings: dict[str, dict[str, float]] = field(default_factory=dict)
+    camera_noise: float = CAMERA_NOISE_STD
 
     def __post_init__(self) -> None:
+        unknown = [m for m in self.methods if m not in ALL_METHODS]
+        if unknown or not self.methods or len(set(self.methods)) != len(self.methods):
+            raise ValueError(f"ExperimentConfig.methods must be distinct names of "
+                             f"{', '.join(ALL_METHODS)} (got {list(self.methods)!r})")
+        if not (isinstance(self.camera_noise, int | float) and 0.0 <= self.camera_noise < 1.0):
+            raise ValueError(f"ExperimentConfig.camera_noise must be in [0, 1) m "
+                             f"(got {self.camera_noise!r})")
         check_method_settings(self.method_settings)
         if self.perturbation not in PROTOCOLS:
             raise ValueError(f"ExperimentConfig.perturbation must be one of {PROTOCOLS} "
@@ -128,6 +146,7 @@ class ExperimentConfig:
         for k in _RETIRED_FIELDS:
             d.pop(k, None)
         d.setdefault("execution", 1)  # saved before the shared executor
+        d.setdefault("camera_noise", 0.0)  # saved before the noisy camera: noise-free
         if "method_settings" not in d:  # saved before per-method settings: the library's
             d["method_settings"] = undo_presets(d.get("methods", METHODS))
         for k in ("tasks", "seeds", "methods"):

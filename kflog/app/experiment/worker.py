@@ -43,13 +43,14 @@ def _prepare_skill(case: Case, config: ExperimentConfig, d: Path) -> dict:
     demos = record_demonstrations(
         task=case.task, teacher=teacher, n_demos=config.n_demos, seed=case.seed,
         out_dir=d / "demos", width=config.camera_width, height=config.camera_height,
-        progress=False, redo_failed=config.redo_failed_demos,
+        noise_std=config.camera_noise, progress=False, redo_failed=config.redo_failed_demos,
         overwrite=True,  # a case without case.json is redone from scratch (resume)
     )
     learn_skill_from_logs(demos, out=d / "skill.json", learn_log=d / "learn.mcap",
                           random_state=case.seed, overwrite=True)
     check = check_skill(d / "skill.json", task=case.task, seed=case.seed,
-                        width=config.camera_width, height=config.camera_height)
+                        width=config.camera_width, height=config.camera_height,
+                        noise_std=config.camera_noise)
     if case.suite == "expert":
         excluded = not check["success"]
         reason = "the learned skill fails before perturbation" if excluded else ""
@@ -77,7 +78,8 @@ def _perturbation(case: Case, config: ExperimentConfig, d: Path) -> dict:
 
     drawn = draw_failing(paper_offsets(case.task), case.seed,
                          sim_fails(load_skill(d / "skill.json"), case.task, case.seed,
-                                   width=config.camera_width, height=config.camera_height))
+                                   width=config.camera_width, height=config.camera_height,
+                                   noise_std=config.camera_noise))
     if drawn.offsets is None:
         return {"perturb": None, "perturbation_draws": drawn.draws, "excluded": True,
                 "reason": f"no random perturbation of {drawn.draws} draws makes the skill fail"}
@@ -108,7 +110,7 @@ def run_case(out: str | Path, suite: str, task: str, seed: int) -> None:
             width=config.camera_width, height=config.camera_height,
             max_episodes=config.max_episodes, rules=config.rules, reset=config.reset,
             overwrite=True,  # no <method>.json: the log is an unfinished run's (resume)
-            settings=config.method_settings.get(method),
+            settings=config.method_settings.get(method), noise_std=config.camera_noise,
         )
         result.update(case=case.name, suite=suite, task=task, seed=case.seed, method=method,
                       wall_seconds=time.perf_counter() - t0, log=f"{method}.mcap",

@@ -121,7 +121,7 @@ def test_python_and_the_cli_run_and_log_the_same_settings(tmp_path, method):
                  "--perturb", "none", "--out", str(cli), "--no-progress"]) == 0
     task = golden["task"]
     result = improve(skill_from_json(golden["skill"]), task, {}, method, 0, max_episodes=0,
-                     out=str(py), camera=learning_camera(), progress=False)
+                     out=str(py), camera=learning_camera(), show_progress=False)
     assert result.settings == METHODS[method].resolve()
 
     def logged(path):
@@ -180,6 +180,6 @@ def test_baselines_repair_through_the_cli_and_python(tmp_path):
         reupdate(cli)
     result = improve(skill_from_json(golden["skill"]), golden["task"], {3: [0.0, 0.0, 0.06]},
                      "random", 0, settings={"rollouts_per_episode": 3}, max_episodes=0,
-                     camera=CameraConfig(width=32, height=24), progress=False)
+                     camera=CameraConfig(width=32, height=24), show_progress=False)
     assert result.method == "random" and result.episodes == 0
     assert result.settings == {"rollouts_per_episode": 3}

@@ -36,7 +36,7 @@ from mcap.writer import LIBRARY_IDENTIFIER
 
 import schemas as s
 from kflog import __version__
-from kflog._files import check_new, partial_path, publish
+from kflog._files import check_new, output_error, partial_path, publish
 from kflog.constants import MCAP_PROFILE, SESSION_METADATA, Topic
 from kflog.errors import InputError, KflogError, TopicSchemaError
 from kflog.log import _signals
@@ -154,15 +154,23 @@ class LogWriter:
         try:
             self._fh = open(self._partial, "wb" if overwrite else "xb")  # noqa: SIM115
         except OSError as exc:  # closed in close()
-            raise InputError(f"cannot create log {self._partial}: {exc}") from exc
+            raise output_error(self.path, exc, what="log") from exc
         self._mcap = ChunkedMcapWriter(
             self._fh,
             chunk_bytes=flush_bytes,
             compress_threads=compress_threads if threaded else 0,
             level=compression_level,
         )
-        self._mcap.start(profile=MCAP_PROFILE, library=f"kflog/{__version__} {LIBRARY_IDENTIFIER}")
-        self._fh.flush()  # a crash from now on leaves a recognisable MCAP file
+        try:
+            self._mcap.start(profile=MCAP_PROFILE,
+                             library=f"kflog/{__version__} {LIBRARY_IDENTIFIER}")
+            self._fh.flush()  # a crash from now on leaves a recognisable MCAP file
+        except OSError as exc:  # e.g. a full disk: nothing that could be recovered
+            with contextlib.suppress(OSError):
+                self._fh.close()
+            with contextlib.suppress(OSError):
+                self._partial.unlink()
+            raise output_error(self.path, exc, what="log") from exc
         self._topics: dict[str, tuple[type[s.KflogMessage], int]] = {}
         self._schema_ids: dict[type[s.KflogMessage], int] = {}
         self._ops: collections.deque[tuple[Any, ...]] = collections.deque()
@@ -335,8 +343,11 @@ class LogWriter:
 
         Raises
         ------
+        OutputError
+            If the disk refused a write (full, read-only: an ``OSError``), naming ``path``;
+            what was written stays in ``path.partial`` (``kflog`` commands remove it).
         KflogError
-            If writing failed (what was written stays in ``path.partial``).
+            If writing failed otherwise (what was written stays in ``path.partial``).
         InputError
             If ``path`` appeared meanwhile and ``overwrite`` is false (the log stays in
             ``path.partial``).
@@ -351,12 +362,17 @@ class LogWriter:
             elif self._error is None:
                 self._guarded(self._finish)
         finally:
-            self._fh.close()
+            try:
+                self._fh.close()  # flushes what the buffer still holds
+            except OSError as exc:  # a full disk: reported below, like any write error
+                self._error = self._error or exc
             _signals.unregister(self)
             for observer in list(self._observers):
                 on_close = getattr(observer, "on_close", None)
                 if callable(on_close):
                     self._observe(on_close)
+        if isinstance(self._error, OSError):  # a full disk, a read-only folder
+            raise output_error(self.path, self._error, what="log") from self._error
         if self._error is not None:
             raise KflogError(f"writing {self.path} failed (what was written is in "
                              f"{self._partial}): {self._error}") from self._error
@@ -384,6 +400,8 @@ class LogWriter:
     def _check_open(self) -> None:
         if self._closed:
             raise InputError(f"log {self.path} is closed; open a new LogWriter to write more")
+        if isinstance(self._error, OSError):
+            raise output_error(self.path, self._error, what="log") from self._error
         if self._error is not None:
             raise KflogError(f"writing {self.path} failed: {self._error}") from self._error
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from kflog.app.cli import _types as ty
 from kflog.app.cli._camera import add_camera_noise_argument
-from kflog.app.cli._live import add_live_argument, live_session
+from kflog.app.cli._live import add_live_argument, live_file, live_session
 from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH
 from kflog.errors import InputError
 from kflog.execution import PERTURB_HELP
@@ -53,10 +53,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Execute and print the report; exit 0 on success, 3 when the task failed."""
+    from kflog._files import check_outputs
     from kflog.execution.execute import execute_skill, format_result
     from kflog.execution.perturbation import resolve
     from kflog.skill import load_skill
 
+    check_outputs([("the skill file", args.skill)],
+                  [("--log", args.log), ("--live", live_file(args))])
     skill = load_skill(args.skill)
     task = args.task or skill.task
     offsets, drawn = resolve(args.perturb, task, skill, args.seed, width=args.width,
@@ -76,4 +79,4 @@ def run(args: argparse.Namespace) -> int:
         if drawn is not None:
             print(drawn.describe())
         print(format_result(result))
-    return 0 if result.success else 3
+    return 0 if result.task_success else 3

@@ -9,7 +9,7 @@ import sys
 
 from kflog.app.cli import _types as ty
 from kflog.app.cli._camera import add_camera_noise_argument
-from kflog.app.cli._live import add_live_argument, live_session
+from kflog.app.cli._live import add_live_argument, live_file, live_session
 from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH
 from kflog.errors import InputError
 from kflog.execution import PERTURB_HELP
@@ -98,7 +98,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--perturb", default="paper", help=PERTURB_HELP + " (default: paper)")
     p.add_argument("--method", type=method_name, choices=METHODS, default=DEFAULT_METHOD,
                    help="policy search method, a preset of learners.policy_search.METHODS "
-                        f"(its sampler and settings; default {DEFAULT_METHOD})")
+                        f"(its sampler and settings) (default {DEFAULT_METHOD})")
     p.add_argument("--rules", choices=sorted(RULES), default=DEFAULT_RULES,
                    help="the loop's rules: 'kflog' (upstream states, flat-episode holding, "
                         "widening, leaving a flat sub-goal, the goal-return stop) or 'paper' "
@@ -166,12 +166,14 @@ def overrides(args: argparse.Namespace) -> dict[str, float]:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``kflog improve``."""
+    from kflog._files import check_outputs
     from kflog.execution.perturbation import resolve
     from kflog.repair.session import improve
     from kflog.sim.camera import CameraConfig
     from kflog.sim.tasks import TASKS
     from kflog.skill import load_skill
 
+    check_outputs([("--skill", args.skill)], [("--out", args.out), ("--live", live_file(args))])
     skill = load_skill(args.skill)  # once: the task check, random draws and the repair
     if args.task is not None and args.task != skill.task:
         raise InputError(f"{args.skill}: the skill was learned for {skill.task!r}, not "
@@ -204,7 +206,7 @@ def run(args: argparse.Namespace) -> int:
                                                  noise_std=args.camera_noise),
                              settings=settings, rules=args.rules,
                              max_episodes=args.max_episodes,
-                             progress=not args.no_progress and sys.stderr.isatty(),
+                             show_progress=not args.no_progress and sys.stderr.isatty(),
                              reset=reset, robot=robot, overwrite=args.overwrite)
     finally:
         close = getattr(robot, "close", None)
@@ -216,7 +218,7 @@ def run(args: argparse.Namespace) -> int:
             out["perturbation"] = drawn.to_json()
         print(json.dumps(out))
     else:
-        verdict = "repaired" if result.success else "NOT repaired"
+        verdict = "repaired" if result.assessed_success else "NOT repaired"
         print(f"{args.method} ({args.rules} rules, {reset} resets) on {args.task} "
               f"(seed {args.seed}): "
               f"{verdict} after "

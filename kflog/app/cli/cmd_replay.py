@@ -7,7 +7,7 @@ import warnings
 from pathlib import Path
 
 from kflog.app.cli import _types as ty
-from kflog.app.cli._live import add_live_argument
+from kflog.app.cli._live import add_live_argument, live_file
 from kflog.errors import InputError
 
 EXAMPLE = """\
@@ -82,20 +82,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _segment(args: argparse.Namespace):  # -> replay.reexecute.Segment
+    """The demonstration of a demonstration log, to re-execute."""
     from kflog.log import LogReader, RecoveredLogWarning
-    from replay.reexecute import demonstration_segment, rollout_segment
+    from replay.reexecute import demonstration_segment
 
     if not args.log.is_file():
         raise InputError(f"log file {args.log} does not exist (check the path)")
-    if (args.episode is None) != (args.rollout is None):
-        raise InputError("give both --episode and --rollout to replay a rollout (or neither)")
+    if args.episode is not None or args.rollout is not None:
+        raise InputError(f"{args.log}: --episode and --rollout select an execution of a repair "
+                         "log (kflog improve --out); this log's keyframes replay as a whole")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RecoveredLogWarning)
         reader = LogReader(args.log)
-    if args.episode is None:
-        seg = demonstration_segment(reader)
-    else:
-        seg = rollout_segment(reader, args.episode, args.rollout)
+    seg = demonstration_segment(reader)
     if args.seed is not None:
         from dataclasses import replace
 
@@ -116,9 +115,10 @@ def _is_repair_log(path: Path) -> bool:
 
 def run(args: argparse.Namespace) -> int:
     """Re-execute and print the report."""
-    from kflog._files import check_new
+    from kflog._files import check_new, check_outputs
     from replay.reexecute import reexecute
 
+    check_outputs([("the log", args.log)], [("--save", args.save), ("--live", live_file(args))])
     if _is_repair_log(args.log):
         return _run_repair(args)
     if args.all or args.json:
@@ -134,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
         _live_end(args, live, report)
     print(report.format())
     if args.save is not None:
-        _save(args, report)
+        _save(args, report.messages())
     if args.check and report.outcome_matches is False:
         return EXIT_MISMATCH
     return 0
@@ -177,31 +177,21 @@ def _run_repair(args: argparse.Namespace) -> int:
         print(f"{len(checks)} executions replayed: {sum(c.matches for c in checks)} match the "
               f"log, largest path deviation {worst:.4f} mm")
     if args.save is not None:
-        _save_checks(args, checks)
+        _save(args, _replayed_messages(checks))
     return EXIT_MISMATCH if args.check and not ok else 0
 
 
-def _save_checks(args: argparse.Namespace, checks) -> None:
-    from replay.blueprint import build_blueprint
-    from replay.log_to_rerun import log_session
-    from replay.view import log_files, new_stream
+def _replayed_messages(checks) -> list:
+    """The replayed end-effector paths of repair executions, one after the other (10 Hz)."""
+    from kflog.constants import STREAM_PERIOD_NS, Topic
     from schemas import EndEffectorPose, Pose
 
-    rec = new_stream()
-    rec.save(args.save)
-    viewed = log_files(rec, [args.log])
-    period = 100_000_000  # the 10 Hz stream
     msgs, t = [], 0
     for c in checks:
         for p in c.replayed_ee:
-            t += period
-            msgs.append(("/robot/ee_pose", t, EndEffectorPose(pose=Pose.from_array(p))))
-    replayed = log_session(rec, msgs, run="replayed", label="replayed")
-    rec.send_blueprint(build_blueprint([viewed[0].summary, replayed]))
-    rec.flush()
-    rec.disconnect()
-    print(f"saved {args.save}: the log as '{viewed[0].summary.label}', the re-execution as "
-          "'replayed'")
+            t += STREAM_PERIOD_NS
+            msgs.append((Topic.EE_POSE, t, EndEffectorPose(pose=Pose.from_array(p))))
+    return msgs
 
 
 def _live_start(args: argparse.Namespace):  # -> (LiveTarget, RunSummary)
@@ -233,18 +223,19 @@ def _live_end(args: argparse.Namespace, live, report) -> None:
     opened.close()
 
 
-def _save(args: argparse.Namespace, report) -> None:
+def _save(args: argparse.Namespace, messages) -> None:
+    """Save the log and the re-execution (``(topic, time, message)`` triples) to --save."""
+    from kflog.app.cli._rrd import RrdFile
     from replay.blueprint import build_blueprint
     from replay.log_to_rerun import log_session
     from replay.view import log_files, new_stream
 
     rec = new_stream()
-    rec.save(args.save)
+    rrd = RrdFile(rec)  # written at the end, atomically
     viewed = log_files(rec, [args.log])
-    replayed = log_session(rec, report.messages(), run="replayed", label="replayed")
+    replayed = log_session(rec, messages, run="replayed", label="replayed")
     rec.send_blueprint(build_blueprint([viewed[0].summary, replayed]))
-    rec.flush()
-    rec.disconnect()
+    rrd.write(args.save, overwrite=args.overwrite)
     print(
         f"saved {args.save}: the log as '{viewed[0].summary.label}', the re-execution as 'replayed'"
     )

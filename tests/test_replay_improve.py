@@ -29,10 +29,12 @@ TASK = "close-box-1"
 def improve_log(tmp_path_factory) -> tuple[Path, list]:
     from kflog.record import learn_sim_skill
     from kflog.repair.session import improve
+    from kflog.sim.camera import learning_camera
     from kflog.sim.teachers import PAPER_PERTURBATIONS
 
     path = tmp_path_factory.mktemp("improve") / "bo_pi2.mcap"
-    skill = learn_sim_skill(TASK, seed=0, n_demos=4)
+    cam = learning_camera(noise_std=0.0)  # the noise-free camera this log was made with
+    skill = learn_sim_skill(TASK, seed=0, n_demos=4, camera=cam)
     improve(
         skill,
         TASK,
@@ -40,6 +42,7 @@ def improve_log(tmp_path_factory) -> tuple[Path, list]:
         "bo-pi2",
         seed=0,
         out=str(path),
+        camera=cam,
         settings={"rollouts_per_episode": 3}, max_episodes=2,
         show_progress=False,
     )

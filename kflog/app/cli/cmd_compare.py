@@ -46,9 +46,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="pair the methods inside each folder (the default with one folder), "
                         "not the folders against each other")
     p.add_argument("--power", action="store_true",
-                   help=f"also print the cases needed to detect a {EFFECT:.0%} difference of "
-                        f"the primary metric with {POWER:.0%} power at alpha {ALPHA:g}, from "
-                        "each test as a pilot")
+                   help=f"also print the cases needed to detect a {EFFECT * 100:g}%% "
+                        f"difference of the primary metric with {POWER * 100:g}%% power at "
+                        f"alpha {ALPHA:g}, from each test as a pilot")
     p.add_argument("--json", action="store_true", help="print the tests as one JSON object")
     p.set_defaults(func=run)
 

@@ -25,7 +25,7 @@ from tune_methods import copy_cases, defaults  # the sibling script (benchmarks/
 
 from kflog.app.experiment import ExperimentConfig, run_sweep
 from kflog.app.experiment.config import ALL_TASKS, METHODS
-from kflog.app.experiment.report import head_to_head, load_runs
+from kflog.app.experiment.report import load_runs, seed_for_seed
 from kflog.app.experiment.stats import mean_ci, wilson
 
 SWEEPS = [(rules, pert) for rules in ("kflog", "paper") for pert in ("paper", "random")]
@@ -100,7 +100,7 @@ def main() -> None:
         lines += table(name, runs)
         excluded = sum(bool(c.get("excluded")) for c in cases)
         h2h.append(f"- {name}: {len(cases)} cases, {excluded} excluded; "
-                   + head_to_head(runs).strip())
+                   + seed_for_seed(runs, config.max_episodes, name).strip())
     print("\n".join(lines))
     print("\n" + "\n".join(h2h))
     (args.out / "ablation.json").write_text(json.dumps(summary, indent=2, sort_keys=True))

@@ -103,13 +103,11 @@ def table(rows: list[dict]) -> str:
 
 
 def head_to_head(rows: list[dict]) -> str:
-    """Seed-for-seed comparison, by the experiment report's rule (returns within 0.5 tie).
+    """Seed-for-seed comparison, by the experiment report's rule: robot executions to
+    physical success, no tie-break (docs/algorithms.md §10.8)."""
+    from kflog.app.experiment.report import seed_for_seed
 
-    ``success`` here is the method's own assessment (``ImproveResult.assessed_success``).
-    """
-    from kflog.app.experiment.report import head_to_head as report_head_to_head
-
-    return report_head_to_head([{**r, "case": f"{r['task']}/s{r['seed']:03d}"} for r in rows])
+    return seed_for_seed([{**r, "case": f"{r['task']}/s{r['seed']:03d}"} for r in rows])
 
 
 def reward_case(task: str, n: int, width: int,

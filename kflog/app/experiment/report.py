@@ -185,6 +185,12 @@ def head_to_head(tests) -> str:
                    f"behind on {t.behind} cases against {t.b}.\n" for t in tests)
 
 
+def seed_for_seed(runs: list[dict], max_episodes: int | None = None, sweep: str = "") -> str:
+    """:func:`head_to_head` of every pair of the methods of ``runs`` (result dicts with
+    ``case`` and ``method``; ``max_episodes`` for runs that do not carry their budget)."""
+    return head_to_head(tests_of({sweep or "sweep": (runs, max_episodes)}))
+
+
 def _curve(run: dict, with_start: bool) -> list[float]:
     """Mean-skill return per episode, from episode 0 (the perturbed skill) ``with_start``."""
     after = [float(v) for v in run.get("returns_per_episode") or []]

@@ -42,6 +42,9 @@ def test_bad_method_lists_are_refused(text, capsys, tmp_path):
 def test_config_refuses_unknown_methods_and_bad_noise():
     with pytest.raises(ValueError, match="ExperimentConfig.methods"):
         ExperimentConfig(methods=("bo-pi2", "nelder-mead"))
+    with pytest.raises(ValueError, match="ExperimentConfig.methods"):
+        ExperimentConfig(methods=("random", "random"))
+    assert ExperimentConfig(methods=()).methods == ()  # a sweep that only prepares cases
     with pytest.raises(ValueError, match="ExperimentConfig.camera_noise"):
         ExperimentConfig(camera_noise=-0.001)
 

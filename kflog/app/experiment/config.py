@@ -118,7 +118,7 @@ class ExperimentConfig:
 
     def __post_init__(self) -> None:
         unknown = [m for m in self.methods if m not in ALL_METHODS]
-        if unknown or not self.methods or len(set(self.methods)) != len(self.methods):
+        if unknown or len(set(self.methods)) != len(self.methods):  # () only prepares cases
             raise ValueError(f"ExperimentConfig.methods must be distinct names of "
                              f"{', '.join(ALL_METHODS)} (got {list(self.methods)!r})")
         if not (isinstance(self.camera_noise, int | float) and 0.0 <= self.camera_noise < 1.0):

@@ -65,8 +65,9 @@ def test_kflog_rules_reproduce_the_recorded_repair_run(tmp_path, method, monkeyp
     for got, exp in zip(updates, want["updates"], strict=True):
         assert got == exp
     res = result.to_json()
+    renamed = {"success": "assessed_success"}  # the recorded result predates the rename
     for key, value in want["result"].items():
-        assert res[key] == value, key
+        assert res[renamed.get(key, key)] == value, key
     assert res["rules"] == "kflog"
     assert "rules=kflog" in LogReader(out).session.notes
     # the evaluation-only metrics (docs/algorithms.md §10.6) agree with the run

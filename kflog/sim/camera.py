@@ -40,7 +40,8 @@ class CameraConfig:
         Valid depth range (m); pixels outside are invalid (NaN).
     noise_std : float
         Standard deviation (m) of the axial depth noise at 1 m depth; it scales with
-        depth squared. 0 disables noise; 0.0015 is Kinect-like.
+        depth squared. 0 (the class default) disables noise; 0.0015 is Kinect-like, the
+        default of :func:`learning_camera` and ``--camera-noise``.
     """
 
     width: int = RECORD_CAMERA_WIDTH

@@ -13,6 +13,13 @@ from typing import Any
 #: presets and the defaults need neither numpy nor scikit-learn, so a command line can
 #: print them without loading the rest.
 _WHERE = {
+    "OWN_UPDATE": "learners.policy_search.methods",
+    "PI2_SETTINGS": "learners.policy_search.methods",
+    "SAMPLERS": "learners.policy_search.methods",
+    "PAPER_METHODS": "learners.policy_search.methods",
+    "UpdatingSampler": "learners.policy_search.samplers",
+    "CMAESSampler": "learners.policy_search.strategies",
+    "RandomSearchSampler": "learners.policy_search.strategies",
     "ALPHA": "learners.policy_search.defaults",
     "COVARIANCE_FLOOR": "learners.policy_search.defaults",
     "DEFAULT_METHOD": "learners.policy_search.methods",

@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 from kflog.app.cli import _types as ty
+from kflog.app.cli._camera import add_camera_noise_argument
 from kflog.app.cli._grammar import EXIT_CODES, add_json, add_out, add_overwrite
 from kflog.app.cli._live import add_live_argument, live_file, live_session
 from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH, DEFAULT_PERTURB, PERTURB_HELP
@@ -43,6 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"camera width in pixels (default {CAMERA_WIDTH})")
     p.add_argument("--height", type=ty.int_in(1, ty.MAX_CAMERA_PX), default=CAMERA_HEIGHT,
                    help=f"camera height in pixels (default {CAMERA_HEIGHT})")
+    add_camera_noise_argument(p)
     add_json(p, "the result (task_success, progress, pairs, return, keyframes; named as "
                 "kflog improve --json's initial fields)")
     add_live_argument(p)
@@ -61,13 +63,13 @@ def run(args: argparse.Namespace) -> int:
     skill = load_skill(args.skill)
     task = args.task or skill.task
     offsets, drawn = resolve(args.perturb, task, skill, args.seed, width=args.width,
-                             height=args.height)
+                             height=args.height, noise_std=args.camera_noise)
     if args.live is not None and args.out is None:
         raise InputError("--live streams the log as it is written: give --out LOG.mcap")
     with live_session(args):  # --live streams the --out log as it is written
         result = execute_skill(skill, task=task, seed=args.seed, width=args.width,
                                height=args.height, perturbations=offsets, log_path=args.out,
-                               overwrite=args.overwrite)
+                               overwrite=args.overwrite, noise_std=args.camera_noise)
     if args.json:
         out = result.to_json()
         if drawn is not None:

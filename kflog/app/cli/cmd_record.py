@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from kflog.app.cli import _types as ty
+from kflog.app.cli._camera import add_camera_noise_argument
 from kflog.app.cli._grammar import add_json, add_out, add_quiet
 from kflog.app.cli._live import add_live_argument, live_file, live_session
 from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH, N_DEMOS, TASK_NAMES, TEACHER_NAMES
@@ -34,8 +35,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help=f"camera width in pixels (default {CAMERA_WIDTH}, as in every command)")
     p.add_argument("--height", type=ty.int_in(1, ty.MAX_CAMERA_PX), default=CAMERA_HEIGHT,
                    help=f"camera height in pixels (default {CAMERA_HEIGHT})")
-    p.add_argument("--noise", type=ty.float_in(0.0, 0.1), default=0.0,
-                   help="depth noise std (m) at 1 m, e.g. 0.0015 for a Kinect v1 (default 0)")
+    add_camera_noise_argument(p, "--noise")
     p.add_argument("--redo-failed", type=ty.int_in(0, 100), default=0, metavar="N",
                    help="repeat a demonstration that fails the physical test, up to N times, "
                    "as a teacher who sees the result would; rejected logs go to OUT/rejected/ "
@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
             for d in range(args.demos)]  # no inputs: declared for the clean-up on a full disk
     check_outputs([], [*((f"log {p.name}", p) for p in logs), ("--live", live_file(args))])
     try:
-        camera = CameraConfig(width=args.width, height=args.height, noise_std=args.noise)
+        camera = CameraConfig(width=args.width, height=args.height, noise_std=args.camera_noise)
     except ValueError as exc:
         raise InputError(str(exc)) from exc
     with live_session(args), progress_bar(enabled=not args.quiet, total=args.demos,

@@ -167,15 +167,16 @@ def test_check_exits_3_when_the_log_differs_from_the_replay(improve_log, tmp_pat
 
 
 def test_a_repair_with_replay_resets_replays_exactly_too(tmp_path):
-    # replay resets draw a new start state each time (a person putting the lid back);
-    # the log records each reset's seed, so the replay reproduces every one of them
+    # replay resets draw a new start state each time (a person putting the lid back), and
+    # every capture draws depth noise; the log records each reset's seed and snapshots
+    # carry the noise generator, so the replay reproduces every one of them
     from kflog.record import learn_sim_skill
     from kflog.repair import improve
     from kflog.sim.camera import CameraConfig
     from kflog.sim.teachers import PAPER_PERTURBATIONS
     from replay.repair_replay import replay_repair
 
-    cam = CameraConfig(width=32, height=24)
+    cam = CameraConfig(width=32, height=24, noise_std=0.0015)  # Kinect-like depth noise
     path = tmp_path / "replay_resets.mcap"
     improve(learn_sim_skill(TASK, seed=2, n_demos=3, camera=cam), TASK,
             dict(PAPER_PERTURBATIONS[TASK]), "pi2-es-cov", seed=2, out=str(path), camera=cam,

@@ -6,11 +6,18 @@ The session is stored twice: as the metadata record ``kflog.session`` (key ``jso
 and as the first message on ``/kflog/session`` at log time 0. Channel metadata holds
 ``kflog.schema_version``.
 
-Crash safety: the chunk in progress is closed and handed to the OS at least every
-``flush_interval_s`` seconds and every ``flush_bytes`` bytes, so a crash loses at most
-that much. The file is written as ``NAME.partial`` next to ``NAME`` and renamed to
-``NAME`` when the writer is closed normally; a log interrupted by a crash, a signal or an
-exception stays ``NAME.partial`` (finalised unless the process was killed), which
+Crash safety: the chunk in progress is closed and handed to the OS (``fsync``-ed by
+default) at least every ``flush_interval_s`` seconds of wall time (0.5 s by default) and
+every ``flush_bytes`` bytes. The background thread flushes on time on its own; because it
+cannot run while the caller's thread holds the GIL in C code (pybullet renders a 640x480
+frame holding it ~0.5 s), ``write`` itself also waits for a flush once the last one is
+``flush_interval_s`` old. So a SIGKILL loses what was written in the last
+``flush_interval_s`` plus the longest stretch the caller then held the GIL: at most 1 s
+for every kflog command (record, execute, improve, learn, import).
+
+The file is written as ``NAME.partial`` next to ``NAME`` and renamed to ``NAME`` when
+the writer is closed normally; a log interrupted by a crash, a signal or an exception
+stays ``NAME.partial`` (finalised unless the process was killed), which
 ``kflog recover NAME.partial`` turns into ``NAME``. An existing log is never replaced
 unless ``overwrite`` is true.
 
@@ -47,6 +54,12 @@ from kflog.log._mcap_out import ChunkedMcapWriter
 SCHEMA_VERSION_KEY = "kflog.schema_version"
 _MAX_TIME = 2**64 - 1
 _IDLE_SLEEP_S = 0.002
+#: Default longest wall time (s) between flushes: with the GIL stretches of a caller
+#: that renders (~0.5 s at 640x480), a SIGKILL loses at most 1 s.
+FLUSH_INTERVAL_S = 0.5
+#: Longest a ``write`` waits for the flush it asked for (a slow disk or a long queue
+#: must not stall the caller; the background thread finishes the flush later).
+_DUE_FLUSH_WAIT_S = 1.0
 
 #: Called with ``(topic, message, log_time_ns)`` after each successful ``write``; an
 #: observer with a callable ``on_close`` attribute also gets ``on_close()`` at close.
@@ -85,7 +98,11 @@ class LogWriter:
         Chunk, compress and write on a background thread (default) or on the caller's.
         Without it, time-based flushes only happen inside ``write``.
     flush_interval_s : float
-        Longest wall time between flushes of the chunk in progress to the OS.
+        Longest wall time (s) between flushes of the chunk in progress to the OS
+        (default :data:`FLUSH_INTERVAL_S`, 0.5 s). In threaded mode a ``write`` that
+        finds the last flush this old waits (at most 1 s) until everything written so
+        far is flushed, so a caller that next holds the GIL for a while (which starves
+        the background thread) has its messages on disk first.
     flush_bytes : int
         Largest uncompressed chunk; a chunk is sealed and written once it grows past this.
     compress_threads : int
@@ -126,7 +143,7 @@ class LogWriter:
         session: s.SessionInfo | None = None,
         *,
         threaded: bool = True,
-        flush_interval_s: float = 1.0,
+        flush_interval_s: float = FLUSH_INTERVAL_S,
         flush_bytes: int = 4 << 20,
         compress_threads: int = 0,
         compression_level: int = 1,
@@ -169,6 +186,7 @@ class LogWriter:
         self._enqueued = 0  # bytes, written only by the caller's thread
         self._written = 0  # bytes, written only by the background thread
         self._last_flush = time.monotonic()
+        self._due_flush: threading.Event | None = None  # asked by write(), not yet done
         self._stopping = False
         self._closed = False
         self._in_write = False
@@ -245,6 +263,7 @@ class LogWriter:
                 self._write_locked(topic, message, model, log_time_ns)
             finally:
                 self._in_write = False
+        self._flush_if_due()
         for observer in list(self._observers):
             self._observe(observer, topic, message, log_time_ns)
         if self._close_requested:
@@ -322,6 +341,28 @@ class LogWriter:
             if not self._thread.is_alive() or time.monotonic() > deadline:
                 break
         self._check_open()
+
+    def _flush_if_due(self) -> None:
+        """In threaded mode, wait (bounded) for a flush once the last one is old.
+
+        The background thread flushes on time by itself, but only when it gets the GIL;
+        doing it here, on the caller's thread, bounds a crash's loss whatever the caller
+        does next. At most one such flush is queued at a time.
+        """
+        if self._thread is None or self._closed:
+            return
+        if time.monotonic() - self._last_flush < self._flush_interval_s:
+            return
+        pending = self._due_flush
+        if pending is not None and not pending.is_set():
+            return  # asked already: the background thread is catching up
+        done = threading.Event()
+        self._due_flush = done
+        self._ops.append(("flush", done))
+        deadline = time.monotonic() + _DUE_FLUSH_WAIT_S
+        while not done.wait(0.01):
+            if not self._thread.is_alive() or time.monotonic() > deadline:
+                break
 
     def close(self, *, complete: bool = True) -> None:
         """Finalise the file (index, summary, footer). Calling it again does nothing.

@@ -10,13 +10,24 @@ log on disk stays the source of truth: nothing here can block or fail a write.
 
 Rows of a live session also carry the ``wall_time`` timeline (when the message was
 written, to within one batch of the sink's thread).
+
+A viewer that is not there costs the run at most :data:`MAX_ADDED_S` (2 s): a Rerun URL
+(and the native viewer) is checked with a TCP connection first (``connect_grpc`` of
+rerun-sdk 0.41 blocks 5 s on an address where nothing listens, and its ``disconnect`` 5 s
+more), and the sink's thread checks every :data:`CHECK_S` that the viewer took what was
+sent (``rec.flush`` with a timeout: it fails at once when the gRPC connection is
+severed). Messages for a viewer that is unreachable, or stopped answering, are not
+mapped; they are counted in :attr:`LiveStats.undelivered` and the summary says how many
+the viewer never got.
 """
 
 from __future__ import annotations
 
 import queue
+import socket
 import threading
 import time
+import urllib.parse
 import uuid
 from collections import Counter
 from collections.abc import Callable
@@ -30,7 +41,7 @@ from kflog.log import LogWriter
 from replay import _paths
 from replay.blueprint import build_blueprint
 from replay.log_to_rerun import RunSummary, SessionMapper
-from replay.view import ViewerServer, serve_web, spawn_viewer
+from replay.view import DEFAULT_BIND, ViewerServer, connect_host, serve_web, spawn_viewer
 from schemas import KflogMessage, PointCloud
 
 #: Application id of kflog's recordings (the same as ``kflog view``'s).
@@ -39,6 +50,20 @@ APPLICATION_ID = "kflog"
 SPAWN, SERVE = "spawn", "serve"
 _URL_SCHEMES = ("rerun://", "rerun+http://", "rerun+https://")
 _BATCH = 5000  # at most this many messages mapped between two flushes of the mappers
+#: Most wall time (s) an unreachable or dying ``--live`` viewer may add to a run.
+MAX_ADDED_S = 2.0
+#: Longest the TCP check of a viewer may take (s).
+CONNECT_TIMEOUT_S = 0.5
+#: The sink's thread checks that a remote viewer took what was sent after every batch,
+#: at most this often (s); the check waits at most :data:`CHECK_WAIT_S`.
+CHECK_S = 0.1
+CHECK_WAIT_S = 0.5
+#: A remote viewer that took nothing for this long (s) is gone (frozen, or not a viewer).
+STALL_S = 2.0
+#: Longest the final flush to a remote viewer may wait (s).
+FINAL_FLUSH_S = 1.0
+#: Longest :meth:`LiveTarget.close` waits for rerun to disconnect from a remote viewer (s).
+DISCONNECT_WAIT_S = 0.25
 
 
 @dataclass
@@ -51,25 +76,42 @@ class LiveStats:
         Run label -> messages mapped to Rerun.
     dropped : Counter
         Run label -> messages dropped because the queue was full (still in the log).
+    undelivered : Counter
+        Run label -> messages the viewer never got (still in the log): every message
+        once the viewer was found unreachable, and those sent since it last took
+        what was sent (at most one batch, :data:`CHECK_S`, which it may have got).
+    unreachable : str
+        Why the viewer got nothing more ("" while it answered): "nothing accepts
+        connections at URL" or "the viewer stopped answering at HH:MM:SS".
     errors : int
         Messages the mapping failed on (shown in the log's view, not live).
+    logs : int
+        Logs observed (those the viewer got nothing of included).
     summaries : list of RunSummary
-        One per log, in the order the logs were opened.
+        One per log mapped, in the order the logs were opened.
     mapping_cpu_s : float
         CPU time the sink's thread spent mapping and logging (not the writer's).
     """
 
     sent: Counter = field(default_factory=Counter)
     dropped: Counter = field(default_factory=Counter)
+    undelivered: Counter = field(default_factory=Counter)
+    unreachable: str = ""
+    logs: int = 0
     errors: int = 0
     mapping_cpu_s: float = 0.0
     summaries: list[RunSummary] = field(default_factory=list)
 
     def format(self) -> str:
-        """One line: messages streamed and dropped."""
+        """One line: messages streamed, dropped and never delivered."""
+        lost = ""
+        if self.unreachable:
+            lost = (f", {sum(self.undelivered.values())} never reached the viewer "
+                    f"({self.unreachable}; the log has them)")
         return (
-            f"live: {sum(self.sent.values())} messages streamed from {len(self.summaries)} "
-            f"log(s), {sum(self.dropped.values())} dropped (queue full), {self.errors} "
+            f"live: {sum(self.sent.values())} messages streamed from "
+            f"{max(self.logs, len(self.summaries))} "
+            f"log(s), {sum(self.dropped.values())} dropped (queue full){lost}, {self.errors} "
             f"mapping errors, {self.mapping_cpu_s:.2f} s CPU mapping"
         )
 
@@ -118,6 +160,15 @@ class LiveSink:
         The mapping thread wakes this often and maps everything queued in one batch:
         larger batches cost less per message and take the interpreter from the writing
         thread less often; it is also the latency the viewer adds.
+    address : (str, int), optional
+        Host and port of a remote viewer (:attr:`LiveTarget.address`): after each batch
+        (at most every ``check_s``) the mapping thread checks the viewer took it, and
+        stops sending (counting in ``stats.undelivered``) once it did not.
+    reachable : bool
+        False when the viewer was unreachable from the start (:attr:`LiveTarget.reachable`):
+        nothing is mapped, every message is counted as undelivered.
+    check_s : float
+        Least seconds between two checks of ``address``.
     """
 
     def __init__(
@@ -129,8 +180,17 @@ class LiveSink:
         max_queue_bytes: int = 256 << 20,
         refresh_s: float = 0.5,
         poll_s: float = 0.1,
+        address: tuple[str, int] | None = None,
+        reachable: bool = True,
+        check_s: float = CHECK_S,
     ) -> None:
         self.rec = rec
+        self._address = address
+        self._check_s = check_s
+        self._last_check = time.monotonic()
+        self._unconfirmed: Counter = Counter()  # sent since the viewer last answered
+        self._stalled_since: float | None = None  # monotonic time of the first timeout
+        self._lost = not reachable
         self._label = label
         self._queue: queue.Queue = queue.Queue(maxsize=max_queue)
         self._max_bytes = max_queue_bytes
@@ -145,6 +205,9 @@ class LiveSink:
         self._done: dict[int, RunSummary] = {}
         self._lock = threading.Lock()
         self.stats = LiveStats()
+        if not reachable:
+            where = f"{address[0]}:{address[1]}" if address else "the target"
+            self.stats.unreachable = f"nothing accepts connections at {where}"
         self._stop = threading.Event()
         self._sent_key: tuple | None = None
         self._thread = threading.Thread(target=self._run, name="kflog-live", daemon=True)
@@ -169,6 +232,9 @@ class LiveSink:
         return _RunObserver(self, key)
 
     def _put(self, key: int, topic: str, message: KflogMessage, t: int) -> None:
+        if self._lost:  # the viewer is gone: count, do not even queue
+            self.stats.undelivered[self._labels[key]] += 1
+            return
         size = 0
         if isinstance(message, PointCloud):
             size = int(message.points.nbytes)
@@ -217,25 +283,73 @@ class LiveSink:
             touched = set()
             for key, topic, t, msg, wall, size in batch:
                 self._release(size)
+                if self._lost:
+                    self.stats.undelivered[self._labels[key]] += 1
+                    continue
                 touched.add(key)
                 try:
                     self._mapper(key).add(topic, t, msg, wall_ns=wall)
                     self.stats.sent[self._labels[key]] += 1
+                    if self._address is not None:
+                        self._unconfirmed[self._labels[key]] += 1
                 except Exception:  # the view of the log will show it; live goes on
                     self.stats.errors += 1
             for key in touched:
                 self._guard(self._mappers[key].flush)
             self.stats.mapping_cpu_s += time.thread_time() - c0
+            if touched:
+                self._check_viewer()  # did the viewer take this batch?
             if len(batch) < _BATCH:  # drained
                 self._finish_closed(closed)
             now = time.monotonic()
-            if now - last_refresh > self._refresh_s:
+            if now - last_refresh > self._refresh_s and not self._lost:
                 for m in list(self._mappers.values()):
                     self._guard(m.refresh)
                 self._guard(self._send_blueprint)
                 last_refresh = now
             if not batch and stopping and self._queue.empty():
                 break
+
+    def _check_viewer(self, force: bool = False, timeout_s: float = CHECK_WAIT_S) -> None:
+        """After a batch (at most every ``check_s``, or ``force``): did the remote viewer
+        take what was sent?
+
+        ``rec.flush`` fails at once when rerun's gRPC connection is severed (the viewer
+        died) and times out when the viewer is slow or frozen. The viewer counts as gone
+        when the connection is severed, it no longer accepts connections, or it took
+        nothing for :data:`STALL_S` (one timeout while the sink is closing, or at the
+        final check). Once gone, what was sent since the last good check and all that
+        follows is counted as undelivered.
+        """
+        if self._address is None or self._lost:
+            return
+        now = time.monotonic()
+        if not force and now - self._last_check < self._check_s:
+            return
+        self._last_check = now
+        try:
+            self.rec.flush(timeout_sec=timeout_s)
+        except Exception:  # noqa: BLE001 - rerun raises RuntimeError; any failure counts
+            timed_out = time.monotonic() - now >= 0.9 * timeout_s
+            if not timed_out or not viewer_reachable(self._address):
+                self._mark_lost("the viewer stopped answering at " + time.strftime("%H:%M:%S"))
+                return
+            if self._stalled_since is None:
+                self._stalled_since = now
+            if force or self._stop.is_set() or now - self._stalled_since >= STALL_S:
+                self._mark_lost("the viewer stopped taking data at " + time.strftime(
+                    "%H:%M:%S", time.localtime(time.time() - (now - self._stalled_since))))
+            return  # slow: what is unconfirmed is checked again after the next batch
+        self._stalled_since = None
+        self._unconfirmed.clear()
+
+    def _mark_lost(self, why: str) -> None:
+        self._lost = True
+        self.stats.unreachable = why
+        for label, n in self._unconfirmed.items():
+            self.stats.sent[label] -= n
+            self.stats.undelivered[label] += n
+        self._unconfirmed.clear()
 
     def _guard(self, fn: Callable[[], object]) -> None:
         try:
@@ -273,15 +387,21 @@ class LiveSink:
     def close(self, timeout_s: float = 30.0) -> LiveStats:
         """Map what is queued, finish every log, send the final blueprint and flush.
 
-        Returns the statistics; never raises (a vanished viewer only loses the view).
+        Returns the statistics; never raises (a vanished viewer only loses the view,
+        and costs at most ``CONNECT_TIMEOUT_S + FINAL_FLUSH_S`` here).
         """
         self._closing.extend(k for k in range(len(self._labels)) if k not in self._closing)
         self._stop.set()
         self._thread.join(timeout_s)
         self._finish_closed()
         self.stats.summaries = self._summaries()
-        self._guard(lambda: self._send_blueprint(force=True))
-        self._guard(lambda: self.rec.flush(timeout_sec=min(timeout_s, 5.0)))
+        self.stats.logs = len(self._labels)
+        if not self._lost:
+            self._guard(lambda: self._send_blueprint(force=True))
+            if self._address is not None:  # did the viewer get it all? (at most 1 s)
+                self._check_viewer(force=True, timeout_s=min(timeout_s, FINAL_FLUSH_S))
+            else:
+                self._guard(lambda: self.rec.flush(timeout_sec=min(timeout_s, 5.0)))
         return self.stats
 
 
@@ -304,19 +424,82 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def _skip_rerun_shutdown() -> None:
+    """Drop rerun's ``atexit`` hook, which waits for every stream's connection (for ever
+    for a frozen viewer). kflog closes its own streams; the stuck one is abandoned."""
+    import atexit
+
+    hook = getattr(rr, "rerun_shutdown", None)
+    if hook is not None:
+        atexit.unregister(hook)
+
+
+def viewer_reachable(address: tuple[str, int], timeout_s: float = CONNECT_TIMEOUT_S) -> bool:
+    """True if something accepts a TCP connection at ``address`` within ``timeout_s``."""
+    try:
+        socket.create_connection(address, timeout=timeout_s).close()
+    except OSError:
+        return False
+    return True
+
+
+def url_address(url: str) -> tuple[str, int]:
+    """Host and port of a Rerun URL (``rerun://`` is HTTPS; default ports 443 / 80).
+
+    >>> url_address("rerun+http://127.0.0.1:9876/proxy")
+    ('127.0.0.1', 9876)
+    """
+    parts = urllib.parse.urlsplit(url)
+    try:
+        port = parts.port
+    except ValueError:
+        port = None
+        if parts.netloc.rpartition(":")[2]:
+            raise InputError(f"--live {url!r}: the port is not a number in 1..65535") from None
+    if not parts.hostname:
+        raise InputError(f"--live {url!r}: no host, e.g. rerun+http://127.0.0.1:9876/proxy")
+    return parts.hostname, port or (80 if parts.scheme == "rerun+http" else 443)
+
+
 @dataclass(frozen=True)
 class LiveTarget:
-    """An opened target: its stream and, for ``serve``, the web viewer's address."""
+    """An opened target: its stream and, for ``serve``, the web viewer's address.
+
+    ``address`` is the remote viewer's host and port (a Rerun URL, the native viewer),
+    ``reachable`` False when nothing accepted connections there (the stream is then
+    not connected at all: see :class:`LiveSink`).
+    """
 
     rec: rr.RecordingStream
     kind: str
     url: str | None = None
     server: ViewerServer | None = None
+    address: tuple[str, int] | None = None
+    reachable: bool = True
+
+    def sink(self, **kwargs: object) -> LiveSink:
+        """A :class:`LiveSink` on this target that checks the remote viewer, if any."""
+        return LiveSink(self.rec, address=self.address, reachable=self.reachable,
+                        **kwargs)  # type: ignore[arg-type]
 
     def close(self) -> None:
-        """Disconnect (and stop the web viewer's server of ``serve``)."""
+        """Disconnect (and stop the web viewer's server of ``serve``).
+
+        A remote viewer is waited for at most :data:`DISCONNECT_WAIT_S`: rerun's
+        ``disconnect`` (run on a daemon thread; it lets go of the GIL) tries to reach a
+        viewer that went away for 5 s, and a frozen one (SIGSTOP, or a server that
+        accepts connections and never answers) for ever; then rerun's own exit hook,
+        which would wait for it too, is dropped, so the process still exits.
+        """
         try:
-            self.rec.disconnect()
+            if self.address is None:
+                self.rec.disconnect()
+            elif self.reachable:  # rerun waits 5 s, or for ever, for a viewer gone away
+                done = threading.Thread(target=self.rec.disconnect, daemon=True)
+                done.start()
+                done.join(DISCONNECT_WAIT_S)
+                if done.is_alive():  # a frozen viewer: rerun's exit hook would hang too
+                    _skip_rerun_shutdown()
         finally:
             if self.server is not None:
                 self.server.close()
@@ -349,18 +532,21 @@ def open_target(
     rec.set_log_tick_enabled(False)
     name = SPAWN if target is None else str(target)
     if name == SPAWN:  # the native viewer, listening on 127.0.0.1 (as `kflog view --spawn`)
-        spawn_viewer(rec)
-        return LiveTarget(rec, SPAWN)
+        spawn_viewer(rec)  # reuses or starts it, and waits for it to listen
+        return LiveTarget(rec, SPAWN, address=(connect_host(DEFAULT_BIND), 9876))
     if name == SERVE:  # `rerun --serve-web` on 127.0.0.1 (as `kflog view --web`)
         server = serve_web(rec, grpc_port=grpc_port or _free_port(),
                            web_port=web_port or _free_port())
         return LiveTarget(rec, SERVE, web_address(server.web_port, server.grpc_uri), server)
     if name.startswith(_URL_SCHEMES):
         if not name.rstrip("/").endswith("/proxy"):
-            raise InputError(f"--live {name}: a Rerun URL ends in /proxy, e.g. "
+            raise InputError(f"--live {name!r}: a Rerun URL ends in /proxy, e.g. "
                              "rerun+http://127.0.0.1:9876/proxy")
+        address = url_address(name)
+        if not viewer_reachable(address):  # connect_grpc would block 5 s, then drop all
+            return LiveTarget(rec, "connect", name, address=address, reachable=False)
         rec.connect_grpc(name)
-        return LiveTarget(rec, "connect", name)
+        return LiveTarget(rec, "connect", name, address=address)
     if name.endswith(".rrd"):
         path = Path(name)
         if path.exists():

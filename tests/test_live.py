@@ -104,7 +104,7 @@ def test_viewer_going_away_mid_run_fails_nothing(tmp_path: Path) -> None:
                     break
             time.sleep(0.1)
         target = open_target(f"rerun+http://127.0.0.1:{port}/proxy")
-        sink = LiveSink(target.rec)
+        sink = target.sink()
         triples = synthetic_logs.improve(seed=0, sampler="bo-pi2")
         log = tmp_path / "bo.mcap"
 
@@ -115,8 +115,10 @@ def test_viewer_going_away_mid_run_fails_nothing(tmp_path: Path) -> None:
 
         t0 = time.monotonic()
         written = _write(log, triples, sink, stop_after=len(triples) // 2, between=viewer_closes)
+        t_closing = time.monotonic()
         stats = sink.close(timeout_s=10)
         target.close()
+        assert time.monotonic() - t_closing <= 2.0  # a dead viewer is not waited for
         assert time.monotonic() - t0 < 30
     finally:
         if proc.poll() is None:
@@ -125,7 +127,12 @@ def test_viewer_going_away_mid_run_fails_nothing(tmp_path: Path) -> None:
     # the log is complete: every message is there, whatever happened to the viewer
     assert sum(1 for _ in LogReader(log).messages()) == written == len(triples)
     assert (tmp_path / "sink.rrd").stat().st_size > 0  # the viewer got the first part
-    assert sum(stats.sent.values()) + sum(stats.dropped.values()) == written
+    # every message is either streamed, dropped or counted as never delivered
+    sent, undelivered = sum(stats.sent.values()), sum(stats.undelivered.values())
+    assert sent + sum(stats.dropped.values()) + undelivered == written
+    assert sent > 0 and undelivered >= written - len(triples) // 2  # the second half at least
+    assert "stopped answering" in stats.unreachable
+    assert f"{undelivered} never reached the viewer" in stats.format()
 
 
 def test_full_queue_drops_and_counts_but_the_log_keeps_everything(tmp_path: Path) -> None:

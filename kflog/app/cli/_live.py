@@ -40,14 +40,17 @@ def live_session(
         yield None
         return
     from kflog.log import observe_writers
-    from replay.live import SERVE, LiveSink, open_target
+    from replay.live import SERVE, open_target
 
     opened = open_target(target)
     if opened.kind == SERVE:
         print(f"live: web viewer at {opened.url}", file=sys.stderr, flush=True)
+    elif not opened.reachable:
+        print(f"live: nothing accepts connections at {opened.url}; the run goes on without "
+              "the viewer (its log is written as usual)", file=sys.stderr, flush=True)
     else:
         print(f"live: streaming to {opened.url or opened.kind}", file=sys.stderr, flush=True)
-    sink = LiveSink(opened.rec, label=label)
+    sink = opened.sink(label=label)
     try:
         with observe_writers(sink.observer_for):
             yield sink

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import shlex
+from contextlib import nullcontext
 from pathlib import Path
 
 from kflog.app.cli import _types as ty
@@ -123,6 +124,7 @@ def parse_settings(items: list[str]) -> dict[str, dict[str, float]]:
 def run(args: argparse.Namespace) -> int:
     """Run the sweep and write the report."""
     from kflog.app.experiment import ExperimentConfig, run_sweep, write_report
+    from kflog.app.experiment.runner import ray_connection
     from kflog.app.experiment.safety import sweep_lock, wall_times
 
     # --seeds, --jobs, --redo-failed-demos, --max-episodes: range-checked by their types
@@ -138,7 +140,9 @@ def run(args: argparse.Namespace) -> int:
     if args.max_episodes is not None:  # else SearchConfig's budget
         config = dataclasses.replace(config, max_episodes=args.max_episodes)
     command = "kflog " + shlex.join(args.argv)
-    with sweep_lock(args.out, command=command):  # the report too is written by one run
+    # Ray first: an unreachable --ray-address fails (within 30 s) before --out is touched
+    ray = ray_connection(args.ray_address, args.jobs) if args.backend == "ray" else nullcontext()
+    with ray, sweep_lock(args.out, command=command):  # the report too is written by one run
         outcomes = run_sweep(config, args.out, jobs=args.jobs, backend=args.backend,
                              ray_address=args.ray_address)
         crashed = [f"{o.case.name}: {o.detail}" for o in outcomes if o.status == "crashed"]

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import socket
 import subprocess
 import sys
 import time
@@ -156,10 +157,93 @@ def _ray_keeps_loopback() -> Iterator[None]:
             ray_constants.ENABLE_RAY_CLUSTER = saved
 
 
+#: Longest the TCP connection to ``--ray-address`` may take (s).
+RAY_CONNECT_TIMEOUT_S = 5.0
+#: Hard limit (s) of the GCS probe, a child process asking the head for its cluster id
+#: (ray's own client retries for 10 s and more, whatever its timeout argument says).
+GCS_PROBE_TIMEOUT_S = 12.0
+_GCS_PROBE = """
+import sys
+try:
+    from ray._raylet import InnerGcsClient
+    probe = InnerGcsClient.standalone
+except (ImportError, AttributeError):
+    sys.exit(3)  # this ray has no such client: nothing to check
+probe(sys.argv[1], None, 2000)
+"""
+
+
+def _host_port(address: str) -> tuple[str, int] | None:
+    """``(host, port)`` of ``HOST:PORT`` (or ``ray://HOST:PORT``); None for ``auto``."""
+    rest = address.split("://", 1)[-1].strip()
+    if rest in ("auto", "local", ""):
+        return None
+    host, sep, port = rest.rpartition(":")
+    host = host.strip("[]")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise InputError(f"--ray-address {address!r}: expected HOST:PORT of the cluster's "
+                         "head (its GCS, e.g. 127.0.0.1:6379)")
+    return host, int(port)
+
+
+def check_ray_address(address: str, *, timeout_s: float = RAY_CONNECT_TIMEOUT_S) -> None:
+    """Fail fast, with a clear error, when no Ray head answers at ``address``.
+
+    ``ray.init(address=...)`` retries an unreachable head for minutes (ray 2.61: about
+    35 s per attempt, 20 attempts). This first opens a TCP connection (at most
+    ``timeout_s``), then asks the GCS for its cluster id in a child process killed after
+    :data:`GCS_PROBE_TIMEOUT_S`, so a wrong address fails in well under 30 s, before the
+    sweep touches its results directory.
+
+    Raises
+    ------
+    InputError
+        If the address is malformed, nothing accepts connections there, or what accepts
+        them is not a Ray GCS.
+    """
+    hp = _host_port(address)
+    if hp is None:
+        return
+    try:
+        with socket.create_connection(hp, timeout=timeout_s):
+            pass
+    except OSError as exc:
+        why = "timed out" if isinstance(exc, TimeoutError) else (exc.strerror or str(exc))
+        raise InputError(
+            f"--ray-address {address}: no Ray head there (connecting to {hp[0]}:{hp[1]}: "
+            f"{why}); start one with `ray start --head --port {hp[1]}` or fix the address"
+        ) from None
+    if "://" in address:
+        return  # a Ray Client server (ray://), not a GCS: ray.init checks it
+    target = f"{hp[0]}:{hp[1]}"
+    env = {**os.environ, "RAY_gcs_rpc_server_connect_timeout_s": "2"}
+    try:
+        probe = subprocess.run([sys.executable, "-c", _GCS_PROBE, target], env=env,
+                               capture_output=True, text=True, timeout=GCS_PROBE_TIMEOUT_S,
+                               check=False)
+    except subprocess.TimeoutExpired:
+        why = f"no answer in {GCS_PROBE_TIMEOUT_S:.0f} s"
+    else:
+        if probe.returncode in (0, 3):
+            return
+        lines = [x for x in probe.stderr.strip().splitlines() if not x.startswith("[")]
+        why = lines[-1] if lines else f"exit {probe.returncode}"
+    raise InputError(
+        f"--ray-address {address}: {target} accepts connections but no Ray GCS answered "
+        f"({why!s:.300}); give HOST:PORT of the head's GCS (`ray start --head --port PORT`)"
+    )
+
+
 def start_ray(address: str | None, jobs: int) -> bool:
     """Connect to the cluster at ``address``, or start a local node on 127.0.0.1.
 
     Returns True when this call initialised Ray (so the sweep shuts it down at the end).
+
+    Raises
+    ------
+    InputError
+        If ray is not installed, or no Ray head answers at ``address`` (within 30 s:
+        :func:`check_ray_address`).
     """
     if "ray" not in sys.modules and (address is None or _is_loopback_address(address)):
         os.environ.setdefault(_RAY_LOOPBACK_ENV, "0")
@@ -171,6 +255,7 @@ def start_ray(address: str | None, jobs: int) -> bool:
     if ray.is_initialized():
         return False
     if address is not None:
+        check_ray_address(address)
         keep = _ray_keeps_loopback() if _is_loopback_address(address) else nullcontext()
         try:
             with keep:
@@ -191,39 +276,58 @@ def start_ray(address: str | None, jobs: int) -> bool:
     return True
 
 
+@contextmanager
+def ray_connection(address: str | None, jobs: int) -> Iterator[None]:
+    """Ray initialised for the block: joined at ``address`` or a local node started.
+
+    Enter it before taking a results directory's lock, so an unreachable cluster fails
+    (:func:`check_ray_address`) with the directory left as it was. Nested blocks, or Ray
+    already initialised by the caller, neither start nor shut down anything.
+    """
+    started = start_ray(address, jobs)
+    try:
+        yield
+    finally:
+        if started:
+            import ray
+
+            ray.shutdown()
+            _stop_reaper()
+
+
 def _run_ray(cases: list[Case], out: Path, on_done: Callable[[CaseOutcome], None], *,
              address: str | None = None, jobs: int = JOBS) -> None:
-    started = start_ray(address, jobs)
+    with ray_connection(address, jobs):
+        _run_ray_tasks(cases, out, on_done)
+
+
+def _run_ray_tasks(cases: list[Case], out: Path,
+                   on_done: Callable[[CaseOutcome], None]) -> None:
     import ray
 
     from kflog.app.experiment.remote import pack_case, run_case_remote, unpack_case
 
-    try:
-        config_json = (out / "config.json").read_text()
-        remote = ray.remote(run_case_remote)
-        pending = {remote.remote(config_json, c.suite, c.task, c.seed, pack_case(c, out)): c
-                   for c in cases}
-        t0 = time.perf_counter()
-        while pending:
-            done, _ = ray.wait(list(pending), num_returns=1)
-            for ref in done:
-                case = pending.pop(ref)
-                try:
-                    result = ray.get(ref)
-                    unpack_case(case, out, result["files"])
-                    err = result["error"]
-                    status = "crashed" if err else "done"
-                except Exception as exc:  # noqa: BLE001 - a crashed task is reported, not raised
-                    status, err = "crashed", repr(exc)
-                if err:
-                    log = case.directory(out) / "worker.log"
-                    tail = err.strip().splitlines()[-1:] or [""]
-                    err = f"{tail[0]} (see {log})" if log.exists() else err
-                on_done(CaseOutcome(case, status, time.perf_counter() - t0, err or ""))
-    finally:
-        if started:
-            ray.shutdown()
-            _stop_reaper()
+    config_json = (out / "config.json").read_text()
+    remote = ray.remote(run_case_remote)
+    pending = {remote.remote(config_json, c.suite, c.task, c.seed, pack_case(c, out)): c
+               for c in cases}
+    t0 = time.perf_counter()
+    while pending:
+        done, _ = ray.wait(list(pending), num_returns=1)
+        for ref in done:
+            case = pending.pop(ref)
+            try:
+                result = ray.get(ref)
+                unpack_case(case, out, result["files"])
+                err = result["error"]
+                status = "crashed" if err else "done"
+            except Exception as exc:  # noqa: BLE001 - a crashed task is reported, not raised
+                status, err = "crashed", repr(exc)
+            if err:
+                log = case.directory(out) / "worker.log"
+                tail = err.strip().splitlines()[-1:] or [""]
+                err = f"{tail[0]} (see {log})" if log.exists() else err
+            on_done(CaseOutcome(case, status, time.perf_counter() - t0, err or ""))
 
 
 def _stop_reaper() -> None:
@@ -248,9 +352,12 @@ def run_sweep(
     Holds ``out``'s lock and records this invocation's wall time in
     ``out/wall_times.json`` (:mod:`kflog.app.experiment.safety`). ``ray_address`` joins an
     existing Ray cluster (``--backend ray``); without it a local node is started on
-    127.0.0.1. Returns the outcome of each case (finished ones as ``skipped``).
+    127.0.0.1. Ray is joined before ``out`` is touched, so a cluster that does not
+    answer (InputError within 30 s) leaves ``out`` as it was. Returns the outcome of
+    each case (finished ones as ``skipped``).
     """
-    with sweep_lock(out), WallClock(out) as clock:
+    ray = ray_connection(ray_address, jobs) if backend == "ray" else nullcontext()
+    with ray, sweep_lock(out), WallClock(out) as clock:
         return _sweep(config, out, jobs=jobs, backend=backend, progress=progress,
                       ray_address=ray_address, clock=clock)
 

@@ -17,6 +17,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "weights are reproduced bit for bit, 1 otherwise."
         ),
         epilog="examples:\n"
+        "  kflog record --task close-box-1 --teacher expert --demos 6 --seed 0 --out demos/\n"
+        "  kflog learn demos/*.mcap --out skill.json\n"
         "  kflog improve skill.json --perturb paper --method bo-pi2 --seed 0 "
         "--out bo.mcap\n"
         "  kflog reupdate bo.mcap --json\n",

@@ -61,7 +61,7 @@ def test_camera_noise_on_record_execute_and_improve():
     assert learning_camera().noise_std == CAMERA_NOISE_STD
     assert learning_camera(0.0).noise_std == 0.0
     for argv in (["record", "--task", "close-box-1"], ["execute", "skill.json"],
-                 ["improve", "--skill", "s.json", "--out", "o.mcap"]):
+                 ["improve", "s.json", "--out", "o.mcap"]):
         assert _parse(argv).camera_noise == CAMERA_NOISE_STD
         assert _parse([*argv, "--camera-noise", "0"]).camera_noise == 0.0
     assert _parse(["record", "--task", "close-box-1", "--noise", "0.002"]).camera_noise == 0.002

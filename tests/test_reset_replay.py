@@ -51,7 +51,8 @@ def test_a_plugged_in_robot_without_snapshots_repairs_with_replay(tmp_path, caps
     save_skill(tmp_path / "skill.json", skill)
     args = ["improve", str(tmp_path / "skill.json"), "--task", GOLDEN["task"],
             "--robot", "scene_reset_robot:ResetOnlyPanda", "--max-episodes", "1",
-            "--method", "pi2-es-cov", "--seed", str(GOLDEN["seed"]), "--json"]
+            "--method", "pi2-es-cov", "--seed", str(GOLDEN["seed"]), "--json",
+            "--perturb", "paper"]
     assert main([*args, "--reset", "snapshot", "--out", str(tmp_path / "snap.mcap")]) == 1
     assert "use --reset replay" in capsys.readouterr().err
     assert not (tmp_path / "snap.mcap").exists()  # refused before anything was written

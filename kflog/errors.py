@@ -32,6 +32,11 @@ class InputError(KflogError):
     """Bad user input (files, arguments, data) with the file and value that are wrong."""
 
 
+class DataWarning(UserWarning):
+    """Data kflog reads but doubts, and what it did about it (e.g. keyframes that share a
+    stamp, merged into one); the message names the file, topic and values."""
+
+
 def describe_validation_error(err: pydantic.ValidationError, source: str, *,
                               limit: int = 5) -> str:
     """A pydantic validation error as lines ``source: field a.b: message (got value)``.

@@ -5,7 +5,15 @@ protobuf description derived from the model at run time (``kflog.log``); poses,
 transforms and point clouds use the Foxglove well-known schemas.
 """
 
-from schemas._types import QUAT_TOL, Finite, KflogMessage, Matrix, Pose
+from schemas._types import (
+    QUAT_TOL,
+    WORKSPACE_BOUND_M,
+    Finite,
+    KflogMessage,
+    Matrix,
+    Pose,
+    beyond_workspace,
+)
 from schemas.learning import (
     DBNStateEstimate,
     EpisodeSummary,
@@ -52,6 +60,7 @@ REGISTRY: dict[str, type[KflogMessage]] = {
 __all__ = [
     "QUAT_TOL",
     "REGISTRY",
+    "WORKSPACE_BOUND_M",
     "DBNStateEstimate",
     "EndEffectorPose",
     "EpisodeSummary",
@@ -73,4 +82,5 @@ __all__ = [
     "StepReward",
     "SubgoalFailure",
     "SubgoalPair",
+    "beyond_workspace",
 ]

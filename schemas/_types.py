@@ -2,7 +2,8 @@
 
 Every message is a frozen pydantic v2 model. Validation happens at construction:
 numbers must be finite, indices non-negative, quaternions of unit norm (within
-``QUAT_TOL``, then normalised), vectors of the documented length. A failure raises
+``QUAT_TOL``, then normalised), vectors of the documented length, and positions,
+translations and points within the workspace (``WORKSPACE_BOUND_M``). A failure raises
 ``pydantic.ValidationError`` whose text names the field and the offending value.
 """
 
@@ -16,12 +17,69 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validat
 
 #: Tolerance on the norm of a quaternion before it is normalised.
 QUAT_TOL = 1e-3
+#: Largest magnitude (m) of any coordinate of a position, translation or cloud point.
+#: kflog's robots work on a table (the Panda reaches 0.855 m); 100 m leaves room for a
+#: mobile base in a building's map frame and refuses what is no measurement: a
+#: corrupted transform (1e300 m), or millimetres taken for metres on a far frame.
+#: Every message model checks it when built, so both writing (``kflog import ros2``,
+#: every command) and reading (``LogReader``: ``kflog info``, ``learn``, ``view``)
+#: refuse such a log, naming the frame, the log time and the value.
+WORKSPACE_BOUND_M = 100.0
+_AXES = "xyz"
 
 
 def _finite(v: float) -> float:
     if not math.isfinite(v):
         raise ValueError(f"must be a finite number (got {v!r})")
     return v
+
+
+def beyond_workspace(values: np.ndarray | list[float]) -> tuple[int, float] | None:
+    """The first finite coordinate outside +-``WORKSPACE_BOUND_M``: (flat index, value).
+
+    NaN (an invalid pixel of an organised cloud) is not a coordinate and is skipped.
+    Returns None when every coordinate is within the bound.
+    """
+    a = np.asarray(values)
+    if a.size == 0:
+        return None
+    if a.ndim == 2 and not a.flags.c_contiguous:  # a view of interleaved cloud data
+        cols = [a[:, j] for j in range(a.shape[1])]
+        if all(-WORKSPACE_BOUND_M <= np.fmin.reduce(c) and np.fmax.reduce(c)
+               <= WORKSPACE_BOUND_M for c in cols):
+            return None
+    else:
+        flat = a.reshape(-1)
+        lo, hi = np.fmin.reduce(flat), np.fmax.reduce(flat)
+        if not (lo < -WORKSPACE_BOUND_M or hi > WORKSPACE_BOUND_M):
+            return None  # (also when all are NaN)
+    with np.errstate(invalid="ignore"):
+        bad = np.flatnonzero(np.abs(np.asarray(a, dtype=np.float64)) > WORKSPACE_BOUND_M)
+    i = int(bad[0])
+    return i, float(a.reshape(-1)[i])
+
+
+def check_in_workspace(values: np.ndarray | list[float], what: str, *,
+                       points: bool = False) -> None:
+    """Raise ValueError when a coordinate of ``values`` is outside the workspace.
+
+    Parameters
+    ----------
+    values : array of shape (3,), or (n, 3) with ``points``
+        Metres.
+    what : str
+        What the values are, e.g. ``"translation of 'hand' in 'base'"`` (frame names
+        quoted with ``repr``, so no control character reaches a terminal).
+    points : bool
+        ``values`` are cloud points: the message names the point's row.
+    """
+    found = beyond_workspace(values)
+    if found is None:
+        return
+    i, v = found
+    where = f"point {i // 3} {_AXES[i % 3]}" if points else _AXES[i % 3]
+    raise ValueError(f"{what}: {where} = {v:.6g} m is beyond the workspace bound of "
+                     f"+-{WORKSPACE_BOUND_M:g} m (schemas.WORKSPACE_BOUND_M)")
 
 
 Finite = Annotated[float, AfterValidator(_finite)]

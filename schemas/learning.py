@@ -6,7 +6,7 @@ import math
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from schemas._types import Finite, KflogMessage, Matrix, NonNegInt, Pose
+from schemas._types import Finite, KflogMessage, Matrix, NonNegInt, Pose, check_in_workspace
 
 #: Tolerance on the sum of a probability vector.
 PROB_TOL = 1e-6
@@ -105,6 +105,8 @@ class Rollout(KflogMessage):
 
     @model_validator(mode="after")
     def _candidates(self) -> Rollout:
+        for k, pose in enumerate(self.commanded_poses):
+            check_in_workspace(pose.position, f"commanded pose {k} (object frame)")
         m, n = self.candidate_positions, len(self.candidate_scores)
         if m is None:
             if n:
@@ -122,6 +124,7 @@ class Rollout(KflogMessage):
                 f"candidate_positions has {m.rows} rows but candidate_scores has {n} values; "
                 "give one UCB score per candidate"
             )
+        check_in_workspace(m.to_array(), "candidate positions (object frame)", points=True)
         return self
 
 

@@ -14,7 +14,15 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from schemas._types import Finite, KflogMessage, NonNegInt, Pose, Quat, Vec3
+from schemas._types import (
+    Finite,
+    KflogMessage,
+    NonNegInt,
+    Pose,
+    Quat,
+    Vec3,
+    check_in_workspace,
+)
 
 SessionKind = Literal["demonstration", "learn", "execute", "improve", "replay", "other"]
 
@@ -99,6 +107,12 @@ class Keyframe(KflogMessage):
     )
     label: str = Field("", description="teacher's name for the keyframe, e.g. 'approach'")
 
+    @model_validator(mode="after")
+    def _in_workspace(self) -> Keyframe:
+        check_in_workspace(self.pose.position,
+                           f"keyframe {self.index} pose in frame {self.frame_id!r}")
+        return self
+
 
 class EndEffectorPose(KflogMessage):
     """End-effector pose in ``frame_id`` (10 Hz stream). Encoded as ``foxglove.PoseInFrame``."""
@@ -108,6 +122,12 @@ class EndEffectorPose(KflogMessage):
 
     frame_id: str = "object"
     pose: Pose
+
+    @model_validator(mode="after")
+    def _in_workspace(self) -> EndEffectorPose:
+        check_in_workspace(self.pose.position,
+                           f"end-effector pose in frame {self.frame_id!r}")
+        return self
 
 
 class FrameTransform(KflogMessage):
@@ -120,6 +140,12 @@ class FrameTransform(KflogMessage):
     child_frame_id: str
     translation: Vec3
     rotation: Quat
+
+    @model_validator(mode="after")
+    def _in_workspace(self) -> FrameTransform:
+        check_in_workspace(self.translation, f"translation of {self.child_frame_id!r} in "
+                                             f"{self.parent_frame_id!r}")
+        return self
 
 
 def _rows_contiguous(v: object, dtype: type[np.generic]) -> np.ndarray:
@@ -182,6 +208,8 @@ class PointCloud(KflogMessage):
         if not organised and not np.isfinite(self.points).all():
             bad = int(np.argwhere(~np.isfinite(self.points))[0, 0])
             raise ValueError(f"points must be finite in an unorganised cloud (row {bad})")
+        check_in_workspace(self.pose.position, f"cloud origin in frame {self.frame_id!r}")
+        check_in_workspace(self.points, f"cloud in frame {self.frame_id!r}", points=True)
         return self
 
 

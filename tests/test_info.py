@@ -36,7 +36,7 @@ def _write_log(path, teacher="expert", n=N_POSES, seed=0):
     with LogWriter(path, session=session, flush_bytes=2048, threaded=False, fsync=False) as w:
         for i in range(n):
             t = PERIOD * (i + 1)
-            w.write(Topic.EE_POSE, _ee(float(i)), t)
+            w.write(Topic.EE_POSE, _ee(i / 1000), t)  # within the workspace bound
             if i % 10 == 0:
                 w.write(Topic.KEYFRAME, s.Keyframe(index=i // 10, pose=_ee(0.0).pose), t + 1)
                 w.write(Topic.OBJECT_CLOUD, s.PointCloud(points=rng.normal(size=(30, 3))), t + 2)

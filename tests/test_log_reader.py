@@ -38,7 +38,7 @@ def multi_chunk_log(tmp_path_factory):
     with LogWriter(path, session=session, flush_bytes=2048, threaded=False, fsync=False) as w:
         for i in range(120):
             t = 1_000 + 100 * i
-            w.write(Topic.EE_POSE, _ee(float(i)), t)
+            w.write(Topic.EE_POSE, _ee(i / 1000), t)  # within the workspace bound
             if i % 10 == 0:
                 kf = s.Keyframe(index=i // 10, pose=_ee(0.0).pose)
                 w.write(Topic.KEYFRAME, kf, t + 1)
@@ -326,7 +326,7 @@ def test_overlapping_chunks_still_come_out_in_log_time_order(tmp_path):
     with LogWriter(path, flush_bytes=512, threaded=False, fsync=False) as w:
         for i, t in enumerate(times):
             if i % 2:
-                w.write(Topic.EE_POSE, _ee(float(t)), int(t))
+                w.write(Topic.EE_POSE, _ee(t / 1000), int(t))
             else:
                 w.write(Topic.KEYFRAME, s.Keyframe(index=i, pose=_ee(0).pose), int(t))
     r = LogReader(path)

@@ -16,6 +16,8 @@ from kflog.log import LogReader, LogWriter, file_descriptor_set
 
 FLOATS = st.floats(allow_nan=False, allow_infinity=False, width=64)
 SMALL = st.floats(-1e6, 1e6, allow_nan=False)
+#: Coordinates (m): anything within the workspace bound (schemas refuse the rest).
+METRES = st.floats(-s.WORKSPACE_BOUND_M, s.WORKSPACE_BOUND_M, allow_nan=False)
 NONNEG = st.integers(0, 2**62)
 INTS = st.integers(-(2**62), 2**62)
 TEXT = st.text(max_size=12)
@@ -37,7 +39,7 @@ def probabilities(draw: st.DrawFn, max_size: int = 5) -> list[float]:
     return [v / sum(w) for v in w]
 
 
-VEC3 = st.lists(FLOATS, min_size=3, max_size=3)
+VEC3 = st.lists(METRES, min_size=3, max_size=3)
 POSES = st.builds(s.Pose, position=VEC3, orientation=quaternions())
 SUBGOALS = st.builds(s.SubgoalPair, start_state=NONNEG, end_state=NONNEG)
 OPT_NONNEG = st.none() | NONNEG
@@ -76,7 +78,7 @@ def rollouts(draw: st.DrawFn) -> s.Rollout:
     n = draw(st.none() | st.integers(0, 5))  # None: no candidates (PI2-ES-Cov, version 1)
     positions = (
         None if n is None
-        else s.Matrix(rows=n, cols=3, data=draw(st.lists(FLOATS, min_size=3 * n, max_size=3 * n)))
+        else s.Matrix(rows=n, cols=3, data=draw(st.lists(METRES, min_size=3 * n, max_size=3 * n)))
     )
     return s.Rollout(
         episode=draw(NONNEG), rollout_index=draw(NONNEG), subgoal=draw(SUBGOALS),
@@ -132,7 +134,7 @@ STRATEGIES: dict[type[s.KflogMessage], st.SearchStrategy] = {
     s.EndEffectorPose: st.builds(s.EndEffectorPose, frame_id=TEXT, pose=POSES),
     s.FrameTransform: st.builds(
         s.FrameTransform, parent_frame_id=TEXT, child_frame_id=TEXT,
-        translation=st.lists(FLOATS, min_size=3, max_size=3), rotation=quaternions(),
+        translation=st.lists(METRES, min_size=3, max_size=3), rotation=quaternions(),
     ),
     s.PointCloud: clouds(),
     s.GoalFeatures: st.builds(

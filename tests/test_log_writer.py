@@ -135,7 +135,7 @@ _CHILD = textwrap.dedent(
     w = LogWriter(path, flush_interval_s=0.1, fsync=False)
     i = 0
     while True:
-        w.write("/robot/ee_pose", pose(float(i)), i)
+        w.write("/robot/ee_pose", pose(i / 1000), i)  # x in mm: within the workspace
         if i == 49:
             time.sleep(1.0)           # >> one flush interval: 0..49 are on disk
             print("flushed", i, flush=True)
@@ -171,7 +171,7 @@ def test_sigkill_mid_recording_then_recover_keeps_everything_flushed(tmp_path, c
         r = LogReader(out)
     xs = _poses(r)
     assert r.finalised and len(xs) >= 50
-    assert xs == [float(i) for i in range(len(xs))]  # a gap-free prefix
+    assert xs == [i / 1000 for i in range(len(xs))]  # a gap-free prefix
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
@@ -203,7 +203,7 @@ def test_one_writer_shared_by_threads(tmp_path):
 
         def work(k):
             for i in range(200):
-                w.write(f"/t/{k}", _ee(float(i)), i)
+                w.write(f"/t/{k}", _ee(i / 1000), i)
                 w.write("/shared", _ee(float(k)), i)
 
         threads = [threading.Thread(target=work, args=(k,)) for k in range(4)]

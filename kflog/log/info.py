@@ -172,8 +172,43 @@ def inspect_log(path: str | Path, *, check: bool = True) -> LogInfo:
             return info
         info.mcap = True
         _inspect(fh, info, check, problems)
+    if check and not problems and any(t.kflog for t in info.topics):
+        _check_messages(info.path, problems)
     info.problems += [Problem(o, r) for o, r in problems]
     return info
+
+
+#: ``kflog info`` lists at most this many refused messages of a log, then counts the rest.
+MAX_MESSAGE_PROBLEMS = 5
+
+
+def _check_messages(path: Path, problems: list[_check.Problem]) -> None:
+    """Decode and validate every kflog message, as ``LogReader`` does for ``learn`` and
+    ``view``: a message that is no valid model (a value beyond the workspace bound, an
+    unnormalisable quaternion, ...) is a problem at its block's offset."""
+    import warnings
+
+    from kflog.log.reader import LogReader, RecoveredLogWarning
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RecoveredLogWarning)
+            reader = LogReader(path, verify_crcs=False)  # the walk checked every CRC
+        n = 0
+        for channel, msg, offset, _ in reader._iter_raw(None, ordered=False):
+            if channel.id not in reader._decoders:
+                continue  # foreign
+            try:
+                reader._decode(channel, msg, offset)
+            except LogFormatError as exc:
+                n += 1
+                if n <= MAX_MESSAGE_PROBLEMS:
+                    problems.append((exc.offset, exc.reason))
+        if n > MAX_MESSAGE_PROBLEMS:
+            problems.append((None, f"... and {n - MAX_MESSAGE_PROBLEMS} more message(s) "
+                                   "refused"))
+    except LogFormatError as exc:
+        problems.append((exc.offset, exc.reason))
 
 
 def _inspect(fh: BinaryIO, info: LogInfo, check: bool, problems: list[_check.Problem]) -> None:

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mcap.records import Channel
+from pydantic import ValidationError
 
 import schemas as s
 from kflog.constants import SESSION_METADATA, Topic
@@ -27,6 +28,20 @@ from kflog.log.writer import SCHEMA_VERSION_KEY
 
 def _first(pair: tuple) -> tuple:
     return pair[0]
+
+
+def validation_reasons(err: ValidationError, limit: int = 3) -> str:
+    """The reasons of a pydantic error on one line: ``field a.b: message; ...``.
+
+    Values appear as the models' messages quote them (``repr``: escaped), never raw.
+    """
+    parts = []
+    for e in err.errors()[:limit]:
+        msg = str(e["msg"]).removeprefix("Value error, ")
+        loc = ".".join(str(x) for x in e["loc"])
+        parts.append(f"field {loc}: {msg}" if loc else msg)
+    more = len(err.errors()) - limit
+    return "; ".join(parts) + (f"; and {more} more" if more > 0 else "")
 
 
 #: Blocks with at most this many messages are decoded on the read-ahead workers.
@@ -238,7 +253,15 @@ class LogReader:
     def _decode(self, channel: Channel, msg: _index.RawMessage, offset: int) -> s.KflogMessage:
         try:
             return self._decoders[channel.id](msg.data)
-        except Exception as exc:  # protobuf DecodeError, pydantic ValidationError, ...
+        except ValidationError as exc:  # decoded, but not a valid (or plausible) message
+            raise LogFormatError(
+                self.path,
+                offset,
+                f"message on {channel.topic!r} at log time {msg.log_time} ns "
+                f"({self._topics[channel.topic].schema_name}) is refused: "
+                f"{validation_reasons(exc)}",
+            ) from exc
+        except Exception as exc:  # protobuf DecodeError, ...
             raise LogFormatError(
                 self.path,
                 offset,

@@ -20,7 +20,7 @@ from kflog.ros2.bag import Bag, header_stamp_ns
 from kflog.ros2.config import ImportConfig
 from kflog.ros2.pointcloud2 import Cloud, decode
 from kflog.ros2.tf_buffer import TfBuffer, strip_frame
-from schemas import PointCloud
+from schemas import WORKSPACE_BOUND_M, PointCloud, beyond_workspace
 
 
 @dataclass(frozen=True)
@@ -83,13 +83,22 @@ class CloudSegmenter:
         Raises
         ------
         InputError
-            A cloud without frame_id, or no transform to the object frame at its stamp.
+            A cloud without frame_id, with a point beyond the workspace bound
+            (``schemas.WORKSPACE_BOUND_M``), or no transform to the object frame at its
+            stamp.
         """
         from kflog.sim.segmentation import LinkBox, segment_object
 
         t = cloud.stamp_ns
         if not cloud.frame_id:
             raise InputError(f"{self.where}: the cloud at {self.at(t)} has no header.frame_id")
+        far = beyond_workspace(cloud.points)
+        if far is not None:
+            i, v = far
+            raise InputError(
+                f"{self.where}: the cloud at {self.at(t)} in frame {cloud.frame_id!r}: point "
+                f"{i // 3} {'xyz'[i % 3]} = {v:.6g} m is beyond the workspace bound of "
+                f"+-{WORKSPACE_BOUND_M:g} m (schemas.WORKSPACE_BOUND_M)")
         try:
             m = self.tf.lookup(self.object, cloud.frame_id, t)
             boxes = [LinkBox(self.tf.lookup(self.object, b.frame, t), np.asarray(b.lower),

@@ -36,6 +36,7 @@ stamp).
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -43,11 +44,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydantic import ValidationError
 from scipy.spatial.transform import Rotation
 
 from kflog import __version__
 from kflog.constants import STREAM_PERIOD_NS, Frame, Topic
-from kflog.errors import InputError, KflogError
+from kflog.errors import DataWarning, InputError, KflogError
 from kflog.ros2.bag import Bag
 from kflog.ros2.clouds import CloudSegmenter, read_clouds
 from kflog.ros2.config import ImportConfig
@@ -55,6 +57,7 @@ from kflog.ros2.keyframes import POSE_STAMPED, Marks, find_marks
 from kflog.ros2.pointcloud2 import stamp_ns
 from kflog.ros2.tf_buffer import TfBuffer, add_tf_message, matrices, strip_frame
 from schemas import (
+    WORKSPACE_BOUND_M,
     EndEffectorPose,
     FrameNames,
     FrameTransform,
@@ -62,6 +65,7 @@ from schemas import (
     Pose,
     SessionInfo,
     SourceInfo,
+    beyond_workspace,
 )
 
 TF_TYPE = "tf2_msgs/msg/TFMessage"
@@ -125,6 +129,13 @@ class ImportResult:
     time_origin_ns : int
         The epoch instant of log time 0.
     n_ee_samples, n_stream_clouds : int
+    duplicate_keyframes : int
+        Keyframe marks merged into another of the same stamp.
+    duplicate_transforms : int
+        ``/tf`` (and ``--ee-topic``) samples that repeat a stamp of their edge (the last
+        of each stamp is used); a warning names the edges where they differ.
+    warnings : tuple of str
+        What the import doubted (also issued as :class:`kflog.errors.DataWarning`).
     """
 
     bag: Path
@@ -135,6 +146,9 @@ class ImportResult:
     time_origin_ns: int
     n_ee_samples: int
     n_stream_clouds: int
+    duplicate_keyframes: int = 0
+    duplicate_transforms: int = 0
+    warnings: tuple[str, ...] = ()
 
 
 def log_name(bag: str | Path) -> str:
@@ -169,6 +183,37 @@ class _Importer:
     def at(self, t: int) -> str:
         """``t = ... ns (x.xxx s into the bag)`` for errors."""
         return f"t = {t} ns ({(t - self.bag.start_ns) / 1e9:.3f} s into the bag)"
+
+    def check_positions(self, positions: np.ndarray, times: np.ndarray, what: str) -> None:
+        """Refuse positions (n, 3) beyond the workspace bound, naming ``what`` and the time.
+
+        Each transform of the bag was checked as it was read; a chain of them can still
+        add up to more (e.g. two 90 m edges), so what the log is given is checked too.
+        """
+        far = beyond_workspace(np.asarray(positions, dtype=float).reshape(-1, 3))
+        if far is not None:
+            i, v = far
+            raise InputError(
+                f"{self.where}: {what} at {self.at(int(times[i // 3]))}: {'xyz'[i % 3]} = "
+                f"{v:.6g} m is beyond the workspace bound of +-{WORKSPACE_BOUND_M:g} m "
+                "(schemas.WORKSPACE_BOUND_M)")
+
+    def doubts(self, marks: Marks) -> tuple[list[str], int]:
+        """Warnings about the keyframe marks and the transforms; and the tf duplicates."""
+        out = []
+        kf = marks.duplicate_warning(f"{self.where}: {self.opts.keyframe_topic}", self.at)
+        if kf:
+            out.append(kf)
+        dups = self.tf.duplicate_stamps()
+        conflicting = [d for d in dups if d[3]]  # an exact repeat changes nothing: counted
+        for parent, child, n, differ, first in conflicting[:5]:
+            out.append(f"{self.where}: {n} transform(s) {parent!r} -> {child!r} repeat the "
+                       f"stamp of an earlier one (first at {self.at(first)}), {differ} with "
+                       "another value; the last of each stamp is used")
+        if len(conflicting) > 5:
+            out.append(f"{self.where}: ... and {len(conflicting) - 5} more edge(s) with "
+                       "conflicting transforms on one stamp")
+        return out, sum(d[2] for d in dups)
 
     # ------------------------------------------------------------------ pass 1
     def read_small_topics(self) -> Marks:
@@ -255,7 +300,10 @@ class _Importer:
             except InputError as exc:
                 raise InputError(f"{exc} (keyframe {k + 1} at {self.at(int(t))})") from None
             out.append(m)
-        return _pose7(np.asarray(out)), mode
+        poses = _pose7(np.asarray(out))
+        self.check_positions(poses[:, :3], marks.times_ns,
+                             f"keyframe pose in {self.object!r} (from {mode})")
+        return poses, mode
 
     def ee_stream(self, marks: Marks) -> tuple[np.ndarray, np.ndarray]:
         """Stream times (n,) and EE poses (n, 7): 10 Hz over the EE's span, plus keyframes."""
@@ -265,7 +313,10 @@ class _Importer:
         times = np.union1d(grid, kf)
         if not len(times):
             return times, np.zeros((0, 7))
-        return times, _pose7(self.ee(times))
+        poses = _pose7(self.ee(times))
+        self.check_positions(poses[:, :3], times,
+                             f"end-effector pose ({self.ee_source!r} in {self.object!r})")
+        return times, poses
 
 def check_options(opts: ImportOptions) -> tuple[np.ndarray, np.ndarray, str]:
     """Check what does not depend on a bag; return the crop box and the object's name.
@@ -402,6 +453,9 @@ def import_bag(bag: str | Path, out: str | Path, opts: ImportOptions, *,
     with Bag(bag) as b:
         imp = _Importer(b, opts)
         marks = imp.read_small_topics()
+        doubts, tf_dups = imp.doubts(marks)
+        for d in doubts:
+            warnings.warn(d, DataWarning, stacklevel=2)
         base = imp.check_frames()
         poses, pose_mode = imp.keyframe_poses(marks)
         ee_t, ee_poses = imp.ee_stream(marks)
@@ -410,9 +464,12 @@ def import_bag(bag: str | Path, out: str | Path, opts: ImportOptions, *,
                              marks.times_ns)
         world_object = imp.tf.lookup(base, imp.object, int(marks.times_ns[0]))
         world_camera = imp.tf.lookup(base, clouds.frame, clouds.keyframes[0][0])
+        imp.check_positions(world_object[None, :3, 3], marks.times_ns[:1],
+                            f"object pose ({imp.object!r} in {base!r})")
+        imp.check_positions(world_camera[None, :3, 3], [clouds.keyframes[0][0]],
+                            f"camera pose ({clouds.frame!r} in {base!r})")
     origin = int(min([b.start_ns, int(marks.times_ns.min()), *ee_t[:1].tolist(),
                       *[t for t, _ in clouds.stream[:1]]]))
-    bag_tf = bag_transforms(imp.tf, base, origin, int(marks.times_ns[0]))
     source = SourceInfo(
         path=str(Path(bag).resolve()), storage=b.storage, cloud_topic=opts.cloud_topic,
         keyframe_topic=opts.keyframe_topic, keyframe_type=b.topics[opts.keyframe_topic],
@@ -423,6 +480,29 @@ def import_bag(bag: str | Path, out: str | Path, opts: ImportOptions, *,
         config=opts.config_path)
     session = _session(opts, source, imp.object_name, demo_index, origin,
                        (b.end_ns - b.start_ns) / 1e9)
+    try:
+        bag_tf = bag_transforms(imp.tf, base, origin, int(marks.times_ns[0]))
+        rows = _rows(marks, poses, ee_t, ee_poses, clouds, world_object, world_camera,
+                     bag_tf, origin)
+    except ValidationError as exc:  # a check above missed something: still name it
+        from kflog.log.reader import validation_reasons
+
+        raise InputError(f"{b.path}: cannot write the log: {validation_reasons(exc)}"
+                         ) from None
+    _write(Path(out), session, rows)
+    return ImportResult(bag=Path(bag), log=Path(out), poses=poses, times_ns=marks.times_ns,
+                        cloud_points=[len(c.points) for _, c in clouds.keyframes],
+                        time_origin_ns=origin, n_ee_samples=len(ee_t),
+                        n_stream_clouds=len(clouds.stream),
+                        duplicate_keyframes=marks.duplicates, duplicate_transforms=tf_dups,
+                        warnings=tuple(doubts))
+
+
+def _rows(marks: Marks, poses: np.ndarray, ee_t: np.ndarray, ee_poses: np.ndarray,
+          clouds: Any, world_object: np.ndarray, world_camera: np.ndarray,
+          bag_tf: list[tuple[int, FrameTransform]], origin: int
+          ) -> list[tuple[int, int, str, Any]]:
+    """The log's messages as ``(log time, order, topic, message)``."""
     rows: list[tuple[int, int, str, Any]] = [
         (0, 0, Topic.TF, _transform(Frame.WORLD.value, Frame.OBJECT.value, world_object)),
         (0, 1, Topic.TF, _transform(Frame.WORLD.value, Frame.CAMERA.value, world_camera))]
@@ -435,11 +515,7 @@ def import_bag(bag: str | Path, out: str | Path, opts: ImportOptions, *,
             index=k, pose=Pose.from_array(pose), frame_id=Frame.OBJECT.value)))
         rows.append((int(t) - origin, 5, Topic.KEYFRAME_CLOUD, clouds.keyframes[k][1]))
     rows += [(t, 6, Topic.TF, m) for t, m in bag_tf]
-    _write(Path(out), session, rows)
-    return ImportResult(bag=Path(bag), log=Path(out), poses=poses, times_ns=marks.times_ns,
-                        cloud_points=[len(c.points) for _, c in clouds.keyframes],
-                        time_origin_ns=origin, n_ee_samples=len(ee_t),
-                        n_stream_clouds=len(clouds.stream))
+    return rows
 
 
 def _session(opts: ImportOptions, source: SourceInfo, object_name: str, demo_index: int,

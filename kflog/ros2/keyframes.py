@@ -11,12 +11,17 @@ message types are read more closely:
 - ``std_msgs/msg/Bool``: only messages with ``data: true`` count.
 
 A ``geometry_msgs/msg/PoseStamped`` keyframe also carries a pose (the lab published the
-keyframe pose itself), kept for the importer.
+keyframe pose itself), kept for the importer; a position beyond the workspace bound
+(``schemas.WORKSPACE_BOUND_M``) is refused.
+
+Marks that share a stamp are one keyframe (the last one's pose is kept): they are counted
+in ``Marks.duplicates`` so the importer can warn, since five presses on one stamp (a
+publisher that stamps with a stale clock) silently became one keyframe before.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -24,6 +29,7 @@ import numpy as np
 
 from kflog.errors import InputError
 from kflog.ros2.pointcloud2 import stamp_ns
+from schemas import WORKSPACE_BOUND_M, beyond_workspace
 
 JOY = "sensor_msgs/msg/Joy"
 BOOL = "std_msgs/msg/Bool"
@@ -45,12 +51,35 @@ class Marks:
         The PoseStamped keyframes' poses, in ``times_ns`` order; None for other types.
     n_messages : int
         Messages on the topic.
+    duplicates : int
+        Marks dropped because an earlier mark has their stamp (the last one is kept).
+    duplicate_stamps : list of int
+        The stamps (ns) that more than one mark had, sorted.
     """
 
     times_ns: np.ndarray
     clock: str
     poses: list[tuple[str, np.ndarray]] | None
     n_messages: int
+    duplicates: int = 0
+    duplicate_stamps: tuple[int, ...] = ()
+
+    def duplicate_warning(self, where: str,
+                          at: Callable[[int], str] | None = None) -> str | None:
+        """The warning to give about marks that share a stamp, or None.
+
+        ``at`` formats a stamp (default ``t = N ns``).
+        """
+        if not self.duplicates:
+            return None
+        fmt = at or (lambda t: f"t = {t} ns")
+        shown = ", ".join(fmt(t) for t in self.duplicate_stamps[:3])
+        more = ", ..." if len(self.duplicate_stamps) > 3 else ""
+        kept = len(self.times_ns)
+        return (f"{where}: {self.duplicates + kept} keyframe marks but {kept} distinct "
+                f"stamp(s): {self.duplicates} mark(s) repeat the stamp of another ({shown}"
+                f"{more}) and were merged with it into one keyframe (the last one's pose "
+                "kept); check the publisher's clock")
 
 
 def _stamp(msg: Any, msgtype: str) -> int:
@@ -93,7 +122,8 @@ def find_marks(messages: Iterable[tuple[int, Any]], msgtype: str, *, button: int
         raise InputError(f"{where}: --keyframe-button {button} needs a {JOY} topic (this one "
                          f"is {msgtype})")
     marks: dict[int, tuple[str, np.ndarray]] = {}
-    clock, n, pressed = "header", 0, False
+    repeated: set[int] = set()
+    clock, n, pressed, dup = "header", 0, False, 0
     for received, msg in messages:
         n += 1
         if msgtype == JOY:
@@ -109,19 +139,29 @@ def find_marks(messages: Iterable[tuple[int, Any]], msgtype: str, *, button: int
         t = _stamp(msg, msgtype)
         if t <= 0:
             t, clock = received, "receive"
+        if t in marks:
+            dup += 1
+            repeated.add(t)
         if msgtype == POSE_STAMPED:
             pose = _pose7(msg)
             n_q = float(np.linalg.norm(pose[3:]))
             if not np.isfinite(pose).all() or n_q < 1e-9:
                 raise InputError(f"{where}: the PoseStamped at {t} ns is not a pose "
                                  f"(position {pose[:3].tolist()}, quaternion {pose[3:].tolist()})")
+            far = beyond_workspace(pose[:3])
+            if far is not None:
+                raise InputError(
+                    f"{where}: the PoseStamped at {t} ns in frame {msg.header.frame_id!r}: "
+                    f"position {'xyz'[far[0]]} = {far[1]:.6g} m is beyond the workspace "
+                    f"bound of +-{WORKSPACE_BOUND_M:g} m (schemas.WORKSPACE_BOUND_M)")
             pose[3:] /= n_q
             marks[t] = (str(msg.header.frame_id), pose)
         else:
             marks[t] = ("", np.zeros(7))
     times = np.array(sorted(marks), dtype=np.int64)
     poses = [marks[int(t)] for t in times] if msgtype == POSE_STAMPED else None
-    return Marks(times_ns=times, clock=clock, poses=poses, n_messages=n)
+    return Marks(times_ns=times, clock=clock, poses=poses, n_messages=n, duplicates=dup,
+                 duplicate_stamps=tuple(sorted(repeated)))
 
 
 __all__ = ["BOOL", "HEADER", "JOY", "POSE_STAMPED", "Marks", "find_marks"]

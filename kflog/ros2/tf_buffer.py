@@ -23,6 +23,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from kflog.errors import InputError
+from schemas import WORKSPACE_BOUND_M, beyond_workspace
 
 
 def strip_frame(name: str) -> str:
@@ -94,6 +95,25 @@ class _Edge:
                             np.asarray(self.quats)[idx])
         return self._arrays
 
+    def duplicates(self) -> tuple[int, int, int | None]:
+        """Samples dropped because an earlier one has their stamp: (count, how many of
+        them differ from the sample kept, the first such stamp or None)."""
+        t = np.asarray(self.times, dtype=np.int64)
+        if self.static or len(t) < 2:
+            return 0, 0, None
+        order = np.argsort(t, kind="stable")
+        ts = t[order]
+        dropped = np.flatnonzero(ts[1:] == ts[:-1])  # sample order[i] shares order[i + 1]'s
+        if not len(dropped):
+            return 0, 0, None
+        trans, quats = np.asarray(self.translations), np.asarray(self.quats)
+        kept = {int(s): i for i, s in enumerate(ts)}  # the last of each stamp
+        differ = sum(
+            1 for i in dropped
+            if not (np.array_equal(trans[order[i]], trans[order[kept[int(ts[i])]]])
+                    and np.array_equal(quats[order[i]], quats[order[kept[int(ts[i])]]])))
+        return len(dropped), differ, int(ts[dropped[0]])
+
 
 class EdgeSamples(NamedTuple):
     """The samples of one edge: ``child``'s pose in ``parent`` at ``times`` (ns, sorted).
@@ -149,15 +169,24 @@ class TfBuffer:
         Raises
         ------
         InputError
-            On a frame given two parents, on both ``/tf`` and ``/tf_static``, or on a
-            zero quaternion.
+            On a frame given two parents, on both ``/tf`` and ``/tf_static``, on a zero
+            quaternion, or on a translation beyond the workspace bound
+            (``schemas.WORKSPACE_BOUND_M``), naming the frames, the stamp and the value.
         """
         parent, child = strip_frame(parent), strip_frame(child)
         q = np.asarray(rotation, dtype=float)
         n = float(np.linalg.norm(q))
         if not np.isfinite(n) or n < 1e-9 or not np.isfinite(translation).all():
-            raise InputError(f"{self.source}: {topic}: transform {parent} -> {child} at "
-                             f"{stamp_ns} ns is not finite or has a zero quaternion ({q})")
+            raise InputError(f"{self.source}: {topic}: transform {parent!r} -> {child!r} at "
+                             f"{stamp_ns} ns is not finite or has a zero quaternion "
+                             f"(translation {np.asarray(translation).tolist()}, quaternion "
+                             f"{q.tolist()})")
+        far = beyond_workspace(np.asarray(translation, dtype=float))
+        if far is not None:
+            raise InputError(
+                f"{self.source}: {topic}: transform {parent!r} -> {child!r} at {stamp_ns} ns: "
+                f"translation {'xyz'[far[0]]} = {far[1]:.6g} m is beyond the workspace bound "
+                f"of +-{WORKSPACE_BOUND_M:g} m (schemas.WORKSPACE_BOUND_M)")
         edge = self._edges.get(child)
         if edge is None:
             edge = self._edges[child] = _Edge(parent=parent, static=static, topic=topic)
@@ -186,6 +215,22 @@ class TfBuffer:
             if e.topic in topics:
                 t, trans, quats = e.arrays()
                 out.append(EdgeSamples(e.parent, child, e.static, e.topic, t, trans, quats))
+        return out
+
+    def duplicate_stamps(self) -> list[tuple[str, str, int, int, int]]:
+        """Dynamic edges with samples that repeat an earlier sample's stamp.
+
+        Returns
+        -------
+        list of (parent, child, dropped, differing, first stamp ns)
+            ``dropped`` samples were left out (the last of each stamp is used),
+            ``differing`` of them had another value than the one used.
+        """
+        out = []
+        for child, e in sorted(self._edges.items()):
+            n, differ, first = e.duplicates()
+            if n:
+                out.append((e.parent, child, n, differ, int(first)))
         return out
 
     @property

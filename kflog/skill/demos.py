@@ -3,6 +3,12 @@
 This is the adapter between the log format and ``learners``: a demonstration log
 holds ``Topic.KEYFRAME`` (poses in the object frame) and ``Topic.KEYFRAME_CLOUD`` (the
 object cloud at each keyframe, same log time); the learners get arrays.
+
+Every message of the log's trajectory (``EE_POSE``, ``TF``) is decoded too, so a log
+with an implausible pose (beyond ``schemas.WORKSPACE_BOUND_M``) is refused even when its
+keyframes are fine. Keyframes that share a log time cannot be told apart (their clouds
+are keyed by it): the last one is kept, and a :class:`kflog.errors.DataWarning` says how
+many were dropped (``Demonstration.duplicate_keyframes``).
 """
 
 from __future__ import annotations
@@ -15,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from kflog.constants import Topic
-from kflog.errors import InputError, KflogError
+from kflog.errors import DataWarning, InputError, KflogError
 from kflog.log import LogReader, RecoveredLogWarning
 from schemas import Keyframe
 
@@ -33,6 +39,7 @@ class Demonstration:
     labels : list of m str
     times_ns : array of shape (m,), log time of each keyframe
     robot : str, the robot that recorded it (``SessionInfo.robot``)
+    duplicate_keyframes : int, keyframes dropped for sharing a log time with another
     """
 
     path: Path
@@ -43,6 +50,7 @@ class Demonstration:
     labels: list[str]
     times_ns: np.ndarray
     robot: str = "franka_panda_sim"
+    duplicate_keyframes: int = 0
 
 
 def _sequences(kfs: dict[int, Keyframe]) -> list[list[int]]:
@@ -83,9 +91,15 @@ def read_demonstration(path: str | Path) -> Demonstration:
             warnings.simplefilter("ignore", RecoveredLogWarning)
             reader = LogReader(path)
             session = reader.session
-            kfs, clouds = {}, {}
-            for m in reader.messages([Topic.KEYFRAME, Topic.KEYFRAME_CLOUD]):
-                (kfs if m.topic == Topic.KEYFRAME else clouds)[m.log_time_ns] = m.message
+            kfs, clouds, shared = {}, {}, {}
+            for m in reader.messages([Topic.KEYFRAME, Topic.KEYFRAME_CLOUD, Topic.EE_POSE,
+                                      Topic.TF]):
+                if m.topic == Topic.KEYFRAME:
+                    if m.log_time_ns in kfs:
+                        shared[m.log_time_ns] = shared.get(m.log_time_ns, 1) + 1
+                    kfs[m.log_time_ns] = m.message
+                elif m.topic == Topic.KEYFRAME_CLOUD:
+                    clouds[m.log_time_ns] = m.message
             repaired = session is not None and session.kind == "improve" and _repaired(reader)
     except KflogError as exc:
         raise InputError(f"{path}: cannot read the demonstration: {exc}") from exc
@@ -93,6 +107,12 @@ def read_demonstration(path: str | Path) -> Demonstration:
         raise InputError(f"{path}: no session info (metadata 'kflog.session'); not a kflog log?")
     if not kfs:
         raise InputError(f"{path}: no keyframes on topic {Topic.KEYFRAME}")
+    dropped = sum(n - 1 for n in shared.values())
+    if dropped:
+        when = ", ".join(f"{t} ns ({n} keyframes)" for t, n in sorted(shared.items())[:3])
+        warnings.warn(f"{path}: {dropped} keyframe(s) share the log time of another ({when}"
+                      f"{', ...' if len(shared) > 3 else ''}) and were dropped; the last one "
+                      "written at each time is kept", DataWarning, stacklevel=2)
     seqs = _sequences(kfs)
     if session.kind == "improve":
         if not repaired:
@@ -113,7 +133,7 @@ def read_demonstration(path: str | Path) -> Demonstration:
         poses=np.stack([kfs[t].pose.to_array() for t in times]),
         clouds=[clouds[t].points[np.isfinite(clouds[t].points).all(1)] for t in times],
         labels=[kfs[t].label for t in times], times_ns=np.asarray(times, dtype=np.int64),
-        robot=session.robot,
+        robot=session.robot, duplicate_keyframes=dropped,
     )
 
 

@@ -71,7 +71,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Import every bag; print one line per bag; exit 1 if any failed."""
     import sys
+    import warnings
 
+    from kflog.errors import DataWarning
     from kflog.ros2 import ImportOptions, import_bags, load_config
 
     opts = ImportOptions(
@@ -84,11 +86,15 @@ def run(args: argparse.Namespace) -> int:
         if isinstance(r, Exception):
             print(f"kflog import: error: {r}", file=sys.stderr)
         else:
+            for w in r.warnings:
+                print(f"kflog import: warning: {w}", file=sys.stderr)
             print(f"{bag} -> {r.log}  {len(r.poses)} keyframes  {r.n_ee_samples} poses  "
                   f"object points per keyframe {r.cloud_points}")
 
-    results = import_bags(args.bags, args.out, opts, on_result=report,
-                          overwrite=args.overwrite)
+    with warnings.catch_warnings():  # printed by report(), once, without a source line
+        warnings.simplefilter("ignore", DataWarning)
+        results = import_bags(args.bags, args.out, opts, on_result=report,
+                              overwrite=args.overwrite)
     failed = sum(isinstance(r, Exception) for r in results)
     print(f"{len(results) - failed}/{len(results)} bags imported into {args.out}")
     return 1 if failed else 0

@@ -5,7 +5,15 @@ protobuf description derived from the model at run time (``kflog.log``); poses,
 transforms and point clouds use the Foxglove well-known schemas.
 """
 
-from schemas._types import QUAT_TOL, Finite, KflogMessage, Matrix, Pose
+from schemas._types import (
+    QUAT_TOL,
+    WORKSPACE_BOUND_M,
+    Finite,
+    KflogMessage,
+    Matrix,
+    Pose,
+    beyond_workspace,
+)
 from schemas.learning import (
     DBNStateEstimate,
     EpisodeSummary,
@@ -59,6 +67,7 @@ __all__ = [
     "RepairSetup",
     "RobotExecution",
     "Setting",
+    "WORKSPACE_BOUND_M",
     "DBNStateEstimate",
     "EndEffectorPose",
     "EpisodeSummary",
@@ -80,4 +89,5 @@ __all__ = [
     "StepReward",
     "SubgoalFailure",
     "SubgoalPair",
+    "beyond_workspace",
 ]

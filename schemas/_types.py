@@ -55,6 +55,8 @@ def beyond_workspace(values: np.ndarray | list[float]) -> tuple[int, float] | No
             return None  # (also when all are NaN)
     with np.errstate(invalid="ignore"):
         bad = np.flatnonzero(np.abs(np.asarray(a, dtype=np.float64)) > WORKSPACE_BOUND_M)
+    if bad.size == 0:  # e.g. every coordinate NaN (a column's min and max are then NaN)
+        return None
     i = int(bad[0])
     return i, float(a.reshape(-1)[i])
 

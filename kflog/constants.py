@@ -13,6 +13,7 @@ class Topic(StrEnum):
     KEYFRAME = "/demo/keyframe"
     KEYFRAME_CLOUD = "/demo/keyframe_cloud"
     EE_POSE = "/robot/ee_pose"
+    JOINT_STATES = "/robot/joint_states"
     OBJECT_CLOUD = "/camera/object_cloud"
     GOAL_FEATURES = "/perception/goal_features"
     GROUND_TRUTH = "/sim/ground_truth"

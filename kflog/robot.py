@@ -8,6 +8,11 @@ float32 arrays of shape (n, 3) in the object frame; times are integer nanosecond
 the session started. The simulation (:class:`kflog.sim.PandaTaskEnv`) is the built-in
 implementation; a real arm plugs in by implementing :class:`Robot`. Every skill
 execution goes through :mod:`kflog.execution`, which needs nothing else from a robot.
+
+A robot that can report its joints also gets them logged (``/robot/joint_states`` at the
+stream rate, and its links on ``/tf`` when it names its URDF): see :class:`Robot` for the
+optional ``joint_names``, ``joint_state()`` and ``urdf_path``, and
+:data:`JOINT_POSITIONS` for the per-sample arrays of ``Execution.extra``.
 """
 
 from __future__ import annotations
@@ -17,7 +22,15 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from schemas import ObjectGroundTruth
+from schemas import JointState, ObjectGroundTruth
+
+#: Keys of ``Execution.extra`` holding the joints at each sample, arrays of shape
+#: (n, J) in the order of the robot's ``joint_names``: positions (rad or m), velocities
+#: (rad/s or m/s) and efforts (N m or N). Positions are required for a joint stream;
+#: velocities and efforts may be absent.
+JOINT_POSITIONS = "joint_positions"
+JOINT_VELOCITIES = "joint_velocities"
+JOINT_EFFORTS = "joint_efforts"
 
 
 @dataclass
@@ -42,6 +55,9 @@ class Execution:
         Measured tool pose at each keyframe instant.
     commanded : array of shape (K, 7)
         The commanded keyframe poses.
+    extra : dict of str to array of shape (n, ...)
+        Further per-sample arrays, e.g. the joints (:data:`JOINT_POSITIONS`,
+        :data:`JOINT_VELOCITIES`, :data:`JOINT_EFFORTS`, each (n, J)).
     """
 
     t_ns: np.ndarray
@@ -197,6 +213,18 @@ class Robot(Protocol):
     the robot moves. Without one, :data:`DEFAULT_WORKSPACE` applies. It may declare
     ``timing``, a :class:`Timing` (its speed, dwell and stream rate, which the learned
     reward's timing law needs); without one, :data:`DEFAULT_TIMING` applies.
+
+    A robot that knows its joints may also declare (all optional, each used when present):
+
+    - ``joint_names``: a sequence of J URDF joint names, the columns of the joint arrays
+      that :meth:`execute` puts in ``Execution.extra`` at every sample
+      (:data:`JOINT_POSITIONS`, and :data:`JOINT_VELOCITIES` / :data:`JOINT_EFFORTS` when
+      it has them); the logs then hold ``/robot/joint_states`` at the stream rate;
+    - ``joint_state()``: the joints now, a :class:`schemas.JointState` (the simulation
+      fills ``Execution.extra`` from it at each sample; reading it moves nothing);
+    - ``urdf_path``: its URDF file, and ``base_pose_world`` (7,), where its root link
+      sits in the world (default: the world origin); the logs then carry every link's
+      pose on ``/tf`` (parent link -> child link), so Foxglove's URDF layer places it.
     """
 
     def execute(self, poses: np.ndarray, *, capture_clouds: bool = True,
@@ -255,6 +283,43 @@ class SnapshotRobot(ResettableRobot, Protocol):
     def restore(self, state: object) -> None:
         """Restore a state saved by :meth:`snapshot`."""
         ...
+
+
+def robot_joint_names(robot: object) -> list[str] | None:
+    """The robot's declared ``joint_names`` (a list of str), or None."""
+    names = getattr(robot, "joint_names", None)
+    if names is None or isinstance(names, str):
+        return None
+    names = [str(n) for n in names]
+    return names or None
+
+
+def joint_states(ex: Execution, names: list[str] | None) -> list[JointState] | None:
+    """The joints of each sample of ``ex`` as messages, or None when it has none.
+
+    Parameters
+    ----------
+    ex : Execution
+        Its ``extra`` must hold :data:`JOINT_POSITIONS` (n, len(names)); velocities and
+        efforts are added when present with the same shape.
+    names : list of str or None
+        The robot's joint names (:func:`robot_joint_names`).
+    """
+    q = ex.extra.get(JOINT_POSITIONS)
+    if not names or q is None:
+        return None
+    q = np.asarray(q, dtype=float).reshape(len(ex.t_ns), -1)
+    if q.shape[1] != len(names):
+        raise ValueError(f"Execution.extra[{JOINT_POSITIONS!r}] has {q.shape[1]} columns but "
+                         f"the robot names {len(names)} joints")
+    cols = {}
+    for key in (JOINT_VELOCITIES, JOINT_EFFORTS):
+        a = ex.extra.get(key)
+        cols[key] = None if a is None else np.asarray(a, dtype=float).reshape(q.shape)
+    v, e = cols[JOINT_VELOCITIES], cols[JOINT_EFFORTS]
+    return [JointState(names=names, positions=q[i].tolist(),
+                       velocities=[] if v is None else v[i].tolist(),
+                       efforts=[] if e is None else e[i].tolist()) for i in range(len(q))]
 
 
 #: ``SessionInfo.robot`` of the built-in simulation.

@@ -22,6 +22,7 @@ from schemas.session import (
     FrameNames,
     FrameTransform,
     GoalFeatures,
+    JointState,
     Keyframe,
     ObjectGroundTruth,
     PointCloud,
@@ -49,6 +50,7 @@ REGISTRY: dict[str, type[KflogMessage]] = {
         ModelSnapshot,
         RepairSetup,
         RobotExecution,
+        JointState,
     )
 }
 
@@ -66,6 +68,7 @@ __all__ = [
     "FrameNames",
     "FrameTransform",
     "GoalFeatures",
+    "JointState",
     "KflogMessage",
     "Keyframe",
     "Matrix",

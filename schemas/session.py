@@ -215,11 +215,38 @@ class ObjectGroundTruth(KflogMessage):
         return self
 
 
+class JointState(KflogMessage):
+    """The robot's joints at one instant, as ROS ``sensor_msgs/JointState`` has them.
+
+    ``names`` are the URDF joint names; ``positions`` rad (revolute) or m (prismatic);
+    ``velocities`` rad/s or m/s and ``efforts`` N m or N, each empty when the robot does
+    not report it, else one value per name (10 Hz stream, ``/robot/joint_states``).
+    """
+
+    schema_name = "kflog.JointState"
+
+    names: list[str]
+    positions: list[Finite]
+    velocities: list[Finite] = Field(default_factory=list, description="empty: unknown")
+    efforts: list[Finite] = Field(default_factory=list, description="empty: unknown")
+
+    @model_validator(mode="after")
+    def _lengths(self) -> JointState:
+        n = len(self.names)
+        for name in ("positions", "velocities", "efforts"):
+            k = len(getattr(self, name))
+            if k != n and not (k == 0 and name != "positions"):
+                raise ValueError(f"{name} has {k} entries but names has {n}"
+                                 + ("" if name == "positions" else " (give none or one each)"))
+        return self
+
+
 __all__ = [
     "EndEffectorPose",
     "FrameNames",
     "FrameTransform",
     "GoalFeatures",
+    "JointState",
     "Keyframe",
     "ObjectGroundTruth",
     "PointCloud",

@@ -119,6 +119,20 @@ def ground_truths(draw: st.DrawFn) -> s.ObjectGroundTruth:
     )
 
 
+@st.composite
+def joint_states(draw: st.DrawFn) -> s.JointState:
+    names = draw(st.lists(TEXT, max_size=9))
+    n = len(names)
+
+    def values(optional: bool) -> list[float]:
+        sizes = [0, n] if optional else [n]
+        k = draw(st.sampled_from(sizes))
+        return draw(st.lists(FLOATS, min_size=k, max_size=k))
+
+    return s.JointState(names=names, positions=values(False), velocities=values(True),
+                        efforts=values(True))
+
+
 STRATEGIES: dict[type[s.KflogMessage], st.SearchStrategy] = {
     s.SessionInfo: st.builds(
         s.SessionInfo, kind=st.sampled_from(["demonstration", "learn", "replay"]), task=TEXT,
@@ -139,6 +153,7 @@ STRATEGIES: dict[type[s.KflogMessage], st.SearchStrategy] = {
         s.GoalFeatures, values=LISTS, encoder=TEXT, keyframe_index=OPT_NONNEG
     ),
     s.ObjectGroundTruth: ground_truths(),
+    s.JointState: joint_states(),
     s.DBNStateEstimate: dbn_estimates(),
     s.StepReward: st.builds(
         s.StepReward, episode=NONNEG, rollout=NONNEG, step=NONNEG, reward=FLOATS,

@@ -25,7 +25,8 @@ from kflog.constants import Topic
 from kflog.log import LogReader, LogWriter
 from kflog.record import demo_filename, record_demonstrations, write_demonstration
 from kflog.record.demonstrations import _demonstrate
-from kflog.record.frames import scene_frames
+from kflog.record.frames import robot_links, scene_frames
+from kflog.robot import robot_joint_names
 from kflog.sim.camera import CameraConfig
 from kflog.sim.env import PandaTaskEnv
 
@@ -130,11 +131,15 @@ def test_streamed_log_holds_the_messages_of_the_after_the_fact_writer(tmp_path):
         batch = tmp_path / "b.mcap"
         _, camera, hand_offset = scene_frames(env)
         write_demonstration(batch, streamed.session, env.object_pose_world, ex, labels, t0,
-                            camera_pose_world=camera, hand_offset=hand_offset)
+                            camera_pose_world=camera, hand_offset=hand_offset,
+                            links=robot_links(env, hand_offset),
+                            joint_names=robot_joint_names(env))
     a, b = _raw(r.path), _raw(batch)
-    # per sample: tool pose, hand frame, ground truth, cloud; per keyframe: the keyframe
-    # and its cloud; the session and the world -> object, world -> camera frames
-    assert len(a) == len(b) == len(ex.t_ns) * 4 + 2 * len(ex.commanded) + 3
+    # per sample: tool pose, hand frame, ground truth, cloud, joint states and the 9
+    # movable links (7 arm joints, 2 fingers); per keyframe: the keyframe and its cloud;
+    # the session, the world -> object, world -> camera frames, and at t = 0 the arm's
+    # base and its 2 fixed links (panda_link8, panda_grasptarget)
+    assert len(a) == len(b) == len(ex.t_ns) * 14 + 2 * len(ex.commanded) + 3 + 3
     # identical bytes on every topic but the clouds (open3d's RANSAC is not seeded: a
     # cloud can differ by a point between two runs of the same seed)
     assert sorted(x for x in a if x[0] not in _CLOUDS) == sorted(

@@ -184,3 +184,59 @@ def test_the_foxglove_layout_reads_fields_the_logs_have(logs):
         return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
 
     assert sorted(leaves(layout["layout"])) == sorted(panels)
+
+
+def _matrix(tr, q) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    m = np.eye(4)
+    m[:3, :3] = Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix()
+    m[:3, 3] = _xyz(tr)
+    return m
+
+
+@pytest.mark.parametrize("kind", ["demonstration", "execute", "improve"])
+def test_joint_states_at_every_sample_and_links_that_reach_the_hand(logs, kind):
+    from kflog.sim.world import JOINT_NAMES
+    from kflog.urdf import RobotModel, panda_urdf
+
+    messages = decode(logs[kind])
+    ee = [t for topic, t, _ in messages if topic == "/robot/ee_pose"]
+    joints = [(t, pb) for topic, t, pb in messages if topic == "/robot/joint_states"]
+    assert [t for t, _ in joints] == ee and len(ee) > 10  # one per 10 Hz sample
+    assert all(list(pb.names) == list(JOINT_NAMES) for _, pb in joints)
+    assert all(len(pb.velocities) == len(pb.efforts) == 9 for _, pb in joints)
+    # the arm moves: its joints change over the execution
+    q = np.array([list(pb.positions) for _, pb in joints])
+    assert np.ptp(q[:, :7], axis=0).max() > 0.1
+    # each frame has one parent, and the link chain world -> panda_link0 -> ... -> panda_link8
+    # composed with the URDF's fixed hand joint is where the end-effector stream puts the
+    # hand (object -> panda_hand)
+    parents: dict[str, set[str]] = defaultdict(set)
+    latest: dict[str, tuple[str, np.ndarray]] = {}
+    hand = next(j for j in RobotModel.from_urdf(panda_urdf()).joints if j.child == "panda_hand")
+    checked = 0
+    by_time: dict[int, list] = defaultdict(list)
+    for topic, t, pb in messages:
+        if topic == "/tf":
+            by_time[t].append(pb)
+    for t in sorted(by_time):
+        for pb in by_time[t]:
+            parents[pb.child_frame_id].add(pb.parent_frame_id)
+            latest[pb.child_frame_id] = (pb.parent_frame_id, _matrix(pb.translation, pb.rotation))
+
+        def world(frame: str) -> np.ndarray:
+            m = np.eye(4)
+            while frame != "world":
+                parent, tf = latest[frame]
+                m, frame = tf @ m, parent
+            return m
+
+        if "panda_link7" in latest and "panda_hand" in latest and t > 0:
+            a, b = world("panda_link8") @ hand.transform(0.0), world("panda_hand")
+            np.testing.assert_allclose(a, b, atol=1e-5)
+            checked += 1
+    assert checked >= len(ee) - 1  # every sample (but one at t = 0, before the links)
+    assert all(len(p) == 1 for p in parents.values()), {
+        c: p for c, p in parents.items() if len(p) > 1}
+    assert parents["panda_link0"] == {"world"} and parents["panda_link3"] == {"panda_link2"}

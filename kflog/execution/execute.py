@@ -119,7 +119,8 @@ def execute_skill(
     from kflog._files import check_new
     from kflog.log import LogWriter
     from kflog.record import DemoStream
-    from kflog.record.frames import scene_frames
+    from kflog.record.frames import robot_links, scene_frames
+    from kflog.robot import robot_joint_names
     from kflog.sim import CameraConfig, PandaTaskEnv
 
     task = task or skill.task
@@ -140,7 +141,9 @@ def execute_skill(
             with LogWriter(Path(log_path), session=session, overwrite=overwrite) as w:
                 _, camera, hand_offset = scene_frames(env)
                 stream = DemoStream(w, env.object_pose_world, labels, t0, live=True,
-                                    camera_pose_world=camera, hand_offset=hand_offset)
+                                    camera_pose_world=camera, hand_offset=hand_offset,
+                                    links=robot_links(env, hand_offset),
+                                    joint_names=robot_joint_names(env))
                 run, judged = executor.run_means(env, ready.means, on_chunk=stream.chunk)
     return ExecuteResult(
         success=run.success, progress=run.progress, poses=judged.poses,

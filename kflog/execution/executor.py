@@ -195,7 +195,8 @@ def run_chunks(robot: Robot, chunks: Sequence[np.ndarray], *, capture_clouds: bo
     Returns
     -------
     Execution
-        ``keyframe_sample`` indexes the joined samples; ``commanded`` is (sum K_i, 7).
+        ``keyframe_sample`` indexes the joined samples; ``commanded`` is (sum K_i, 7);
+        ``extra`` joins the per-sample arrays every chunk has.
     """
     ws = robot_workspace(robot)
     chunks = [np.asarray(c, dtype=float).reshape(-1, 7) for c in chunks]
@@ -206,6 +207,7 @@ def run_chunks(robot: Robot, chunks: Sequence[np.ndarray], *, capture_clouds: bo
     check_commanded(np.concatenate(chunks) if chunks else np.zeros((0, 7)), ws)
     t: list[int] = []
     ee, clouds, truth, kf, kf_clouds, kf_pose, commanded = [], [], [], [], [], [], []
+    extra: dict[str, list[np.ndarray]] | None = None  # the keys every chunk has
     for chunk in chunks:
         ex = robot.execute(np.asarray(chunk), capture_clouds=capture_clouds,
                            capture_keyframe_clouds=capture_keyframe_clouds)
@@ -219,6 +221,8 @@ def run_chunks(robot: Robot, chunks: Sequence[np.ndarray], *, capture_clouds: bo
         kf_clouds += list(ex.keyframe_clouds)
         kf_pose += list(ex.keyframe_ee_pose)
         commanded += list(ex.commanded)
+        extra = ({k: [v[skip:]] for k, v in ex.extra.items()} if extra is None else
+                 {k: v + [ex.extra[k][skip:]] for k, v in extra.items() if k in ex.extra})
         if on_chunk is not None:
             on_chunk(ex, skip)
         if after_chunk is not None:
@@ -227,7 +231,8 @@ def run_chunks(robot: Robot, chunks: Sequence[np.ndarray], *, capture_clouds: bo
         t_ns=np.asarray(t, dtype=np.int64), ee_pose=np.asarray(ee).reshape(-1, 7),
         clouds=clouds, ground_truth=truth, keyframe_sample=np.asarray(kf, dtype=np.int64),
         keyframe_clouds=kf_clouds, keyframe_ee_pose=np.asarray(kf_pose).reshape(-1, 7),
-        commanded=np.asarray(commanded).reshape(-1, 7))
+        commanded=np.asarray(commanded).reshape(-1, 7),
+        extra={k: np.concatenate(v) for k, v in (extra or {}).items()})
 
 
 def expected_samples_per_keyframe(poses: np.ndarray, timing: Timing | None = None) -> float:

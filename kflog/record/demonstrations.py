@@ -9,7 +9,10 @@ A log holds (topics from ``kflog.constants.Topic``):
   PointCloud per keyframe, at the instant the robot reached it. The measured tool pose
   at that instant is on ``EE_POSE`` (it differs by a few mm where the tool presses on
   the object, e.g. a lid that is already shut);
-- ``EE_POSE``, ``OBJECT_CLOUD``, ``GROUND_TRUTH``: the 10 Hz streams (object frame).
+- ``EE_POSE``, ``OBJECT_CLOUD``, ``GROUND_TRUTH``: the 10 Hz streams (object frame);
+- ``JOINT_STATES``: the arm's joints at each 10 Hz sample, and on ``TF`` each URDF link
+  in its parent link (movable joints at 10 Hz, fixed ones and ``world -> panda_link0``
+  at t = 0; :class:`kflog.record.frames.LinkFrames`).
 
 Log times are nanoseconds of simulated time since the demonstration started. Demo ``d``
 of a recording with seed ``s`` uses :func:`demo_seed` ``(s, d)`` for both the teacher
@@ -38,8 +41,8 @@ from kflog._files import PARTIAL_SUFFIX, publish
 from kflog.constants import Frame, Topic
 from kflog.errors import InputError
 from kflog.log import LogWriter
-from kflog.record.frames import hand_poses, scene_frames
-from kflog.robot import Execution
+from kflog.record.frames import LinkFrames, hand_poses, robot_links, scene_frames
+from kflog.robot import Execution, joint_states
 from kflog.sim.camera import CameraConfig
 from kflog.sim.env import PandaTaskEnv
 from kflog.sim.tasks import TCP_OFFSET, get_task
@@ -47,6 +50,7 @@ from kflog.sim.teachers import TEACHERS
 from schemas import (
     EndEffectorPose,
     FrameTransform,
+    JointState,
     Keyframe,
     ObjectGroundTruth,
     PointCloud,
@@ -115,11 +119,15 @@ class DemoStream:
     and ``on_keyframe``. ``t0_ns`` (the session clock when the demonstration started)
     is subtracted from every sample time. ``live``: flush to disk at least every
     ``_STREAM_FLUSH_S`` of wall time (the demonstration is being recorded now).
+    ``links``: the robot's URDF links, written on ``TF`` from each sample's joints.
+    ``joint_names``: the robot's (:func:`kflog.robot.robot_joint_names`), for
+    :meth:`chunk` to read the joints of an Execution.
     """
 
     def __init__(self, w: LogWriter, object_pose_world: np.ndarray, labels: list[str],
                  t0_ns: int, *, live: bool = False, camera_pose_world: np.ndarray | None = None,
-                 hand_offset: float | None = None) -> None:
+                 hand_offset: float | None = None, links: LinkFrames | None = None,
+                 joint_names: list[str] | None = None) -> None:
         self._w = w
         self._labels = labels
         self._t0 = int(t0_ns)
@@ -137,14 +145,23 @@ class DemoStream:
                 translation=np.asarray(camera_pose_world)[:3].tolist(),
                 rotation=np.asarray(camera_pose_world)[3:].tolist()), 0)
         self._hand_offset = hand_offset
+        self._links = links
+        self._joint_names = joint_names
+        for tf in links.static() if links is not None else ():
+            w.write(Topic.TF, tf, 0)
 
     def sample(self, t_ns: int, ee_pose: np.ndarray, ground_truth: ObjectGroundTruth | None,
-               cloud: np.ndarray | None) -> None:
-        """One 10 Hz sample: tool pose (7,), ground truth, object cloud (n, 3) or None."""
+               cloud: np.ndarray | None, joints: JointState | None = None) -> None:
+        """One 10 Hz sample: tool pose (7,), ground truth, object cloud (n, 3) or None,
+        the robot's joints or None."""
         t = int(t_ns) - self._t0
         self._times.append(t)
         self._w.write(Topic.EE_POSE, EndEffectorPose(frame_id=Frame.OBJECT.value,
                                                      pose=Pose.from_array(ee_pose)), t)
+        if joints is not None:
+            self._w.write(Topic.JOINT_STATES, joints, t)
+            for tf in self._links.moving(joints) if self._links is not None else ():
+                self._w.write(Topic.TF, tf, t)
         if self._hand_offset is not None:  # object -> panda_hand follows the tool
             hand = hand_poses(np.asarray(ee_pose)[None], self._hand_offset)[0]
             self._w.write(Topic.TF, FrameTransform(
@@ -173,9 +190,11 @@ class DemoStream:
         reports it (``on_chunk``): its samples after the first ``skip``, then its
         keyframes, numbered on from the previous chunks'."""
         base = len(self._times) - skip
+        joints = joint_states(ex, self._joint_names)
         for i in range(skip, len(ex.t_ns)):
             self.sample(int(ex.t_ns[i]), ex.ee_pose[i], ex.ground_truth[i],
-                        ex.clouds[i] if ex.clouds else None)
+                        ex.clouds[i] if ex.clouds else None,
+                        None if joints is None else joints[i])
         for j, i in enumerate(ex.keyframe_sample):
             self.keyframe(self._keyframes, base + int(i), ex.commanded[j],
                           ex.keyframe_clouds[j] if ex.keyframe_clouds else None)
@@ -185,20 +204,24 @@ class DemoStream:
 def write_demonstration(path: Path, session: SessionInfo, object_pose_world: np.ndarray,
                         ex: Execution, labels: list[str], t0_ns: int, *,
                         overwrite: bool = False, camera_pose_world: np.ndarray | None = None,
-                        hand_offset: float | None = None) -> None:
+                        hand_offset: float | None = None, links: LinkFrames | None = None,
+                        joint_names: list[str] | None = None) -> None:
     """Write one demonstration's execution to an MCAP log at ``path``, after the fact.
 
     ``t0_ns`` (the session clock when the demonstration started) is subtracted from
     every sample time. The messages are those :func:`record_demonstration` streams
     (the samples first, then the keyframes). An existing ``path`` raises InputError
-    unless ``overwrite``.
+    unless ``overwrite``. ``links`` and ``joint_names``: as :class:`DemoStream`'s.
     """
     with LogWriter(path, session=session, overwrite=overwrite) as w:
         stream = DemoStream(w, object_pose_world, labels, t0_ns,
-                            camera_pose_world=camera_pose_world, hand_offset=hand_offset)
+                            camera_pose_world=camera_pose_world, hand_offset=hand_offset,
+                            links=links, joint_names=joint_names)
+        joints = joint_states(ex, joint_names)
         for i, t in enumerate(ex.t_ns):
             stream.sample(int(t), ex.ee_pose[i], ex.ground_truth[i],
-                          ex.clouds[i] if ex.clouds else None)
+                          ex.clouds[i] if ex.clouds else None,
+                          None if joints is None else joints[i])
         for k, i in enumerate(ex.keyframe_sample):
             stream.keyframe(k, int(i), ex.commanded[k],
                             ex.keyframe_clouds[k] if ex.keyframe_clouds else None)
@@ -238,7 +261,8 @@ def record_demonstration(env: PandaTaskEnv, path: str | Path, *, teacher: str, s
         poses, labels, t0 = _start_demo(env, teacher, seed, demo_index)
         _, camera, hand_offset = scene_frames(env)
         stream = DemoStream(w, env.object_pose_world, labels, t0, live=True,
-                            camera_pose_world=camera, hand_offset=hand_offset)
+                            camera_pose_world=camera, hand_offset=hand_offset,
+                            links=robot_links(env, hand_offset))
         ex = env.execute(poses, on_sample=stream.sample, on_keyframe=stream.keyframe)
     final = ex.final_ground_truth
     return DemoResult(path=path, keyframes=ex.commanded, measured=ex.keyframe_ee_pose,

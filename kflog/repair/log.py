@@ -6,7 +6,9 @@ across the simulator resets of a run. Used by :mod:`kflog.repair.session`.
 
 ``/tf`` holds ``world -> object`` (and ``world -> camera`` when the robot knows it) at
 t = 0, and ``object -> panda_hand`` at every end-effector sample when the tool offset is
-known (:func:`scene_frames`), so Foxglove can place every message.
+known (:func:`scene_frames`), so Foxglove can place every message. A robot that reports
+its joints gets ``/robot/joint_states`` at every sample, and one that names its URDF
+its links on ``/tf`` too (:class:`kflog.record.frames.LinkFrames`).
 """
 
 from __future__ import annotations
@@ -16,7 +18,8 @@ import numpy as np
 import schemas as s
 from kflog.constants import STREAM_PERIOD_NS, Frame, Topic
 from kflog.log import LogWriter
-from kflog.record.frames import hand_poses
+from kflog.record.frames import LinkFrames, hand_poses
+from kflog.robot import Execution, joint_states
 from learners import quaternion as quat
 from learners.policy_search import EpisodeRecord, UpdateRecord
 from learners.subgoals import Assessment
@@ -63,10 +66,13 @@ class RepairLog:
         self.writer = writer
         self.clock = SessionClock()
         self.hand_offset: float | None = None
+        self.links: LinkFrames | None = None
+        self.joint_names: list[str] | None = None
 
     def frames(self, object_pose_world: np.ndarray | None,
                camera_pose_world: np.ndarray | None = None,
-               hand_offset: float | None = None) -> None:
+               hand_offset: float | None = None, *, links: LinkFrames | None = None,
+               joint_names: list[str] | None = None) -> None:
         """The static ``/tf`` at t = 0 and how the end-effector frame follows the stream.
 
         Parameters
@@ -79,6 +85,11 @@ class RepairLog:
         hand_offset : float, optional
             Tool-centre-point offset (m) along the hand's z; when given, :meth:`stream`
             writes ``object -> panda_hand`` at every end-effector sample.
+        links : LinkFrames, optional
+            The robot's URDF links: fixed ones written now, movable ones with each
+            sample's joints (:meth:`stream`).
+        joint_names : list of str, optional
+            The robot's joint names, to read an Execution's joints (:meth:`joint_states`).
         """
         identity = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
         pose = identity if object_pose_world is None else object_pose_world
@@ -87,17 +98,26 @@ class RepairLog:
             camera = _transform(Frame.WORLD.value, Frame.CAMERA.value, camera_pose_world)
             self._w(Topic.TF, camera, 0)
         self.hand_offset = hand_offset
+        self.links, self.joint_names = links, joint_names
+        for tf in links.static() if links is not None else ():
+            self._w(Topic.TF, tf, 0)
+
+    def joint_states(self, ex: Execution) -> list[s.JointState] | None:
+        """The joints of each sample of ``ex`` (None without :meth:`frames`' names)."""
+        return joint_states(ex, self.joint_names)
 
     def _w(self, topic: str, msg: s.KflogMessage, t: int | None = None) -> None:
         if self.writer is not None:
             self.writer.write(topic, msg, self.clock.tick() if t is None else int(t))
 
     def stream(self, t_ns: np.ndarray, ee_poses: np.ndarray, clouds: list | None = None,
-               ground_truth: list | None = None) -> None:
-        """10 Hz end-effector poses, object clouds and ground truth (already placed times).
+               ground_truth: list | None = None,
+               joints: list[s.JointState] | None = None) -> None:
+        """10 Hz end-effector poses, object clouds, ground truth and joints (already
+        placed times).
 
         With a ``hand_offset`` (:meth:`frames`) each sample also carries the hand frame
-        on ``/tf`` (``object -> panda_hand``).
+        on ``/tf`` (``object -> panda_hand``); with ``links``, the movable links.
         """
         hands = None if self.hand_offset is None else hand_poses(ee_poses, self.hand_offset)
         for i, t in enumerate(t_ns):
@@ -109,6 +129,10 @@ class RepairLog:
                 self._w(Topic.OBJECT_CLOUD, clouds[i], t)
             if ground_truth:
                 self._w(Topic.GROUND_TRUTH, ground_truth[i], t)
+            if joints:
+                self._w(Topic.JOINT_STATES, joints[i], t)
+                for tf in self.links.moving(joints[i]) if self.links is not None else ():
+                    self._w(Topic.TF, tf, t)
 
     def keyframes(self, t_ns: np.ndarray, poses: np.ndarray, clouds: list,
                   action_states: np.ndarray) -> None:

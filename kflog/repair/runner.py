@@ -131,7 +131,7 @@ class RobotRunner:
         log, run, judged, poses = self.log, mean.run, mean.judgement, mean.poses
         t = log.clock.place(run.t_ns)
         clouds = self._cloud_msgs(run.clouds)
-        log.stream(t, run.ee, clouds, run.ground_truth)
+        log.stream(t, run.ee, clouds, run.ground_truth, log.joint_states(run.execution))
         kf = run.kf_sample.astype(int)
         log.keyframes(t[kf], quat.normalize_poses(np.asarray(poses)), [clouds[i] for i in kf],
                       self.traj.action_states)
@@ -183,7 +183,8 @@ class RobotRunner:
                      start: MeanState, window, seed: int | None) -> None:
         log, episode = self.log, ctx.episode + 1
         t = log.clock.place(run.t_ns)
-        log.stream(t, run.ee, self._cloud_msgs(run.clouds), run.ground_truth)
+        log.stream(t, run.ee, self._cloud_msgs(run.clouds), run.ground_truth,
+                   log.joint_states(run.execution))
         log.rewards(episode, ctx.rollout_index, t, run.rewards, run.beliefs)
         kf = np.concatenate([[0], run.kf_sample])  # the start keyframe, then the reached ones
         poses = np.concatenate([run.ee[:1], commanded])

@@ -29,13 +29,14 @@ from kflog.execution import (
     check_commanded,
     prepare,
 )
-from kflog.record.frames import scene_frames
+from kflog.record.frames import robot_links, scene_frames
 from kflog.repair.log import RepairLog
 from kflog.repair.runner import RobotRunner
 from kflog.robot import (
     SIM_ROBOT,
     ResettableRobot,
     Timing,
+    robot_joint_names,
     robot_name,
     robot_timing,
     robot_workspace,
@@ -293,7 +294,8 @@ def improve(
                 perturbations=perturbations, skill_json=skill_to_json(skill),
                 samples=ready.samples_per_keyframe, timing=timing,
                 sampler_name=sampler.name, robot=env))
-            log.frames(*scene_frames(env))
+            log.frames(*scene_frames(env), links=robot_links(env, scene_frames(env)[2]),
+                       joint_names=robot_joint_names(env))
             log.snapshot(-1, skill_to_json(ready.skill))
             result = run_search(runner, sampler, ready.means, config=cfg,
                                 observer=_Observer(log, ready.skill, cfg.rollouts_per_episode,

@@ -14,7 +14,14 @@ from typing import Any
 import numpy as np
 
 from kflog.errors import InputError
-from kflog.robot import Execution, Timing, Workspace
+from kflog.robot import (
+    JOINT_EFFORTS,
+    JOINT_POSITIONS,
+    JOINT_VELOCITIES,
+    Execution,
+    Timing,
+    Workspace,
+)
 from kflog.sim._geometry import (
     angle_between,
     interpolate,
@@ -26,8 +33,16 @@ from kflog.sim._geometry import (
 from kflog.sim.camera import CameraConfig, DepthCamera
 from kflog.sim.segmentation import LinkBox, SegmentationConfig, segment_object
 from kflog.sim.tasks import TaskSpec, get_task
-from kflog.sim.world import PHYSICS_HZ, REST_Q, PandaWorld, WorldState, mesh_local_boxes
-from schemas import ObjectGroundTruth
+from kflog.sim.world import (
+    JOINT_NAMES,
+    PHYSICS_HZ,
+    REST_Q,
+    PandaWorld,
+    WorldState,
+    mesh_local_boxes,
+)
+from kflog.urdf import panda_urdf
+from schemas import JointState, ObjectGroundTruth
 
 #: Mean tool speed along a segment (m/s) and the angular speed limit (rad/s).
 LINEAR_SPEED = 0.15
@@ -98,6 +113,10 @@ class PandaTaskEnv:
     #: How the simulated arm moves and samples (the learned reward's timing law needs it).
     timing = Timing(linear_speed=LINEAR_SPEED, min_segment_s=MIN_SEGMENT_S, dwell_s=DWELL_S,
                     sample_hz=float(SAMPLE_HZ))
+    #: The joints ``joint_state`` reports and ``Execution.extra`` holds (URDF names).
+    joint_names = JOINT_NAMES
+    #: The arm's URDF; its root link ``panda_link0`` sits at the world origin.
+    urdf_path = str(panda_urdf())
 
     def __init__(self, task: str | TaskSpec, *, camera: CameraConfig | None = None,
                  gui: bool = False, segmentation: SegmentationConfig | None = None) -> None:
@@ -213,6 +232,12 @@ class PandaTaskEnv:
         """Measured tool pose (7,) in the object frame."""
         return self.to_object(self.world.tcp_world())
 
+    def joint_state(self) -> JointState:
+        """The arm's and fingers' joints now (read from pybullet; moves nothing)."""
+        q, dq, tau = self.world.joint_states()
+        return JointState(names=list(JOINT_NAMES), positions=q.tolist(),
+                          velocities=dq.tolist(), efforts=tau.tolist())
+
     def ground_truth(self) -> ObjectGroundTruth:
         """The object's joint, task progress and the physical success test."""
         q = self.world.object_q()
@@ -260,8 +285,8 @@ class PandaTaskEnv:
     # ------------------------------------------------------------------ acting
     def execute(self, poses: np.ndarray, *, capture_clouds: bool = True,
                 capture_keyframe_clouds: bool = True,
-                on_sample: Callable[[int, np.ndarray, ObjectGroundTruth, np.ndarray | None],
-                                    None] | None = None,
+                on_sample: Callable[[int, np.ndarray, ObjectGroundTruth, np.ndarray | None,
+                                     JointState], None] | None = None,
                 on_keyframe: Callable[[int, int, np.ndarray, np.ndarray | None], None]
                 | None = None,
                 ) -> Execution:
@@ -282,7 +307,8 @@ class PandaTaskEnv:
             Capture the object cloud at each keyframe instant.
         on_sample : callable, optional
             Called with each 10 Hz sample as it is taken: ``(t_ns, ee_pose (7,),
-            ground_truth, cloud (n, 3) or None)`` (streaming a recording to disk).
+            ground_truth, cloud (n, 3) or None, joints)`` with the JointState of
+            :meth:`joint_state` (streaming a recording to disk).
         on_keyframe : callable, optional
             Called as each keyframe is reached: ``(k, sample_index, commanded pose (7,),
             cloud (n, 3) or None)``, after the ``on_sample`` of that sample.
@@ -308,7 +334,8 @@ class PandaTaskEnv:
             t_ns=np.asarray(rec.t, dtype=np.int64), ee_pose=np.asarray(rec.ee),
             clouds=rec.clouds, ground_truth=rec.gt,
             keyframe_sample=np.asarray(kf_idx, dtype=np.int64), keyframe_clouds=kf_clouds,
-            keyframe_ee_pose=np.asarray(kf_pose).reshape(-1, 7), commanded=poses)
+            keyframe_ee_pose=np.asarray(kf_pose).reshape(-1, 7), commanded=poses,
+            extra=rec.joint_arrays())
 
     def check_motion(self, poses: np.ndarray) -> None:
         """Refuse, before any motion, poses (K, 7) this robot must not be given.
@@ -388,8 +415,8 @@ class _Recorder:
     """Collects the 10 Hz samples of one execution."""
 
     def __init__(self, env: PandaTaskEnv, capture_clouds: bool,
-                 on_sample: Callable[[int, np.ndarray, ObjectGroundTruth, np.ndarray | None],
-                                     None] | None = None) -> None:
+                 on_sample: Callable[[int, np.ndarray, ObjectGroundTruth, np.ndarray | None,
+                                      JointState], None] | None = None) -> None:
         self.env = env
         self.capture = capture_clouds
         self.on_sample = on_sample
@@ -397,16 +424,27 @@ class _Recorder:
         self.ee: list[np.ndarray] = []
         self.gt: list[ObjectGroundTruth] = []
         self.clouds: list[np.ndarray] = []
+        self.joints: list[JointState] = []
 
     def sample(self) -> None:
         self.t.append(self.env.clock_ns)
         self.ee.append(self.env.ee_pose())
         self.gt.append(self.env.ground_truth())
+        self.joints.append(self.env.joint_state())  # a read: steps nothing
         if self.capture:
             self.clouds.append(self.env.object_cloud())
         if self.on_sample is not None:
             self.on_sample(self.t[-1], self.ee[-1], self.gt[-1],
-                           self.clouds[-1] if self.capture else None)
+                           self.clouds[-1] if self.capture else None, self.joints[-1])
+
+    def joint_arrays(self) -> dict[str, np.ndarray]:
+        """``Execution.extra``'s joint arrays (n, 9) of the samples taken."""
+        def col(name: str) -> np.ndarray:
+            return np.array([getattr(j, name) for j in self.joints], dtype=float).reshape(
+                len(self.joints), len(JOINT_NAMES))
+
+        return {JOINT_POSITIONS: col("positions"), JOINT_VELOCITIES: col("velocities"),
+                JOINT_EFFORTS: col("efforts")}
 
 
 __all__ = ["EnvState", "PandaTaskEnv", "task_workspace"]

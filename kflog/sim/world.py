@@ -26,6 +26,9 @@ DT = 1.0 / PHYSICS_HZ
 
 _ARM_JOINTS = list(range(7))
 _FINGER_JOINTS = [9, 10]
+#: URDF names of the joints ``PandaWorld.joint_states`` reads: the arm's, then the fingers'.
+JOINT_NAMES = (*(f"panda_joint{i + 1}" for i in range(7)), "panda_finger_joint1",
+               "panda_finger_joint2")
 _HAND_LINK = 8
 _ARM_FORCES = [87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0]
 _LOWER = [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973]
@@ -152,6 +155,20 @@ class PandaWorld:
         m = pose_to_matrix(np.array([*s[4], *s[5]]))
         m[:3, 3] += m[:3, 2] * TCP_OFFSET
         return matrix_to_pose(m)
+
+    def joint_states(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Positions, velocities and applied motor torques/forces of ``JOINT_NAMES``.
+
+        Read-only: queries pybullet's joint states, steps and changes nothing.
+
+        Returns
+        -------
+        positions, velocities, efforts : arrays of shape (9,)
+            rad, rad/s, N m for the arm's 7 joints; m, m/s, N for the 2 fingers.
+        """
+        states = self.client.getJointStates(self.robot, _ARM_JOINTS + _FINGER_JOINTS)
+        a = np.array([(s[0], s[1], s[3]) for s in states], dtype=float)
+        return a[:, 0], a[:, 1], a[:, 2]
 
     def link_frames(self, links: list[int]) -> list[np.ndarray]:
         """World 4x4 frames of the robot links ``links`` (URDF link frames)."""

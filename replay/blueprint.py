@@ -52,6 +52,9 @@ def _eye(run: RunSummary) -> rrb.EyeControls3D | None:
     lo, hi = np.asarray(run.bounds[0]), np.asarray(run.bounds[1])
     centre = 0.5 * (lo + hi)
     radius = max(float(np.linalg.norm(hi - lo)), 0.3)
+    if run.arm is not None:  # back off until the whole arm is in view too
+        far = max(float(np.linalg.norm(np.asarray(p) - centre)) for p in run.arm)
+        radius = max(radius, 1.2 * far)
     position = centre + radius * np.array([0.75, -0.9, 0.55])
     return rrb.EyeControls3D(
         position=position.tolist(), look_target=centre.tolist(), eye_up=[0.0, 0.0, 1.0]
@@ -89,7 +92,7 @@ def _scene(run: RunSummary, name: str | None = None) -> rrb.Spatial3DView:
     """The run's 3D scene in the object frame (where keyframes and emissions live)."""
     return rrb.Spatial3DView(
         origin=run.object_entity,
-        contents=[f"{_paths.world(run.run)}/**"],
+        contents=[f"{_paths.world(run.run)}/**", *run.models],
         name=f"3D: {name or run.label}",
         eye_controls=_eye(run),
     )

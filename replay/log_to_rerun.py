@@ -17,7 +17,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import rerun as rr
 
-from replay import _model, _paths, _scene, _series, _text, _ucb
+from replay import _model, _paths, _robot, _scene, _series, _text, _ucb
 from replay._clock import TimelineLookup, rollout_start
 from replay._frames import FrameTree, log_transforms
 from schemas import (
@@ -27,6 +27,7 @@ from schemas import (
     EpisodeSummary,
     FrameTransform,
     GoalFeatures,
+    JointState,
     Keyframe,
     KflogMessage,
     ModelSnapshot,
@@ -69,6 +70,12 @@ class RunSummary:
     bounds : pair of 3-tuples or None
         Lowest and highest corner (m, object frame) of the keyframes, end-effector poses
         and rollout candidates, for placing the 3D camera; None when there are none.
+    models : tuple of str
+        Entity-path patterns of the URDF models drawn (arm, table, object), which the
+        3D views include beside ``/{run}/world/**`` (:mod:`replay._robot`).
+    arm : pair of 3-tuples or None
+        The drawn arm's base and a point above it (m, object frame): the 3D camera backs
+        off to show it whole. None when no arm is drawn.
     """
 
     run: str
@@ -80,6 +87,8 @@ class RunSummary:
     skipped: dict[str, int] = field(default_factory=dict)
     unreadable_snapshots: int = 0
     bounds: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+    models: tuple[str, ...] = ()
+    arm: tuple[tuple[float, ...], tuple[float, ...]] | None = None
 
     def has(self, kind: type[KflogMessage]) -> bool:
         """Whether any message of ``kind`` was logged."""
@@ -136,7 +145,8 @@ class SessionMapper:
         self.color = color
         self._growing = clock is None
         self.clock = clock or TimelineLookup.build([], [])
-        self.tree = FrameTree(self.run, frames)
+        self.tree = FrameTree(self.run, [f for f in frames if not _robot.is_link_transform(f)])
+        self.models = _robot.SceneModels(rec, self.run, self.tree.root, self.tree.entity("object"))
         self._several = several_demos
         self.counts: Counter = Counter()
         self.skipped: Counter = Counter()
@@ -163,6 +173,7 @@ class SessionMapper:
         self._text: list[tuple[int, KflogMessage]] = []
         self._steps0: list[tuple[int, StepReward]] = []
         self._summaries = 0
+        self._world_object: np.ndarray | None = None
 
     # -- public ------------------------------------------------------------------------
     def add(self, topic: str, t: int, msg: object, *, wall_ns: int | None = None) -> None:
@@ -171,6 +182,11 @@ class SessionMapper:
         t = int(t)
         if kind not in _HANDLERS:
             self.skipped[f"{topic} ({kind.__name__})"] += 1
+            return
+        if kind is FrameTransform and _robot.is_link_transform(msg):
+            # the arm's own links: drawn from the joint states (replay._robot)
+            self.counts[kind.__name__] += 1
+            self.models.base(msg)
             return
         if self._failures and not (
             kind is SubgoalFailure and msg.episode == self._failures[0][1].episode
@@ -211,6 +227,10 @@ class SessionMapper:
             _series.log_step_rewards(rec, run, clock, pairs[StepReward])
         if DBNStateEstimate in b:
             _series.log_estimates(rec, run, clock, pairs[DBNStateEstimate])
+        if JointState in b:
+            self.models.joints(clock, pairs[JointState])
+        if ObjectGroundTruth in b:
+            self.models.ground_truth(clock, pairs[ObjectGroundTruth])
         if GoalFeatures in b or ObjectGroundTruth in b:
             _series.log_features(
                 rec, run, clock, pairs.get(GoalFeatures, []), pairs.get(ObjectGroundTruth, []),
@@ -245,6 +265,7 @@ class SessionMapper:
         bounds = None
         if self._lo is not None and self._hi is not None:
             bounds = (tuple(self._lo.tolist()), tuple(self._hi.tolist()))
+        base = self.models.base_in_object(self._world_object)
         return RunSummary(
             run=self.run,
             label=self.label,
@@ -255,6 +276,8 @@ class SessionMapper:
             skipped=dict(self.skipped),
             unreadable_snapshots=self._bad_snapshots,
             bounds=bounds,
+            models=tuple(self.models.entities),
+            arm=None if base is None else (tuple(base[0].tolist()), tuple(base[1].tolist())),
         )
 
     # -- internals ---------------------------------------------------------------------
@@ -282,9 +305,12 @@ class SessionMapper:
 
     def _session_info(self, topic: str, t: int, msg: SessionInfo) -> None:
         self._session = self._session or msg
+        self.models.session(self._session)
 
     def _transform(self, topic: str, t: int, msg: FrameTransform) -> None:
         self.tree.add(msg)
+        if msg.parent_frame_id == "world" and msg.child_frame_id == "object":
+            self._world_object = np.array([*msg.translation, *msg.rotation])
 
     def _ee(self, topic: str, t: int, msg: EndEffectorPose) -> None:
         xyz = np.asarray(msg.pose.position, dtype=float)
@@ -416,10 +442,11 @@ _HANDLERS: dict[type, Callable[[SessionMapper, str, int, object], None]] = {
     DBNStateEstimate: SessionMapper._buffered,
     GoalFeatures: SessionMapper._buffered,
     ObjectGroundTruth: SessionMapper._buffered,
+    JointState: SessionMapper._buffered,
 }
 #: Types logged by ``SessionMapper.flush`` as column batches.
 _BUFFERED = (FrameTransform, PointCloud, EndEffectorPose, StepReward, DBNStateEstimate,
-             GoalFeatures, ObjectGroundTruth)
+             GoalFeatures, ObjectGroundTruth, JointState)
 #: Types that may get a line in the run's text log (``_text.describe``).
 _DESCRIBED = (SessionInfo, Keyframe, SubgoalFailure, Rollout, PolicyUpdate, EpisodeSummary,
               DBNStateEstimate)

@@ -109,10 +109,14 @@ def log_ee(
 
 
 def log_path(
-    rec: rr.RecordingStream, entity: str, clock: TimelineLookup, times: np.ndarray, xyz: np.ndarray
+    rec: rr.RecordingStream, entity: str, clock: TimelineLookup, times: np.ndarray, xyz: np.ndarray,
+    returns: Sequence[float] = (),
 ) -> None:
     """The end-effector path ``xyz`` (array of shape (n, 3)) sampled at ``times`` (ns):
-    one static line without rollouts, else one strip per rollout in effect."""
+    one static line without rollouts, else one strip per rollout in effect, coloured by
+    that rollout's return (``returns[k]`` of the k-th rollout by start time, normalised
+    [0, 250]: blue lowest, red highest; the initial execution and rollouts without a
+    known return keep the end-effector colour)."""
     if not clock.has_rollouts:
         rec.log(
             entity,
@@ -122,17 +126,22 @@ def log_path(
         return
     # group by rollout; samples before the first rollout (the initial assessment) are -1
     counter = np.searchsorted(clock.rollout_starts, times, side="right") - 1
-    starts, strips = [], []
+    starts, strips, colors = [], [], []
     for k in np.unique(counter):
         sel = counter == k
         if sel.sum() >= 2:
             starts.append(int(times[sel][0]))
             strips.append(xyz[sel])
+            known = 0 <= k < len(returns)
+            colors.append(
+                tuple(int(c) for c in _paths.ramp(np.array([returns[k] / 250.0]))[0])
+                if known else _paths.COLOR_EE
+            )
     if strips:
         rec.send_columns(
             entity,
             indexes=clock.columns(starts),
-            columns=rr.LineStrips3D.columns(strips=strips, colors=[_paths.COLOR_EE] * len(strips)),
+            columns=rr.LineStrips3D.columns(strips=strips, colors=colors),
         )
 
 

@@ -18,7 +18,7 @@ import numpy as np
 import rerun as rr
 
 from replay import _model, _paths, _robot, _scene, _series, _text, _ucb
-from replay._clock import TimelineLookup, rollout_start
+from replay._clock import TimelineLookup, rollout_start, shown_return
 from replay._frames import FrameTree, log_transforms
 from schemas import (
     REGISTRY,
@@ -337,7 +337,11 @@ class SessionMapper:
             self._ee_pending[frame] = [p for p in rows if before is not None and p[0] >= before]
             times = np.asarray([t for t, _ in done], dtype=np.int64)
             xyz = np.asarray([p for _, p in done])
-            _scene.log_path(self.rec, f"{self.tree.entity(frame)}/ee_path", self.clock, times, xyz)
+            returns = [shown_return(r) for _, r in
+                       sorted(self._rollouts, key=lambda p: rollout_start(*p))]
+            _scene.log_path(
+                self.rec, f"{self.tree.entity(frame)}/ee_path", self.clock, times, xyz, returns
+            )
 
     def _keyframe(self, topic: str, t: int, msg: Keyframe) -> None:
         if not self._seqs or msg.index <= self._seqs[-1][-1].index:

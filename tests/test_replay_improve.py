@@ -161,3 +161,36 @@ def test_check_exits_3_when_the_log_differs_from_the_replay(improve_log, tmp_pat
                  "--rollout", str(target[1]), "--check"])
     assert code == 3
     assert "DIFFERS" in capsys.readouterr().out
+
+
+def test_rollout_paths_are_coloured_by_return_and_the_arm_moves(improve_log, tmp_path):
+    from replay._clock import rollout_start, shown_return
+    from replay._paths import ramp
+
+    path, messages = improve_log
+    rec = new_stream()
+    rec.save(tmp_path / "v.rrd")
+    (viewed,) = log_files(rec, [path])
+    rec.flush()
+    rec.disconnect()
+    rrd, s = read_rrd(tmp_path / "v.rrd"), viewed.summary
+    r = LogReader(path)
+    rollouts = sorted(((m.log_time_ns, m.message) for m in r.messages("/policy/rollout")),
+                      key=lambda p: rollout_start(*p))
+    starts = [rollout_start(*p) for p in rollouts]
+    rows = rrd[f"{s.object_entity}/ee_path"].series("LineStrips3D:colors", "sim_time")
+    coloured = 0
+    for t, colors in rows:
+        k = int(np.searchsorted(starts, t, side="right")) - 1
+        if k < 0:
+            continue  # the initial execution, before any rollout
+        want = ramp(np.array([shown_return(rollouts[k][1]) / 250.0]))[0]
+        got = np.asarray(colors[0], dtype=np.uint32)
+        assert got == (int(want[0]) << 24 | int(want[1]) << 16 | int(want[2]) << 8 | int(want[3]))
+        coloured += 1
+    assert coloured >= len(rollouts) - 1 and len({c[0] for _, c in rows}) >= 2
+    # the arm is drawn and moves with every execution's joint states
+    joints = list(r.messages("/robot/joint_states"))
+    assert len(joints) == r.topics["/robot/ee_pose"].count
+    moved = rrd[f"/{s.run}/urdf/panda/joints/panda_joint4"].rows
+    assert len(moved) == len(joints)

@@ -15,6 +15,9 @@ class Topic(StrEnum):
     EE_POSE = "/robot/ee_pose"
     JOINT_STATES = "/robot/joint_states"
     OBJECT_CLOUD = "/camera/object_cloud"
+    CAMERA_RGB = "/camera/rgb"
+    CAMERA_DEPTH = "/camera/depth"
+    CAMERA_CALIBRATION = "/camera/calibration"
     GOAL_FEATURES = "/perception/goal_features"
     GROUND_TRUTH = "/sim/ground_truth"
     TF = "/tf"
@@ -41,6 +44,10 @@ class Frame(StrEnum):
 #: Rate of the end-effector, cloud, goal-feature and ground-truth streams while executing.
 STREAM_HZ = 10.0
 STREAM_PERIOD_NS = int(1e9 / STREAM_HZ)
+
+#: Default rate (Hz of log time) of a demonstration log's camera images between keyframes
+#: (``kflog record --image-hz``; every keyframe has its images too).
+IMAGE_HZ = 2.0
 
 #: MCAP metadata record holding the SessionInfo as JSON.
 SESSION_METADATA = "kflog.session"

@@ -92,7 +92,9 @@ def _scene(run: RunSummary, name: str | None = None) -> rrb.Spatial3DView:
     """The run's 3D scene in the object frame (where keyframes and emissions live)."""
     return rrb.Spatial3DView(
         origin=run.object_entity,
-        contents=[f"{_paths.world(run.run)}/**", *run.models],
+        # the camera's frustum and colour image, not its depth back-projected as points
+        contents=[f"{_paths.world(run.run)}/**", *run.models,
+                  *[f"- {c}/depth" for c in run.cameras]],
         name=f"3D: {name or run.label}",
         eye_controls=_eye(run),
     )
@@ -134,6 +136,14 @@ def _demonstration(runs: Sequence[RunSummary]) -> rrb.Container:
         )
     if any(r.has(ObjectGroundTruth) for r in runs):
         side.append(_plot("True progress", [f"{x}/progress" for x in p]))
+    cameras = [c for r in runs for c in r.cameras]
+    if cameras:  # the first run's camera: colour and depth images, one tab each
+        side.insert(0, rrb.Tabs(
+            rrb.Spatial2DView(origin=cameras[0], contents=[f"{cameras[0]}/rgb"],
+                              name="Camera RGB"),
+            rrb.Spatial2DView(origin=cameras[0], contents=[f"{cameras[0]}/depth"],
+                              name="Camera depth"),
+            name="Camera"))
     if any(r.has(DBNStateEstimate) for r in runs):
         side.append(_bars(runs[0]))
     side.append(_text(runs))

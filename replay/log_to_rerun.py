@@ -17,11 +17,13 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import rerun as rr
 
-from replay import _model, _paths, _robot, _scene, _series, _text, _ucb
+from replay import _camera, _model, _paths, _robot, _scene, _series, _text, _ucb
 from replay._clock import TimelineLookup, rollout_start, shown_return
 from replay._frames import FrameTree, log_transforms
 from schemas import (
     REGISTRY,
+    CameraCalibration,
+    CompressedImage,
     DBNStateEstimate,
     EndEffectorPose,
     EpisodeSummary,
@@ -34,6 +36,7 @@ from schemas import (
     ObjectGroundTruth,
     PointCloud,
     PolicyUpdate,
+    RawImage,
     Rollout,
     SessionInfo,
     StepReward,
@@ -76,6 +79,9 @@ class RunSummary:
     arm : pair of 3-tuples or None
         The drawn arm's base and a point above it (m, object frame): the 3D camera backs
         off to show it whole. None when no arm is drawn.
+    cameras : tuple of str
+        Pinhole entities of the camera images logged (:mod:`replay._camera`), each shown
+        in a 2D view.
     """
 
     run: str
@@ -89,6 +95,7 @@ class RunSummary:
     bounds: tuple[tuple[float, ...], tuple[float, ...]] | None = None
     models: tuple[str, ...] = ()
     arm: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+    cameras: tuple[str, ...] = ()
 
     def has(self, kind: type[KflogMessage]) -> bool:
         """Whether any message of ``kind`` was logged."""
@@ -174,6 +181,7 @@ class SessionMapper:
         self._steps0: list[tuple[int, StepReward]] = []
         self._summaries = 0
         self._world_object: np.ndarray | None = None
+        self._cameras: list[str] = []
 
     # -- public ------------------------------------------------------------------------
     def add(self, topic: str, t: int, msg: object, *, wall_ns: int | None = None) -> None:
@@ -227,6 +235,9 @@ class SessionMapper:
             _series.log_step_rewards(rec, run, clock, pairs[StepReward])
         if DBNStateEstimate in b:
             _series.log_estimates(rec, run, clock, pairs[DBNStateEstimate])
+        if CompressedImage in b or RawImage in b:
+            _camera.log_images(rec, tree, clock, pairs.get(CompressedImage, []),
+                               pairs.get(RawImage, []))
         if JointState in b:
             self.models.joints(clock, pairs[JointState])
         if ObjectGroundTruth in b:
@@ -278,6 +289,7 @@ class SessionMapper:
             bounds=bounds,
             models=tuple(self.models.entities),
             arm=None if base is None else (tuple(base[0].tolist()), tuple(base[1].tolist())),
+            cameras=tuple(self._cameras),
         )
 
     # -- internals ---------------------------------------------------------------------
@@ -419,6 +431,11 @@ class SessionMapper:
         if msg.candidate_positions is not None:
             self._extend(msg.candidate_positions.to_array())
 
+    def _calibration(self, topic: str, t: int, msg: CameraCalibration) -> None:
+        entity = _camera.log_calibration(self.rec, self.tree, msg)
+        if entity not in self._cameras:
+            self._cameras.append(entity)
+
     def _update(self, topic: str, t: int, msg: PolicyUpdate) -> None:
         _model.log_updates(self.rec, self._obj(), self.clock, [(t, msg)])
 
@@ -447,10 +464,13 @@ _HANDLERS: dict[type, Callable[[SessionMapper, str, int, object], None]] = {
     GoalFeatures: SessionMapper._buffered,
     ObjectGroundTruth: SessionMapper._buffered,
     JointState: SessionMapper._buffered,
+    CameraCalibration: SessionMapper._calibration,
+    CompressedImage: SessionMapper._buffered,
+    RawImage: SessionMapper._buffered,
 }
 #: Types logged by ``SessionMapper.flush`` as column batches.
 _BUFFERED = (FrameTransform, PointCloud, EndEffectorPose, StepReward, DBNStateEstimate,
-             GoalFeatures, ObjectGroundTruth, JointState)
+             GoalFeatures, ObjectGroundTruth, JointState, CompressedImage, RawImage)
 #: Types that may get a line in the run's text log (``_text.describe``).
 _DESCRIBED = (SessionInfo, Keyframe, SubgoalFailure, Rollout, PolicyUpdate, EpisodeSummary,
               DBNStateEstimate)

@@ -18,6 +18,8 @@ from schemas.learning import (
 )
 from schemas.repair import KeyframeOffset, RepairSetup, RobotExecution, Setting
 from schemas.session import (
+    CameraCalibration,
+    CompressedImage,
     EndEffectorPose,
     FrameNames,
     FrameTransform,
@@ -26,6 +28,7 @@ from schemas.session import (
     Keyframe,
     ObjectGroundTruth,
     PointCloud,
+    RawImage,
     SessionInfo,
     SourceInfo,
 )
@@ -51,10 +54,16 @@ REGISTRY: dict[str, type[KflogMessage]] = {
         RepairSetup,
         RobotExecution,
         JointState,
+        CompressedImage,
+        RawImage,
+        CameraCalibration,
     )
 }
 
 __all__ = [
+    "CameraCalibration",
+    "CompressedImage",
+    "RawImage",
     "QUAT_TOL",
     "REGISTRY",
     "KeyframeOffset",

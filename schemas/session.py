@@ -9,7 +9,7 @@ epoch (a log imported from a rosbag2 recording) says which instant its time 0 is
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
@@ -241,7 +241,82 @@ class JointState(KflogMessage):
         return self
 
 
+class CompressedImage(KflogMessage):
+    """An encoded camera image (``format`` ``png`` or ``jpeg``). Encoded as
+    ``foxglove.CompressedImage``; ``data`` is the file's bytes."""
+
+    schema_name = "foxglove.CompressedImage"
+    encoding = "foxglove.CompressedImage"
+
+    frame_id: str = "camera_optical"
+    format: str = "png"
+    data: bytes
+
+
+class RawImage(KflogMessage):
+    """An uncompressed image. Encoded as ``foxglove.RawImage``.
+
+    ``encoding`` as ROS names it: ``16UC1`` is a depth image in millimetres (0 where
+    invalid), ``rgb8`` 3 bytes per pixel; rows are ``step`` bytes apart, top row first.
+    """
+
+    schema_name = "foxglove.RawImage"
+    encoding = "foxglove.RawImage"
+
+    frame_id: str = "camera_optical"
+    width: NonNegInt
+    height: NonNegInt
+    image_encoding: str = Field("16UC1", description="ROS image encoding, e.g. 16UC1, rgb8")
+    step: NonNegInt
+    data: bytes
+
+    @model_validator(mode="after")
+    def _size(self) -> RawImage:
+        if len(self.data) != self.step * self.height:
+            raise ValueError(f"data has {len(self.data)} bytes but step * height = "
+                             f"{self.step * self.height}")
+        return self
+
+    def to_array(self) -> np.ndarray:
+        """The pixels: (height, width) for ``16UC1`` / ``32FC1``, (height, width, 3) for
+        ``rgb8``."""
+        dtype = {"16UC1": "<u2", "32FC1": "<f4", "rgb8": np.uint8, "mono8": np.uint8}.get(
+            self.image_encoding)
+        if dtype is None:
+            raise ValueError(f"unsupported image encoding {self.image_encoding!r}")
+        rows = np.frombuffer(self.data, dtype=np.uint8).reshape(self.height, self.step)
+        a = rows.view(dtype) if np.dtype(dtype).itemsize > 1 else rows
+        channels = 3 if self.image_encoding == "rgb8" else 1
+        a = a[:, : self.width * channels]
+        return a.reshape(self.height, self.width, 3) if channels == 3 else a
+
+
+class CameraCalibration(KflogMessage):
+    """A pinhole camera's intrinsics, as ROS ``sensor_msgs/CameraInfo`` has them. Encoded
+    as ``foxglove.CameraCalibration``.
+
+    ``K`` (3x3, row-major) maps points of ``frame_id`` (an optical frame: x right, y
+    down, z forward) to pixels whose centres are at integer coordinates; ``P`` is 3x4,
+    ``R`` 3x3 (identity for a monocular camera), ``D`` empty without distortion.
+    """
+
+    schema_name = "foxglove.CameraCalibration"
+    encoding = "foxglove.CameraCalibration"
+
+    frame_id: str = "camera_optical"
+    width: NonNegInt
+    height: NonNegInt
+    distortion_model: str = ""
+    D: list[Finite] = Field(default_factory=list)
+    K: Annotated[list[Finite], Field(min_length=9, max_length=9)]
+    R: Annotated[list[Finite], Field(min_length=9, max_length=9)] = [
+        1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+    P: Annotated[list[Finite], Field(min_length=12, max_length=12)]
+
+
 __all__ = [
+    "CameraCalibration",
+    "CompressedImage",
     "EndEffectorPose",
     "FrameNames",
     "FrameTransform",
@@ -250,6 +325,7 @@ __all__ = [
     "Keyframe",
     "ObjectGroundTruth",
     "PointCloud",
+    "RawImage",
     "SessionInfo",
     "SessionKind",
     "SourceInfo",

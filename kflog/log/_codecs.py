@@ -17,11 +17,16 @@ from dataclasses import dataclass
 from functools import cache
 
 import numpy as np
+from foxglove_schemas_protobuf.CameraCalibration_pb2 import (
+    CameraCalibration as PbCameraCalibration,
+)
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage as PbCompressedImage
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform as PbFrameTransform
 from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
 from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud as PbPointCloud
 from foxglove_schemas_protobuf.Pose_pb2 import Pose as PbPose
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame as PbPoseInFrame
+from foxglove_schemas_protobuf.RawImage_pb2 import RawImage as PbRawImage
 from google.protobuf.descriptor_pb2 import FileDescriptorSet
 from google.protobuf.message import Message
 from google.protobuf.timestamp_pb2 import Timestamp
@@ -274,6 +279,44 @@ def _decode_cloud(data: bytes | memoryview) -> s.PointCloud:
     )
 
 
+def _encode_compressed(m: s.CompressedImage, t: int) -> bytes:
+    pb = PbCompressedImage(frame_id=m.frame_id, format=m.format, data=m.data)
+    _set_stamp(pb.timestamp, t)
+    return pb.SerializeToString()
+
+
+def _decode_compressed(data: bytes) -> s.CompressedImage:
+    pb = PbCompressedImage.FromString(data)
+    return s.CompressedImage(frame_id=pb.frame_id, format=pb.format, data=pb.data)
+
+
+def _encode_raw_image(m: s.RawImage, t: int) -> bytes:
+    pb = PbRawImage(frame_id=m.frame_id, width=m.width, height=m.height,
+                    encoding=m.image_encoding, step=m.step, data=m.data)
+    _set_stamp(pb.timestamp, t)
+    return pb.SerializeToString()
+
+
+def _decode_raw_image(data: bytes) -> s.RawImage:
+    pb = PbRawImage.FromString(data)
+    return s.RawImage(frame_id=pb.frame_id, width=pb.width, height=pb.height,
+                      image_encoding=pb.encoding, step=pb.step, data=pb.data)
+
+
+def _encode_calibration(m: s.CameraCalibration, t: int) -> bytes:
+    pb = PbCameraCalibration(frame_id=m.frame_id, width=m.width, height=m.height,
+                             distortion_model=m.distortion_model, D=m.D, K=m.K, R=m.R, P=m.P)
+    _set_stamp(pb.timestamp, t)
+    return pb.SerializeToString()
+
+
+def _decode_calibration(data: bytes) -> s.CameraCalibration:
+    pb = PbCameraCalibration.FromString(data)
+    return s.CameraCalibration(frame_id=pb.frame_id, width=pb.width, height=pb.height,
+                               distortion_model=pb.distortion_model, D=list(pb.D), K=list(pb.K),
+                               R=list(pb.R), P=list(pb.P))
+
+
 def _kflog_encoder(model: type[s.KflogMessage]) -> Callable[[s.KflogMessage, int], bytes]:
     cls = _proto.message_class(model)
 
@@ -289,6 +332,9 @@ _FOXGLOVE: dict[str, tuple[type[Message], Callable, Callable]] = {
     "foxglove.PoseInFrame": (PbPoseInFrame, _encode_pose_in_frame, _decode_pose_in_frame),
     "foxglove.FrameTransform": (PbFrameTransform, _encode_transform, _decode_transform),
     "foxglove.PointCloud": (PbPointCloud, _encode_cloud, _decode_cloud),
+    "foxglove.CompressedImage": (PbCompressedImage, _encode_compressed, _decode_compressed),
+    "foxglove.RawImage": (PbRawImage, _encode_raw_image, _decode_raw_image),
+    "foxglove.CameraCalibration": (PbCameraCalibration, _encode_calibration, _decode_calibration),
 }
 
 

@@ -12,7 +12,10 @@ A log holds (topics from ``kflog.constants.Topic``):
 - ``EE_POSE``, ``OBJECT_CLOUD``, ``GROUND_TRUTH``: the 10 Hz streams (object frame);
 - ``JOINT_STATES``: the arm's joints at each 10 Hz sample, and on ``TF`` each URDF link
   in its parent link (movable joints at 10 Hz, fixed ones and ``world -> panda_link0``
-  at t = 0; :class:`kflog.record.frames.LinkFrames`).
+  at t = 0; :class:`kflog.record.frames.LinkFrames`);
+- ``CAMERA_RGB``, ``CAMERA_DEPTH`` (and ``CAMERA_CALIBRATION`` once): the camera's images
+  at each keyframe and at ``images_hz`` between them (:mod:`kflog.record.images`;
+  ``images_hz=None``, ``kflog record --images off``: none).
 
 Log times are nanoseconds of simulated time since the demonstration started. Demo ``d``
 of a recording with seed ``s`` uses :func:`demo_seed` ``(s, d)`` for both the teacher
@@ -42,6 +45,7 @@ from kflog.constants import Frame, Topic
 from kflog.errors import InputError
 from kflog.log import LogWriter
 from kflog.record.frames import LinkFrames, hand_poses, robot_links, scene_frames
+from kflog.record.images import IMAGE_HZ, ImageStream
 from kflog.robot import Execution, joint_states
 from kflog.sim.camera import CameraConfig
 from kflog.sim.env import PandaTaskEnv
@@ -121,14 +125,17 @@ class DemoStream:
     ``_STREAM_FLUSH_S`` of wall time (the demonstration is being recorded now).
     ``links``: the robot's URDF links, written on ``TF`` from each sample's joints.
     ``joint_names``: the robot's (:func:`kflog.robot.robot_joint_names`), for
-    :meth:`chunk` to read the joints of an Execution.
+    :meth:`chunk` to read the joints of an Execution. ``images``: writes the camera's
+    images at the samples and keyframes (:class:`kflog.record.images.ImageStream`).
     """
 
     def __init__(self, w: LogWriter, object_pose_world: np.ndarray, labels: list[str],
                  t0_ns: int, *, live: bool = False, camera_pose_world: np.ndarray | None = None,
                  hand_offset: float | None = None, links: LinkFrames | None = None,
-                 joint_names: list[str] | None = None) -> None:
+                 joint_names: list[str] | None = None, images: ImageStream | None = None,
+                 ) -> None:
         self._w = w
+        self._images = images
         self._labels = labels
         self._t0 = int(t0_ns)
         self._live = live
@@ -171,6 +178,8 @@ class DemoStream:
             self._w.write(Topic.GROUND_TRUTH, ground_truth, t)
         if cloud is not None:
             self._w.write(Topic.OBJECT_CLOUD, _cloud(cloud), t)
+        if self._images is not None:
+            self._images.sample(t)
         if self._live and time.monotonic() - self._flushed >= _STREAM_FLUSH_S:
             self._w.flush()
             self._flushed = time.monotonic()
@@ -184,6 +193,8 @@ class DemoStream:
                                                label=self._labels[k]), t)
         if cloud is not None:
             self._w.write(Topic.KEYFRAME_CLOUD, _cloud(cloud), t)
+        if self._images is not None:
+            self._images.keyframe(t)
 
     def chunk(self, ex: Execution, skip: int) -> None:
         """One motion chunk of a skill's execution, as :func:`kflog.execution.run_chunks`
@@ -228,7 +239,8 @@ def write_demonstration(path: Path, session: SessionInfo, object_pose_world: np.
 
 
 def record_demonstration(env: PandaTaskEnv, path: str | Path, *, teacher: str, seed: int,
-                         demo_index: int, overwrite: bool = False) -> DemoResult:
+                         demo_index: int, overwrite: bool = False,
+                         images_hz: float | None = IMAGE_HZ) -> DemoResult:
     """Reset ``env``, let ``teacher`` demonstrate once, streaming the log to ``path``.
 
     The log is written as ``path.partial`` while the robot moves (flushed to disk at
@@ -246,6 +258,9 @@ def record_demonstration(env: PandaTaskEnv, path: str | Path, *, teacher: str, s
     demo_index : int
     overwrite : bool
         Replace an existing ``path`` (otherwise InputError, before anything moves).
+    images_hz : float or None
+        Rate (Hz) of the camera's images between keyframes (every keyframe has them);
+        None: no images.
     """
     if teacher not in TEACHERS:
         raise InputError(f"unknown teacher {teacher!r}; choose one of {', '.join(TEACHERS)}")
@@ -260,9 +275,11 @@ def record_demonstration(env: PandaTaskEnv, path: str | Path, *, teacher: str, s
     with LogWriter(path, session=session, overwrite=overwrite) as w:  # refuses an old log
         poses, labels, t0 = _start_demo(env, teacher, seed, demo_index)
         _, camera, hand_offset = scene_frames(env)
+        images = None if not images_hz else ImageStream(
+            w, env.camera.last_images, env.camera.intrinsics(), hz=images_hz)
         stream = DemoStream(w, env.object_pose_world, labels, t0, live=True,
                             camera_pose_world=camera, hand_offset=hand_offset,
-                            links=robot_links(env, hand_offset))
+                            links=robot_links(env, hand_offset), images=images)
         ex = env.execute(poses, on_sample=stream.sample, on_keyframe=stream.keyframe)
     final = ex.final_ground_truth
     return DemoResult(path=path, keyframes=ex.commanded, measured=ex.keyframe_ee_pose,
@@ -275,7 +292,7 @@ def record_demonstrations(task: str, teacher: str, n_demos: int, seed: int,
                           gui: bool = False,
                           on_demo: Callable[[DemoResult], None] | None = None,
                           redo_failed: int = 0, overwrite: bool = False,
-                          ) -> list[DemoResult]:
+                          images_hz: float | None = IMAGE_HZ) -> list[DemoResult]:
     """Record ``n_demos`` demonstrations of ``task`` into ``out_dir``.
 
     Parameters
@@ -300,6 +317,9 @@ def record_demonstrations(task: str, teacher: str, n_demos: int, seed: int,
         Replace the logs of an earlier recording with the same task, teacher and seed.
         Without it, any such log in ``out_dir`` or ``out_dir/rejected/`` (or a
         ``.partial`` one left by a crash) raises InputError before anything is recorded.
+    images_hz : float or None
+        Rate (Hz) of the camera's images between keyframes (default ``IMAGE_HZ``, 2 Hz;
+        every keyframe has them); None: no images (smaller logs).
     """
     spec = get_task(task)
     _check_counts(n_demos, redo_failed, teacher)
@@ -316,7 +336,7 @@ def record_demonstrations(task: str, teacher: str, n_demos: int, seed: int,
         def attempt(d: int) -> DemoResult:
             return record_demonstration(env, out / demo_filename(task, teacher, seed, d),
                                         teacher=teacher, seed=seed, demo_index=d,
-                                        overwrite=overwrite)
+                                        overwrite=overwrite, images_hz=images_hz)
 
         def reject(r: DemoResult) -> None:
             _reject(r.path, overwrite=overwrite)

@@ -114,13 +114,37 @@ class DepthCamera:
         v = (1.0 - 2.0 * (np.arange(config.height) + 0.5) / config.height) * ty
         uu, vv = np.meshgrid(u, v)
         self._rays = np.stack([uu.ravel(), vv.ravel(), -np.ones(uu.size)], axis=1)
+        self._last: tuple[object, np.ndarray] | None = None  # (pybullet's rgb, depth)
+
+    def intrinsics(self) -> np.ndarray:
+        """The pinhole matrix K (3, 3) of the optical frame (x right, y down, z forward),
+        pixel centres at integer coordinates (ROS ``CameraInfo``)."""
+        cfg = self.config
+        f = 0.5 * cfg.height / np.tan(np.deg2rad(cfg.fov_v_deg) / 2.0)  # square pixels
+        return np.array([[f, 0.0, (cfg.width - 1) / 2.0], [0.0, f, (cfg.height - 1) / 2.0],
+                         [0.0, 0.0, 1.0]])
+
+    def last_images(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The colour and depth images of the latest :meth:`capture` (None before one).
+
+        Returns
+        -------
+        rgb : array of shape (height, width, 3), uint8
+        depth : array of shape (height, width), float
+            As the capture measured it (noise included), m, NaN where invalid.
+        """
+        if self._last is None:
+            return None
+        cfg = self.config
+        rgb = np.asarray(self._last[0], dtype=np.uint8).reshape(cfg.height, cfg.width, 4)
+        return rgb[:, :, :3], self._last[1]
 
     def capture(self, rng: np.random.Generator | None = None, *,
                 with_mask: bool = False) -> DepthFrame:
         """Render a depth frame; ``rng`` draws the depth noise when ``noise_std > 0``."""
         cfg = self.config
         flags = 0 if with_mask else pybullet.ER_NO_SEGMENTATION_MASK
-        _, _, _, zbuf, seg = self.client.getCameraImage(
+        _, _, rgb, zbuf, seg = self.client.getCameraImage(
             cfg.width, cfg.height, self._view, self._proj, renderer=pybullet.ER_TINY_RENDERER,
             flags=flags)
         zbuf = np.asarray(zbuf, dtype=float).reshape(cfg.height, cfg.width)
@@ -128,6 +152,7 @@ class DepthCamera:
         if cfg.noise_std > 0 and rng is not None:
             depth = depth + rng.normal(0.0, 1.0, depth.shape) * cfg.noise_std * depth**2
         depth[(depth < cfg.min_range) | (depth > cfg.max_range)] = np.nan
+        self._last = (rgb, depth)  # converted only when asked for (last_images)
         cam = self._rays * depth.reshape(-1, 1)
         pts = cam @ self.world_T_camera[:3, :3].T + self.world_T_camera[:3, 3]
         mask = np.asarray(seg, dtype=np.int64).reshape(cfg.height, cfg.width) if with_mask \

@@ -6,7 +6,7 @@ import argparse
 
 from kflog.app.cli import _types as ty
 from kflog.app.cli._live import add_live_argument, live_session
-from kflog.constants import N_DEMOS, RECORD_CAMERA_HEIGHT, RECORD_CAMERA_WIDTH
+from kflog.constants import IMAGE_HZ, N_DEMOS, RECORD_CAMERA_HEIGHT, RECORD_CAMERA_WIDTH
 from kflog.sim.tasks import TASK_NAMES
 from kflog.sim.teachers import TEACHERS
 
@@ -43,6 +43,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--overwrite", action="store_true",
                    help="replace the logs of an earlier recording with the same task, teacher "
                    "and seed in OUT (default: refuse, naming them)")
+    p.add_argument("--images", choices=("on", "off"), default="on",
+                   help="the camera's RGB and depth images on /camera/rgb and /camera/depth, "
+                   "at every keyframe and at --image-hz between them (default on; off for "
+                   "small logs)")
+    p.add_argument("--image-hz", type=ty.float_in(0.1, 10.0), default=IMAGE_HZ, metavar="HZ",
+                   help=f"rate of the images between keyframes (default {IMAGE_HZ:g} Hz)")
     p.add_argument("--gui", action="store_true", help="show the pybullet GUI")
     add_live_argument(p)
     p.set_defaults(func=run)
@@ -67,7 +73,8 @@ def run(args: argparse.Namespace) -> int:
                                         camera=camera, gui=args.gui,
                                         on_demo=lambda _r: bar.update(1),
                                         redo_failed=args.redo_failed,
-                                        overwrite=args.overwrite)
+                                        overwrite=args.overwrite,
+                                        images_hz=args.image_hz if args.images == "on" else None)
     for r in results:
         status = "success" if r.success else "FAILED"
         print(f"{r.path}  {len(r.labels)} keyframes  {r.n_samples} samples  {status}")

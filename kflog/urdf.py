@@ -162,4 +162,39 @@ def matrix_to_pose(m: np.ndarray) -> np.ndarray:
     return np.concatenate([m[:3, 3], Rotation.from_matrix(m[:3, :3]).as_quat()])
 
 
-__all__ = ["MOVABLE", "Joint", "RobotModel", "matrix_to_pose", "panda_urdf"]
+
+
+def write_panda_urdf(out: str | Path, *, meshes: str = "visual") -> Path:
+    """Write the simulation's Panda URDF with absolute ``file://`` mesh URLs (for
+    Foxglove's URDF layer, which cannot resolve pybullet_data's ``package://meshes/``).
+
+    Parameters
+    ----------
+    out : path
+        The URDF file to write (its folder is created).
+    meshes : {"visual", "collision"}
+        pybullet_data's detailed visual meshes (~9 MB, coloured) or the low-poly
+        collision meshes the simulation renders with.
+    """
+    if meshes not in ("visual", "collision"):
+        raise ValueError(f"meshes must be 'visual' or 'collision' (got {meshes!r})")
+    src = panda_urdf()
+    text = src.read_text(encoding="utf-8")
+    if meshes == "collision":
+        text = text.replace("package://meshes/visual/", "package://meshes/collision/")
+    text = text.replace("package://meshes/", f"file://{src.parent.as_posix()}/meshes/")
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text, encoding="utf-8")
+    return out
+
+
+__all__ = ["MOVABLE", "Joint", "RobotModel", "matrix_to_pose", "panda_urdf", "write_panda_urdf"]
+
+
+if __name__ == "__main__":  # python -m kflog.urdf OUT.urdf [visual|collision]
+    import sys
+
+    if len(sys.argv) not in (2, 3):
+        sys.exit("usage: python -m kflog.urdf OUT.urdf [visual|collision]")
+    print(write_panda_urdf(sys.argv[1], meshes=sys.argv[2] if len(sys.argv) == 3 else "visual"))

@@ -240,3 +240,55 @@ def test_joint_states_at_every_sample_and_links_that_reach_the_hand(logs, kind):
     assert all(len(p) == 1 for p in parents.values()), {
         c: p for c, p in parents.items() if len(p) > 1}
     assert parents["panda_link0"] == {"world"} and parents["panda_link3"] == {"panda_link2"}
+
+
+DEMO_LAYOUT = LAYOUT.parent / "kflog_demo_layout.json"
+
+
+def test_the_demonstration_layout_reads_what_a_demonstration_log_has(logs, tmp_path):
+    import json
+
+    from kflog.urdf import RobotModel, write_panda_urdf
+
+    layout = json.loads(DEMO_LAYOUT.read_text())
+    messages = decode(logs["demonstration"])
+    by_topic: dict[str, list] = defaultdict(list)
+    for topic, _, pb in messages:
+        by_topic[topic].append(pb)
+    panels = layout["configById"]
+    for plot in (c for k, c in panels.items() if k.startswith("Plot!")):
+        for p in plot["paths"]:
+            topic, _, rest = p["value"].partition(".")
+            assert by_topic[topic], f"{p['value']}: no {topic} in the log"
+            assert all(isinstance(_resolve(pb, rest), float) for pb in by_topic[topic][:5])
+    images = [c["imageMode"] for k, c in panels.items() if k.startswith("Image!")]
+    assert {i["imageTopic"] for i in images} == {"/camera/rgb", "/camera/depth"}
+    for i in images:
+        assert by_topic[i["imageTopic"]] and len(by_topic[i["calibrationTopic"]]) == 1
+    three_d = panels["3D!demo"]
+    assert all(by_topic[t] for t in three_d["topics"])
+    # the URDF layer's robot: the file python -m kflog.urdf writes; Foxglove places each
+    # of its links by /tf, so every link with a visual needs a frame there
+    urdf = next(v for v in three_d["layers"].values() if v["layerId"] == "foxglove.Urdf")
+    assert urdf["sourceType"] == "filePath" and urdf["framePrefix"] == ""
+    path = write_panda_urdf(tmp_path / Path(urdf["filePath"]).name)
+    text = path.read_text()
+    assert "package://" not in text and "file:///" in text
+    for url in {u.split('"')[0] for u in text.split('filename="file://')[1:]}:
+        assert Path(url).is_file(), url
+    frames = {pb.child_frame_id for pb in by_topic["/tf"]} | {pb.parent_frame_id
+                                                              for pb in by_topic["/tf"]}
+    model = RobotModel.from_urdf(path)
+    assert set(model.links) <= frames
+    assert three_d["followTf"] in frames
+    leaves = []
+
+    def walk(node):
+        if isinstance(node, str):
+            leaves.append(node)
+        else:
+            walk(node["first"])
+            walk(node["second"])
+
+    walk(layout["layout"])
+    assert sorted(leaves) == sorted(panels)

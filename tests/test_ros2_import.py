@@ -513,3 +513,34 @@ def test_self_filter_boxes_cut_the_arm_out_at_each_clouds_stamp(bag, tmp_path):
     for pose, cloud in zip(ee, demo.clouds, strict=True):
         local = (cloud - pose[:3]) @ Rotation.from_quat(pose[3:]).as_matrix()
         assert not np.all(np.abs(local) < 0.05 - 1e-6, axis=1).any()
+
+
+def test_joint_states_round_trip_through_a_bag(demos, tmp_path, capsys):
+    orig = [(m.log_time_ns, m.message) for m in LogReader(demos[0]).messages(Topic.JOINT_STATES)]
+    assert len(orig) > 20
+    assert main(["export", "ros2", str(demos[0]), "--out", str(tmp_path / "bag")]) == 0
+    with Bag(tmp_path / "bag") as b:
+        assert b.topics["/joint_states"] == "sensor_msgs/msg/JointState"
+        ros = [m for _, _, m in b.messages(["/joint_states"])]
+    assert len(ros) == len(orig) and list(ros[0].name) == orig[0][1].names
+    np.testing.assert_array_equal(ros[5].position, orig[5][1].positions)
+    layout = BagLayout()
+    assert main(["import", "ros2", str(tmp_path / "bag"), "--out", str(tmp_path / "in"),
+                 "--task", TASK, *layout.import_args(), "--joint-states-topic",
+                 "/joint_states"]) == 0
+    (log,) = (tmp_path / "in").glob("*.mcap")
+    back = [(m.log_time_ns, m.message) for m in LogReader(log).messages(Topic.JOINT_STATES)]
+    assert back == orig  # same times (header stamps), names, positions, velocities, efforts
+    # a bag recorded faster than 10 Hz is thinned to about 10 Hz, at its own stamps
+    fast = [(t, js) for t0, js in orig[:10] for t in (t0, t0 + 25_000_000, t0 + 50_000_000)]
+    imp = import_bag(tmp_path / "bag", tmp_path / "x.mcap",
+                     _opts(layout, joint_states_topic="/joint_states"))
+    assert len(list(LogReader(imp.log).messages(Topic.JOINT_STATES))) == len(orig)
+    from kflog.ros2.importer import subsample
+
+    kept = subsample(np.array([t for t, _ in fast], dtype=np.int64))
+    assert len(kept) == 10 + 1 and np.all(np.diff(np.array([fast[i][0] for i in kept])) > 0)
+    # a missing topic is refused, naming the flag
+    with pytest.raises(InputError, match="--joint-states-topic"):
+        import_bag(tmp_path / "bag", tmp_path / "y.mcap", _opts(layout, joint_states_topic="/js"))
+    capsys.readouterr()

@@ -17,7 +17,10 @@ and an AprilTag on the object (every name is in :class:`BagLayout`):
   sees it, unorganised or organised (a depth image with NaN where no surface is hit);
 - a keyframe topic at each keyframe: the keyframe pose (``geometry_msgs/msg/PoseStamped``
   in ``fr3_link0``), a ``std_msgs/msg/Header``, a ``sensor_msgs/msg/Joy`` button press
-  and release, ``std_msgs/msg/Empty`` or ``std_msgs/msg/Bool``.
+  and release, ``std_msgs/msg/Empty`` or ``std_msgs/msg/Bool``;
+- ``/joint_states`` (``sensor_msgs/msg/JointState``, the log's joint names, positions,
+  velocities and efforts) at every sample of the log's ``/robot/joint_states``, when it
+  has them.
 
 Header stamps are the log's times placed at an epoch (the log's ``time_origin_ns``, or
 :data:`DEFAULT_EPOCH_NS` for simulated logs); receive times are ``latency_ns`` later, as
@@ -61,7 +64,7 @@ class BagLayout:
         The object's frame (an AprilTag's name).
     object_parent : {"camera", "base"}
         The tag as a detection on ``/tf`` from the optical frame, or static from the base.
-    cloud_topic, ee_topic, keyframe_topic : str
+    cloud_topic, ee_topic, keyframe_topic, joint_states_topic : str
     keyframes : {"pose", "header", "joy", "empty", "bool"}
         The keyframe topic's message type (see the module docstring).
     joy_button, joy_buttons : int
@@ -88,6 +91,7 @@ class BagLayout:
     cloud_topic: str = "/camera/camera/depth/color/points"
     ee_topic: str = "/franka_robot_state_broadcaster/current_pose"
     keyframe_topic: str = "/keyframe"
+    joint_states_topic: str = "/joint_states"
     keyframes: Literal["pose", "header", "joy", "empty", "bool"] = "pose"
     joy_button: int = 0
     joy_buttons: int = 8
@@ -132,6 +136,7 @@ class _Demo:
     clouds: list[tuple[np.ndarray, np.ndarray | None]]  # points (k, 3), colours (k, 4)
     kf_t: np.ndarray  # (m,)
     kf: np.ndarray  # (m, 7)
+    joints: tuple[tuple[int, Any], ...] = ()  # (log time, schemas.JointState)
 
 
 def _read_log(path: Path) -> _Demo:
@@ -144,9 +149,12 @@ def _read_log(path: Path) -> _Demo:
         if r.session is None:
             raise InputError(f"{path}: no session info; not a kflog log?")
         tf, ee_t, ee, clouds, kf_t, kf, kf_clouds = None, [], [], {}, [], [], {}
+        joints = []
         for m in r.messages([Topic.TF, Topic.EE_POSE, Topic.OBJECT_CLOUD, Topic.KEYFRAME,
-                             Topic.KEYFRAME_CLOUD]):
+                             Topic.KEYFRAME_CLOUD, Topic.JOINT_STATES]):
             msg, t = m.message, m.log_time_ns
+            if m.topic == Topic.JOINT_STATES:
+                joints.append((t, msg))
             if m.topic == Topic.TF and tf is None and msg.child_frame_id == "object":
                 tf = np.array([*msg.translation, *msg.rotation])
             elif m.topic == Topic.EE_POSE and msg.frame_id == "object":
@@ -174,7 +182,7 @@ def _read_log(path: Path) -> _Demo:
                  world_object=matrices(tf[None, :3], tf[None, 3:])[0],
                  ee_t=np.asarray(ee_t, dtype=np.int64), ee=np.asarray(ee),
                  cloud_t=times, clouds=[clouds[t] for t in times],
-                 kf_t=np.asarray(kf_t, dtype=np.int64), kf=np.asarray(kf))
+                 kf_t=np.asarray(kf_t, dtype=np.int64), kf=np.asarray(kf), joints=tuple(joints))
 
 
 def _tf(types: Any, parent: str, child: str, m: np.ndarray, stamp: int) -> Any:
@@ -230,7 +238,7 @@ def _check_names(lay: BagLayout) -> None:
               "camera": lay.camera_frame, "optical": lay.optical_frame,
               "object": lay.object_frame}
     topics = {"cloud": lay.cloud_topic, "ee": lay.ee_topic, "keyframe": lay.keyframe_topic,
-              "tf": "/tf", "tf_static": "/tf_static"}
+              "joint states": lay.joint_states_topic, "tf": "/tf", "tf_static": "/tf_static"}
     for kind, names in (("frame", frames), ("topic", topics)):
         seen: dict[str, str] = {}
         for role, name in names.items():
@@ -324,6 +332,14 @@ def _messages(demo: _Demo, lay: BagLayout, epoch: int) -> list[tuple[int, str, s
     for t, m in zip(demo.kf_t, base_T_kf, strict=True):
         for s, msgtype, msg in _keyframe_messages(types, lay, epoch + int(t), m):
             msgs.append((s, lay.keyframe_topic, msgtype, msg))
+    joint_state = types.types["sensor_msgs/msg/JointState"]
+    for t, js in demo.joints:
+        s = epoch + int(t)
+        msgs.append((s, lay.joint_states_topic, "sensor_msgs/msg/JointState", joint_state(
+            header=header(types, s, ""), name=list(js.names),
+            position=np.asarray(js.positions, dtype=np.float64),
+            velocity=np.asarray(js.velocities, dtype=np.float64),
+            effort=np.asarray(js.efforts, dtype=np.float64))))
     return msgs
 
 

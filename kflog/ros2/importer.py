@@ -24,7 +24,9 @@ names (``world`` = the base frame, ``object``, ``camera`` = the clouds' frame):
 - ``KEYFRAME`` and ``KEYFRAME_CLOUD`` at each keyframe instant: the pose (object frame)
   and the segmented object cloud nearest in time (what ``kflog learn`` reads);
 - ``EE_POSE`` at 10 Hz and at every keyframe instant, and ``OBJECT_CLOUD`` at
-  ``object_cloud_hz``.
+  ``object_cloud_hz``;
+- ``JOINT_STATES`` from a ``sensor_msgs/msg/JointState`` topic (``joint_states_topic``),
+  at most about 10 Hz (:func:`subsample`), at header stamps.
 
 **Times.** kflog's log times count from the start of the session. An imported log's time
 0 is the bag's first message (or an earlier stamp, if a sender's clock ran a little
@@ -58,6 +60,7 @@ from schemas import (
     EndEffectorPose,
     FrameNames,
     FrameTransform,
+    JointState,
     Keyframe,
     Pose,
     SessionInfo,
@@ -65,6 +68,7 @@ from schemas import (
 )
 
 TF_TYPE = "tf2_msgs/msg/TFMessage"
+JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
 CLOUD_TYPE = "sensor_msgs/msg/PointCloud2"
 TF_TOPICS = ("/tf", "/tf_static")
 #: kflog's frames in an imported log; a bag frame of the same name gets the prefix.
@@ -92,6 +96,8 @@ class ImportOptions:
         The frame written as kflog's ``world``; default the root of the object's tf tree.
     keyframe_button : int, optional
         Joy button marking keyframes.
+    joint_states_topic : str, optional
+        A ``sensor_msgs/msg/JointState`` topic of the arm, written as ``JOINT_STATES``.
     config : ImportConfig
     config_path : str
         Recorded in the log's provenance.
@@ -105,6 +111,7 @@ class ImportOptions:
     ee_topic: str | None = None
     base_frame: str | None = None
     keyframe_button: int | None = None
+    joint_states_topic: str | None = None
     config: ImportConfig = field(default_factory=ImportConfig)
     config_path: str = ""
 
@@ -228,6 +235,29 @@ class _Importer:
             self.object)
         self.tf.chain(base, self.object)
         return base
+
+    def joint_states(self) -> list[tuple[int, JointState]]:
+        """The joint-state topic's messages, at most about 10 Hz: (stamp ns, JointState)."""
+        topic = self.opts.joint_states_topic
+        if not topic:
+            return []
+        self.bag.require(topic, "--joint-states-topic", (JOINT_STATE_TYPE,))
+        rows = []
+        for _, received, msg in self.bag.messages([topic]):
+            t = stamp_ns(msg.header.stamp) or received
+            names = list(msg.name)
+            n = len(names)
+            try:
+                rows.append((t, JointState(
+                    names=names, positions=[float(v) for v in msg.position],
+                    velocities=[float(v) for v in msg.velocity] if len(msg.velocity) == n else [],
+                    efforts=[float(v) for v in msg.effort] if len(msg.effort) == n else [])))
+            except ValueError as exc:  # pydantic: NaN, or positions not one per name
+                raise InputError(f"{self.where}: {topic} at {self.at(t)}: not a usable joint "
+                                 f"state ({str(exc).splitlines()[-1].strip()})") from None
+        rows.sort(key=lambda r: r[0])
+        keep = subsample(np.array([t for t, _ in rows], dtype=np.int64))
+        return [rows[int(i)] for i in keep]
 
     # ------------------------------------------------------------------ poses
     def ee(self, times: np.ndarray) -> np.ndarray:
@@ -405,13 +435,14 @@ def import_bag(bag: str | Path, out: str | Path, opts: ImportOptions, *,
         base = imp.check_frames()
         poses, pose_mode = imp.keyframe_poses(marks)
         ee_t, ee_poses = imp.ee_stream(marks)
+        joints = imp.joint_states()
         clouds = read_clouds(CloudSegmenter(imp.tf, imp.object, imp.crop_min, imp.crop_max,
                                             opts.config, b, opts.cloud_topic, imp.at),
                              marks.times_ns)
         world_object = imp.tf.lookup(base, imp.object, int(marks.times_ns[0]))
         world_camera = imp.tf.lookup(base, clouds.frame, clouds.keyframes[0][0])
     origin = int(min([b.start_ns, int(marks.times_ns.min()), *ee_t[:1].tolist(),
-                      *[t for t, _ in clouds.stream[:1]]]))
+                      *[t for t, _ in clouds.stream[:1]], *[t for t, _ in joints[:1]]]))
     bag_tf = bag_transforms(imp.tf, base, origin, int(marks.times_ns[0]))
     source = SourceInfo(
         path=str(Path(bag).resolve()), storage=b.storage, cloud_topic=opts.cloud_topic,
@@ -435,6 +466,7 @@ def import_bag(bag: str | Path, out: str | Path, opts: ImportOptions, *,
             index=k, pose=Pose.from_array(pose), frame_id=Frame.OBJECT.value)))
         rows.append((int(t) - origin, 5, Topic.KEYFRAME_CLOUD, clouds.keyframes[k][1]))
     rows += [(t, 6, Topic.TF, m) for t, m in bag_tf]
+    rows += [(t - origin, 7, Topic.JOINT_STATES, js) for t, js in joints]
     _write(Path(out), session, rows)
     return ImportResult(bag=Path(bag), log=Path(out), poses=poses, times_ns=marks.times_ns,
                         cloud_points=[len(c.points) for _, c in clouds.keyframes],

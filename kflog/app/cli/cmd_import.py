@@ -60,6 +60,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    "object's tf tree)")
     r.add_argument("--ee-topic", metavar="TOPIC",
                    help="geometry_msgs/msg/PoseStamped topic of the end effector, instead of tf")
+    r.add_argument("--joint-states-topic", metavar="TOPIC",
+                   help="sensor_msgs/msg/JointState topic of the arm (e.g. /joint_states), "
+                   "written as /robot/joint_states at most ~10 Hz (default: none)")
     r.add_argument("--keyframe-button", type=ty.int_in(0, 1023), metavar="N",
                    help="the Joy button (0-based) whose press (0 -> 1) marks a keyframe")
     r.add_argument("--config", type=Path, metavar="FILE",
@@ -78,7 +81,8 @@ def run(args: argparse.Namespace) -> int:
         task=args.task, cloud_topic=args.cloud_topic, keyframe_topic=args.keyframe_topic,
         object_frame=args.object_frame, ee_frame=args.ee_frame, ee_topic=args.ee_topic,
         base_frame=args.base_frame, keyframe_button=args.keyframe_button,
-        config=load_config(args.config), config_path=str(args.config or ""))
+        joint_states_topic=args.joint_states_topic, config=load_config(args.config),
+        config_path=str(args.config or ""))
 
     def report(bag: Path, r: object) -> None:
         if isinstance(r, Exception):

@@ -12,6 +12,7 @@ class Topic(StrEnum):
     SESSION = "/kflog/session"
     KEYFRAME = "/demo/keyframe"
     KEYFRAME_CLOUD = "/demo/keyframe_cloud"
+    KEYFRAME_MARKERS = "/demo/keyframe_markers"
     EE_POSE = "/robot/ee_pose"
     JOINT_STATES = "/robot/joint_states"
     OBJECT_CLOUD = "/camera/object_cloud"

@@ -38,6 +38,7 @@ from schemas import (
     PolicyUpdate,
     RawImage,
     Rollout,
+    SceneUpdate,
     SessionInfo,
     StepReward,
     SubgoalFailure,
@@ -467,6 +468,8 @@ _HANDLERS: dict[type, Callable[[SessionMapper, str, int, object], None]] = {
     CameraCalibration: SessionMapper._calibration,
     CompressedImage: SessionMapper._buffered,
     RawImage: SessionMapper._buffered,
+    # Foxglove's keyframe markers: Rerun draws the keyframes from their Keyframe messages
+    SceneUpdate: SessionMapper._buffered,
 }
 #: Types logged by ``SessionMapper.flush`` as column batches.
 _BUFFERED = (FrameTransform, PointCloud, EndEffectorPose, StepReward, DBNStateEstimate,

@@ -29,8 +29,12 @@ from schemas.session import (
     ObjectGroundTruth,
     PointCloud,
     RawImage,
+    SceneEntity,
+    SceneUpdate,
     SessionInfo,
     SourceInfo,
+    SphereMarker,
+    TextMarker,
 )
 
 #: Every message type, by MCAP schema name.
@@ -57,6 +61,7 @@ REGISTRY: dict[str, type[KflogMessage]] = {
         CompressedImage,
         RawImage,
         CameraCalibration,
+        SceneUpdate,
     )
 }
 
@@ -64,6 +69,10 @@ __all__ = [
     "CameraCalibration",
     "CompressedImage",
     "RawImage",
+    "SceneEntity",
+    "SceneUpdate",
+    "SphereMarker",
+    "TextMarker",
     "QUAT_TOL",
     "REGISTRY",
     "KeyframeOffset",

@@ -241,6 +241,10 @@ class JointState(KflogMessage):
         return self
 
 
+#: An unsigned 32-bit integer (image sizes and row strides of the Foxglove schemas).
+U32 = Annotated[int, Field(ge=0, le=2**32 - 1)]
+
+
 class CompressedImage(KflogMessage):
     """An encoded camera image (``format`` ``png`` or ``jpeg``). Encoded as
     ``foxglove.CompressedImage``; ``data`` is the file's bytes."""
@@ -264,10 +268,10 @@ class RawImage(KflogMessage):
     encoding = "foxglove.RawImage"
 
     frame_id: str = "camera_optical"
-    width: NonNegInt
-    height: NonNegInt
+    width: U32
+    height: U32
     image_encoding: str = Field("16UC1", description="ROS image encoding, e.g. 16UC1, rgb8")
-    step: NonNegInt
+    step: U32
     data: bytes
 
     @model_validator(mode="after")
@@ -304,14 +308,61 @@ class CameraCalibration(KflogMessage):
     encoding = "foxglove.CameraCalibration"
 
     frame_id: str = "camera_optical"
-    width: NonNegInt
-    height: NonNegInt
+    width: U32
+    height: U32
     distortion_model: str = ""
     D: list[Finite] = Field(default_factory=list)
     K: Annotated[list[Finite], Field(min_length=9, max_length=9)]
     R: Annotated[list[Finite], Field(min_length=9, max_length=9)] = [
         1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
     P: Annotated[list[Finite], Field(min_length=12, max_length=12)]
+
+
+Rgba = Annotated[list[Annotated[float, Field(ge=0.0, le=1.0)]], Field(min_length=4, max_length=4)]
+
+
+class SphereMarker(BaseModel):
+    """A sphere (``size`` its x, y, z diameters, m) in a scene entity's frame."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    pose: Pose
+    size: Vec3
+    color: Rgba
+
+
+class TextMarker(BaseModel):
+    """A label at ``pose``, facing the viewer, ``font_size`` in pixels."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    pose: Pose
+    text: str
+    font_size: Finite = 14.0
+    color: Rgba
+
+
+class SceneEntity(BaseModel):
+    """One marker entity: spheres and labels in ``frame_id``, replaced by a later entity of
+    the same ``id``, shown until deleted."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    id: str
+    frame_id: str = "object"
+    spheres: list[SphereMarker] = Field(default_factory=list)
+    texts: list[TextMarker] = Field(default_factory=list)
+
+
+class SceneUpdate(KflogMessage):
+    """Markers for Foxglove's 3D panel (the keyframes). Encoded as ``foxglove.SceneUpdate``
+    with the subset of its fields kflog writes (spheres and texts, frame locked, no
+    lifetime); other primitives of a foreign SceneUpdate are dropped when read."""
+
+    schema_name = "foxglove.SceneUpdate"
+    encoding = "foxglove.SceneUpdate"
+
+    entities: list[SceneEntity]
 
 
 __all__ = [
@@ -326,8 +377,12 @@ __all__ = [
     "ObjectGroundTruth",
     "PointCloud",
     "RawImage",
+    "SceneEntity",
+    "SceneUpdate",
     "SessionInfo",
     "SessionKind",
     "SourceInfo",
+    "SphereMarker",
+    "TextMarker",
     "Vec3",
 ]

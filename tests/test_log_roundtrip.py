@@ -133,6 +133,23 @@ def joint_states(draw: st.DrawFn) -> s.JointState:
                         efforts=values(True))
 
 
+@st.composite
+def raw_images(draw: st.DrawFn) -> s.RawImage:
+    w, h = draw(st.integers(0, 6)), draw(st.integers(0, 5))
+    step = 2 * w + draw(st.integers(0, 3))  # rows may be padded
+    return s.RawImage(frame_id=draw(TEXT), width=w, height=h, image_encoding="16UC1",
+                      step=step, data=draw(st.binary(min_size=step * h, max_size=step * h)))
+
+
+UNIT = st.floats(0.0, 1.0)
+RGBA = st.lists(UNIT, min_size=4, max_size=4)
+SCENES = st.builds(s.SceneUpdate, entities=st.lists(st.builds(
+    s.SceneEntity, id=TEXT, frame_id=TEXT,
+    spheres=st.lists(st.builds(s.SphereMarker, pose=POSES, size=VEC3, color=RGBA), max_size=2),
+    texts=st.lists(st.builds(s.TextMarker, pose=POSES, text=TEXT, font_size=SMALL, color=RGBA),
+                   max_size=2)), max_size=3))
+
+
 STRATEGIES: dict[type[s.KflogMessage], st.SearchStrategy] = {
     s.SessionInfo: st.builds(
         s.SessionInfo, kind=st.sampled_from(["demonstration", "learn", "replay"]), task=TEXT,
@@ -154,6 +171,15 @@ STRATEGIES: dict[type[s.KflogMessage], st.SearchStrategy] = {
     ),
     s.ObjectGroundTruth: ground_truths(),
     s.JointState: joint_states(),
+    s.CompressedImage: st.builds(s.CompressedImage, frame_id=TEXT, format=TEXT,
+                                 data=st.binary(max_size=64)),
+    s.RawImage: raw_images(),
+    s.CameraCalibration: st.builds(
+        s.CameraCalibration, frame_id=TEXT, width=st.integers(0, 2**32 - 1),
+        height=st.integers(0, 2**32 - 1), distortion_model=TEXT,
+        D=st.lists(FLOATS, max_size=5), K=st.lists(FLOATS, min_size=9, max_size=9),
+        R=st.lists(FLOATS, min_size=9, max_size=9), P=st.lists(FLOATS, min_size=12, max_size=12)),
+    s.SceneUpdate: SCENES,
     s.DBNStateEstimate: dbn_estimates(),
     s.StepReward: st.builds(
         s.StepReward, episode=NONNEG, rollout=NONNEG, step=NONNEG, reward=FLOATS,

@@ -122,7 +122,8 @@ _CLOUDS = (Topic.OBJECT_CLOUD, Topic.KEYFRAME_CLOUD)
 
 def test_streamed_log_holds_the_messages_of_the_after_the_fact_writer(tmp_path):
     cam = CameraConfig(width=80, height=60)
-    (r,) = record_demonstrations("close-box-1", "expert", 1, 4, tmp_path / "a", camera=cam)
+    (r,) = record_demonstrations("close-box-1", "expert", 1, 4, tmp_path / "a", camera=cam,
+                                 images_hz=None)  # the after-the-fact writer has no images
     assert not list((tmp_path / "a").glob("*.partial"))
     streamed = LogReader(r.path)
     # the same demonstration, simulated then written after the fact (the old route)
@@ -136,10 +137,11 @@ def test_streamed_log_holds_the_messages_of_the_after_the_fact_writer(tmp_path):
                             joint_names=robot_joint_names(env))
     a, b = _raw(r.path), _raw(batch)
     # per sample: tool pose, hand frame, ground truth, cloud, joint states and the 9
-    # movable links (7 arm joints, 2 fingers); per keyframe: the keyframe and its cloud;
+    # movable links (7 arm joints, 2 fingers); per keyframe: the keyframe, its cloud and
+    # its Foxglove marker;
     # the session, the world -> object, world -> camera frames, and at t = 0 the arm's
     # base and its 2 fixed links (panda_link8, panda_grasptarget)
-    assert len(a) == len(b) == len(ex.t_ns) * 14 + 2 * len(ex.commanded) + 3 + 3
+    assert len(a) == len(b) == len(ex.t_ns) * 14 + 3 * len(ex.commanded) + 3 + 3
     # identical bytes on every topic but the clouds (open3d's RANSAC is not seeded: a
     # cloud can differ by a point between two runs of the same seed)
     assert sorted(x for x in a if x[0] not in _CLOUDS) == sorted(
@@ -149,7 +151,7 @@ def test_streamed_log_holds_the_messages_of_the_after_the_fact_writer(tmp_path):
     order = [x[0] for x in a]
     for i in (i for i, t in enumerate(order) if t == Topic.KEYFRAME):
         assert order[i - 1] == Topic.OBJECT_CLOUD and order[i + 1] == Topic.KEYFRAME_CLOUD
-    assert order.index(Topic.KEYFRAME) < len(order) - 2 * len(ex.commanded)
+    assert order.index(Topic.KEYFRAME) < len(order) - 3 * len(ex.commanded)
 
 
 def test_a_demonstration_that_raises_stays_partial(tmp_path, monkeypatch):

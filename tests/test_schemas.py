@@ -35,7 +35,7 @@ def test_negative_index_rejected():
 
 
 def test_registry_names_unique_and_complete():
-    assert len(s.REGISTRY) == 20
+    assert len(s.REGISTRY) == 21
     assert all(name for name in s.REGISTRY)
 
 

@@ -292,3 +292,19 @@ def test_the_demonstration_layout_reads_what_a_demonstration_log_has(logs, tmp_p
 
     walk(layout["layout"])
     assert sorted(leaves) == sorted(panels)
+
+
+@pytest.mark.parametrize("kind", ["demonstration", "execute"])
+def test_keyframes_as_foxglove_markers(logs, kind):
+    messages = decode(logs[kind])
+    keyframes = [(t, pb) for topic, t, pb in messages if topic == "/demo/keyframe"]
+    markers = [(t, pb) for topic, t, pb in messages if topic == "/demo/keyframe_markers"]
+    assert len(markers) == len(keyframes) >= 3
+    for (tk, kf), (tm, m) in zip(keyframes, markers, strict=True):
+        assert tk == tm and m.DESCRIPTOR.full_name == "foxglove.SceneUpdate"
+        (e,) = m.entities
+        assert e.frame_id == "object" and e.id == f"keyframe {kf.index}" and e.frame_locked
+        (sphere,) = e.spheres
+        np.testing.assert_allclose(_xyz(sphere.pose.position), list(kf.pose.position))
+        (text,) = e.texts
+        assert text.text == f"kf {kf.index + 1}" + (f" {kf.label}" if kf.label else "")

@@ -27,6 +27,7 @@ from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud as PbPointCloud
 from foxglove_schemas_protobuf.Pose_pb2 import Pose as PbPose
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame as PbPoseInFrame
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage as PbRawImage
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate as PbSceneUpdate
 from google.protobuf.descriptor_pb2 import FileDescriptorSet
 from google.protobuf.message import Message
 from google.protobuf.timestamp_pb2 import Timestamp
@@ -317,6 +318,38 @@ def _decode_calibration(data: bytes) -> s.CameraCalibration:
                                R=list(pb.R), P=list(pb.P))
 
 
+def _encode_scene(m: s.SceneUpdate, t: int) -> bytes:
+    pb = PbSceneUpdate()
+    for e in m.entities:
+        pe = pb.entities.add(frame_id=e.frame_id, id=e.id, frame_locked=True)
+        _set_stamp(pe.timestamp, t)
+        for sp in e.spheres:
+            ps = pe.spheres.add()
+            _set_pose(ps.pose, sp.pose)
+            ps.size.x, ps.size.y, ps.size.z = sp.size
+            ps.color.r, ps.color.g, ps.color.b, ps.color.a = sp.color
+        for tx in e.texts:
+            pt = pe.texts.add(billboard=True, font_size=tx.font_size, scale_invariant=True,
+                              text=tx.text)
+            _set_pose(pt.pose, tx.pose)
+            pt.color.r, pt.color.g, pt.color.b, pt.color.a = tx.color
+    return pb.SerializeToString()
+
+
+def _decode_scene(data: bytes) -> s.SceneUpdate:
+    pb = PbSceneUpdate.FromString(data)
+
+    def rgba(c) -> list[float]:
+        return [min(max(v, 0.0), 1.0) for v in (c.r, c.g, c.b, c.a)]
+
+    return s.SceneUpdate(entities=[s.SceneEntity(
+        id=e.id, frame_id=e.frame_id,
+        spheres=[s.SphereMarker(pose=_get_pose(p.pose), size=[p.size.x, p.size.y, p.size.z],
+                                color=rgba(p.color)) for p in e.spheres],
+        texts=[s.TextMarker(pose=_get_pose(p.pose), text=p.text, font_size=p.font_size,
+                            color=rgba(p.color)) for p in e.texts]) for e in pb.entities])
+
+
 def _kflog_encoder(model: type[s.KflogMessage]) -> Callable[[s.KflogMessage, int], bytes]:
     cls = _proto.message_class(model)
 
@@ -335,6 +368,7 @@ _FOXGLOVE: dict[str, tuple[type[Message], Callable, Callable]] = {
     "foxglove.CompressedImage": (PbCompressedImage, _encode_compressed, _decode_compressed),
     "foxglove.RawImage": (PbRawImage, _encode_raw_image, _decode_raw_image),
     "foxglove.CameraCalibration": (PbCameraCalibration, _encode_calibration, _decode_calibration),
+    "foxglove.SceneUpdate": (PbSceneUpdate, _encode_scene, _decode_scene),
 }
 
 

@@ -15,7 +15,9 @@ A log holds (topics from ``kflog.constants.Topic``):
   at t = 0; :class:`kflog.record.frames.LinkFrames`);
 - ``CAMERA_RGB``, ``CAMERA_DEPTH`` (and ``CAMERA_CALIBRATION`` once): the camera's images
   at each keyframe and at ``images_hz`` between them (:mod:`kflog.record.images`;
-  ``images_hz=None``, ``kflog record --images off``: none).
+  ``images_hz=None``, ``kflog record --images off``: none);
+- ``KEYFRAME_MARKERS``: each keyframe as a ``foxglove.SceneUpdate`` entity (a small
+  sphere and its label, object frame), for Foxglove's 3D panel.
 
 Log times are nanoseconds of simulated time since the demonstration started. Demo ``d``
 of a recording with seed ``s`` uses :func:`demo_seed` ``(s, d)`` for both the teacher
@@ -59,7 +61,11 @@ from schemas import (
     ObjectGroundTruth,
     PointCloud,
     Pose,
+    SceneEntity,
+    SceneUpdate,
     SessionInfo,
+    SphereMarker,
+    TextMarker,
 )
 
 if TYPE_CHECKING:
@@ -101,6 +107,24 @@ def demo_seed(seed: int, demo_index: int) -> int:
 def demo_filename(task: str, teacher: str, seed: int, demo_index: int) -> str:
     """File name of a demonstration log, e.g. ``close-box-1_expert_s0_d00.mcap``."""
     return f"{task}_{teacher}_s{seed}_d{demo_index:02d}.mcap"
+
+
+#: Colour (r, g, b, a in [0, 1]) and diameter (m) of a keyframe marker, the viewer's orange.
+_MARKER_RGBA = [205 / 255, 105 / 255, 0.0, 1.0]
+_MARKER_M = 0.012
+
+
+def keyframe_marker(k: int, pose: np.ndarray, label: str) -> SceneUpdate:
+    """Keyframe ``k`` (pose (7,), object frame) as a Foxglove marker: a sphere and the label
+    ``kf k+1 label`` 2 cm above it (entity ``keyframe k``; a later one of that id replaces it)."""
+    p = Pose.from_array(pose)
+    above = Pose(position=[p.position[0], p.position[1], p.position[2] + 0.02],
+                 orientation=p.orientation)
+    text = f"kf {k + 1}" + (f" {label}" if label else "")
+    return SceneUpdate(entities=[SceneEntity(
+        id=f"keyframe {k}", frame_id=Frame.OBJECT.value,
+        spheres=[SphereMarker(pose=p, size=[_MARKER_M] * 3, color=_MARKER_RGBA)],
+        texts=[TextMarker(pose=above, text=text, font_size=14.0, color=_MARKER_RGBA)])])
 
 
 def _cloud(points: np.ndarray) -> PointCloud:
@@ -193,6 +217,7 @@ class DemoStream:
                                                label=self._labels[k]), t)
         if cloud is not None:
             self._w.write(Topic.KEYFRAME_CLOUD, _cloud(cloud), t)
+        self._w.write(Topic.KEYFRAME_MARKERS, keyframe_marker(k, commanded, self._labels[k]), t)
         if self._images is not None:
             self._images.keyframe(t)
 

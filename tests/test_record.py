@@ -29,10 +29,15 @@ def test_recorded_log_reads_back_with_expected_topics_and_counts(tmp_path):
     assert reader.session.teacher == "expert" and reader.session.demo_index == 0
     counts = {t: info.count for t, info in reader.topics.items()}
     m = len(r.labels)
-    # /tf: world -> object and world -> camera once, object -> panda_hand per sample
-    assert counts == {Topic.SESSION: 1, Topic.TF: 2 + r.n_samples, Topic.EE_POSE: r.n_samples,
-                      Topic.OBJECT_CLOUD: r.n_samples, Topic.GROUND_TRUTH: r.n_samples,
-                      Topic.KEYFRAME: m, Topic.KEYFRAME_CLOUD: m}
+    # /tf: world -> object, world -> camera, camera -> camera_optical, world -> panda_link0
+    # and the 2 fixed links once; object -> panda_hand and the 9 movable links per sample
+    n, images = r.n_samples, counts[Topic.CAMERA_RGB]
+    assert counts == {Topic.SESSION: 1, Topic.TF: 6 + 10 * n, Topic.EE_POSE: n,
+                      Topic.OBJECT_CLOUD: n, Topic.GROUND_TRUTH: n, Topic.JOINT_STATES: n,
+                      Topic.KEYFRAME: m, Topic.KEYFRAME_CLOUD: m, Topic.KEYFRAME_MARKERS: m,
+                      Topic.CAMERA_RGB: images, Topic.CAMERA_DEPTH: images,
+                      Topic.CAMERA_CALIBRATION: 1}
+    assert m <= images <= m + n // 5 + 1  # every keyframe, 2 Hz (every 5th sample) between
     kfs = list(reader.messages(Topic.KEYFRAME))
     assert [k.message.index for k in kfs] == list(range(m))
     assert [k.message.label for k in kfs] == r.labels

@@ -52,6 +52,9 @@ def _eye(run: RunSummary) -> rrb.EyeControls3D | None:
     lo, hi = np.asarray(run.bounds[0]), np.asarray(run.bounds[1])
     centre = 0.5 * (lo + hi)
     radius = max(float(np.linalg.norm(hi - lo)), 0.3)
+    if run.arm is not None:  # back off until the whole arm is in view too
+        far = max(float(np.linalg.norm(np.asarray(p) - centre)) for p in run.arm)
+        radius = max(radius, 1.2 * far)
     position = centre + radius * np.array([0.75, -0.9, 0.55])
     return rrb.EyeControls3D(
         position=position.tolist(), look_target=centre.tolist(), eye_up=[0.0, 0.0, 1.0]
@@ -89,7 +92,9 @@ def _scene(run: RunSummary, name: str | None = None) -> rrb.Spatial3DView:
     """The run's 3D scene in the object frame (where keyframes and emissions live)."""
     return rrb.Spatial3DView(
         origin=run.object_entity,
-        contents=[f"{_paths.world(run.run)}/**"],
+        # the camera's frustum and colour image, not its depth back-projected as points
+        contents=[f"{_paths.world(run.run)}/**", *run.models,
+                  *[f"- {c}/depth" for c in run.cameras]],
         name=f"3D: {name or run.label}",
         eye_controls=_eye(run),
     )
@@ -131,6 +136,14 @@ def _demonstration(runs: Sequence[RunSummary]) -> rrb.Container:
         )
     if any(r.has(ObjectGroundTruth) for r in runs):
         side.append(_plot("True progress", [f"{x}/progress" for x in p]))
+    cameras = [c for r in runs for c in r.cameras]
+    if cameras:  # the first run's camera: colour and depth images, one tab each
+        side.insert(0, rrb.Tabs(
+            rrb.Spatial2DView(origin=cameras[0], contents=[f"{cameras[0]}/rgb"],
+                              name="Camera RGB"),
+            rrb.Spatial2DView(origin=cameras[0], contents=[f"{cameras[0]}/depth"],
+                              name="Camera depth"),
+            name="Camera"))
     if any(r.has(DBNStateEstimate) for r in runs):
         side.append(_bars(runs[0]))
     side.append(_text(runs))

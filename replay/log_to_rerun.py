@@ -17,23 +17,28 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import rerun as rr
 
-from replay import _model, _paths, _scene, _series, _text, _ucb
-from replay._clock import TimelineLookup, rollout_start
+from replay import _camera, _model, _paths, _robot, _scene, _series, _text, _ucb
+from replay._clock import TimelineLookup, rollout_start, shown_return
 from replay._frames import FrameTree, log_transforms
 from schemas import (
     REGISTRY,
+    CameraCalibration,
+    CompressedImage,
     DBNStateEstimate,
     EndEffectorPose,
     EpisodeSummary,
     FrameTransform,
     GoalFeatures,
+    JointState,
     Keyframe,
     KflogMessage,
     ModelSnapshot,
     ObjectGroundTruth,
     PointCloud,
     PolicyUpdate,
+    RawImage,
     Rollout,
+    SceneUpdate,
     SessionInfo,
     StepReward,
     SubgoalFailure,
@@ -69,6 +74,15 @@ class RunSummary:
     bounds : pair of 3-tuples or None
         Lowest and highest corner (m, object frame) of the keyframes, end-effector poses
         and rollout candidates, for placing the 3D camera; None when there are none.
+    models : tuple of str
+        Entity-path patterns of the URDF models drawn (arm, table, object), which the
+        3D views include beside ``/{run}/world/**`` (:mod:`replay._robot`).
+    arm : pair of 3-tuples or None
+        The drawn arm's base and a point above it (m, object frame): the 3D camera backs
+        off to show it whole. None when no arm is drawn.
+    cameras : tuple of str
+        Pinhole entities of the camera images logged (:mod:`replay._camera`), each shown
+        in a 2D view.
     """
 
     run: str
@@ -80,6 +94,9 @@ class RunSummary:
     skipped: dict[str, int] = field(default_factory=dict)
     unreadable_snapshots: int = 0
     bounds: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+    models: tuple[str, ...] = ()
+    arm: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+    cameras: tuple[str, ...] = ()
 
     def has(self, kind: type[KflogMessage]) -> bool:
         """Whether any message of ``kind`` was logged."""
@@ -136,7 +153,8 @@ class SessionMapper:
         self.color = color
         self._growing = clock is None
         self.clock = clock or TimelineLookup.build([], [])
-        self.tree = FrameTree(self.run, frames)
+        self.tree = FrameTree(self.run, [f for f in frames if not _robot.is_link_transform(f)])
+        self.models = _robot.SceneModels(rec, self.run, self.tree.root, self.tree.entity("object"))
         self._several = several_demos
         self.counts: Counter = Counter()
         self.skipped: Counter = Counter()
@@ -163,6 +181,8 @@ class SessionMapper:
         self._text: list[tuple[int, KflogMessage]] = []
         self._steps0: list[tuple[int, StepReward]] = []
         self._summaries = 0
+        self._world_object: np.ndarray | None = None
+        self._cameras: list[str] = []
 
     # -- public ------------------------------------------------------------------------
     def add(self, topic: str, t: int, msg: object, *, wall_ns: int | None = None) -> None:
@@ -171,6 +191,11 @@ class SessionMapper:
         t = int(t)
         if kind not in _HANDLERS:
             self.skipped[f"{topic} ({kind.__name__})"] += 1
+            return
+        if kind is FrameTransform and _robot.is_link_transform(msg):
+            # the arm's own links: drawn from the joint states (replay._robot)
+            self.counts[kind.__name__] += 1
+            self.models.base(msg)
             return
         if self._failures and not (
             kind is SubgoalFailure and msg.episode == self._failures[0][1].episode
@@ -211,6 +236,13 @@ class SessionMapper:
             _series.log_step_rewards(rec, run, clock, pairs[StepReward])
         if DBNStateEstimate in b:
             _series.log_estimates(rec, run, clock, pairs[DBNStateEstimate])
+        if CompressedImage in b or RawImage in b:
+            _camera.log_images(rec, tree, clock, pairs.get(CompressedImage, []),
+                               pairs.get(RawImage, []))
+        if JointState in b:
+            self.models.joints(clock, pairs[JointState])
+        if ObjectGroundTruth in b:
+            self.models.ground_truth(clock, pairs[ObjectGroundTruth])
         if GoalFeatures in b or ObjectGroundTruth in b:
             _series.log_features(
                 rec, run, clock, pairs.get(GoalFeatures, []), pairs.get(ObjectGroundTruth, []),
@@ -245,6 +277,7 @@ class SessionMapper:
         bounds = None
         if self._lo is not None and self._hi is not None:
             bounds = (tuple(self._lo.tolist()), tuple(self._hi.tolist()))
+        base = self.models.base_in_object(self._world_object)
         return RunSummary(
             run=self.run,
             label=self.label,
@@ -255,6 +288,9 @@ class SessionMapper:
             skipped=dict(self.skipped),
             unreadable_snapshots=self._bad_snapshots,
             bounds=bounds,
+            models=tuple(self.models.entities),
+            arm=None if base is None else (tuple(base[0].tolist()), tuple(base[1].tolist())),
+            cameras=tuple(self._cameras),
         )
 
     # -- internals ---------------------------------------------------------------------
@@ -282,9 +318,12 @@ class SessionMapper:
 
     def _session_info(self, topic: str, t: int, msg: SessionInfo) -> None:
         self._session = self._session or msg
+        self.models.session(self._session)
 
     def _transform(self, topic: str, t: int, msg: FrameTransform) -> None:
         self.tree.add(msg)
+        if msg.parent_frame_id == "world" and msg.child_frame_id == "object":
+            self._world_object = np.array([*msg.translation, *msg.rotation])
 
     def _ee(self, topic: str, t: int, msg: EndEffectorPose) -> None:
         xyz = np.asarray(msg.pose.position, dtype=float)
@@ -311,7 +350,11 @@ class SessionMapper:
             self._ee_pending[frame] = [p for p in rows if before is not None and p[0] >= before]
             times = np.asarray([t for t, _ in done], dtype=np.int64)
             xyz = np.asarray([p for _, p in done])
-            _scene.log_path(self.rec, f"{self.tree.entity(frame)}/ee_path", self.clock, times, xyz)
+            returns = [shown_return(r) for _, r in
+                       sorted(self._rollouts, key=lambda p: rollout_start(*p))]
+            _scene.log_path(
+                self.rec, f"{self.tree.entity(frame)}/ee_path", self.clock, times, xyz, returns
+            )
 
     def _keyframe(self, topic: str, t: int, msg: Keyframe) -> None:
         if not self._seqs or msg.index <= self._seqs[-1][-1].index:
@@ -389,6 +432,11 @@ class SessionMapper:
         if msg.candidate_positions is not None:
             self._extend(msg.candidate_positions.to_array())
 
+    def _calibration(self, topic: str, t: int, msg: CameraCalibration) -> None:
+        entity = _camera.log_calibration(self.rec, self.tree, msg)
+        if entity not in self._cameras:
+            self._cameras.append(entity)
+
     def _update(self, topic: str, t: int, msg: PolicyUpdate) -> None:
         _model.log_updates(self.rec, self._obj(), self.clock, [(t, msg)])
 
@@ -416,10 +464,16 @@ _HANDLERS: dict[type, Callable[[SessionMapper, str, int, object], None]] = {
     DBNStateEstimate: SessionMapper._buffered,
     GoalFeatures: SessionMapper._buffered,
     ObjectGroundTruth: SessionMapper._buffered,
+    JointState: SessionMapper._buffered,
+    CameraCalibration: SessionMapper._calibration,
+    CompressedImage: SessionMapper._buffered,
+    RawImage: SessionMapper._buffered,
+    # Foxglove's keyframe markers: Rerun draws the keyframes from their Keyframe messages
+    SceneUpdate: SessionMapper._buffered,
 }
 #: Types logged by ``SessionMapper.flush`` as column batches.
 _BUFFERED = (FrameTransform, PointCloud, EndEffectorPose, StepReward, DBNStateEstimate,
-             GoalFeatures, ObjectGroundTruth)
+             GoalFeatures, ObjectGroundTruth, JointState, CompressedImage, RawImage)
 #: Types that may get a line in the run's text log (``_text.describe``).
 _DESCRIBED = (SessionInfo, Keyframe, SubgoalFailure, Rollout, PolicyUpdate, EpisodeSummary,
               DBNStateEstimate)

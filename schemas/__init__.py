@@ -26,15 +26,23 @@ from schemas.learning import (
 )
 from schemas.repair import KeyframeOffset, RepairSetup, RobotExecution, Setting
 from schemas.session import (
+    CameraCalibration,
+    CompressedImage,
     EndEffectorPose,
     FrameNames,
     FrameTransform,
     GoalFeatures,
+    JointState,
     Keyframe,
     ObjectGroundTruth,
     PointCloud,
+    RawImage,
+    SceneEntity,
+    SceneUpdate,
     SessionInfo,
     SourceInfo,
+    SphereMarker,
+    TextMarker,
 )
 
 #: Every message type, by MCAP schema name.
@@ -57,10 +65,22 @@ REGISTRY: dict[str, type[KflogMessage]] = {
         ModelSnapshot,
         RepairSetup,
         RobotExecution,
+        JointState,
+        CompressedImage,
+        RawImage,
+        CameraCalibration,
+        SceneUpdate,
     )
 }
 
 __all__ = [
+    "CameraCalibration",
+    "CompressedImage",
+    "RawImage",
+    "SceneEntity",
+    "SceneUpdate",
+    "SphereMarker",
+    "TextMarker",
     "QUAT_TOL",
     "REGISTRY",
     "KeyframeOffset",
@@ -75,6 +95,7 @@ __all__ = [
     "FrameNames",
     "FrameTransform",
     "GoalFeatures",
+    "JointState",
     "KflogMessage",
     "Keyframe",
     "Matrix",

@@ -9,7 +9,7 @@ epoch (a log imported from a rosbag2 recording) says which instant its time 0 is
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
@@ -243,16 +243,174 @@ class ObjectGroundTruth(KflogMessage):
         return self
 
 
+class JointState(KflogMessage):
+    """The robot's joints at one instant, as ROS ``sensor_msgs/JointState`` has them.
+
+    ``names`` are the URDF joint names; ``positions`` rad (revolute) or m (prismatic);
+    ``velocities`` rad/s or m/s and ``efforts`` N m or N, each empty when the robot does
+    not report it, else one value per name (10 Hz stream, ``/robot/joint_states``).
+    """
+
+    schema_name = "kflog.JointState"
+
+    names: list[str]
+    positions: list[Finite]
+    velocities: list[Finite] = Field(default_factory=list, description="empty: unknown")
+    efforts: list[Finite] = Field(default_factory=list, description="empty: unknown")
+
+    @model_validator(mode="after")
+    def _lengths(self) -> JointState:
+        n = len(self.names)
+        for name in ("positions", "velocities", "efforts"):
+            k = len(getattr(self, name))
+            if k != n and not (k == 0 and name != "positions"):
+                raise ValueError(f"{name} has {k} entries but names has {n}"
+                                 + ("" if name == "positions" else " (give none or one each)"))
+        return self
+
+
+#: An unsigned 32-bit integer (image sizes and row strides of the Foxglove schemas).
+U32 = Annotated[int, Field(ge=0, le=2**32 - 1)]
+
+
+class CompressedImage(KflogMessage):
+    """An encoded camera image (``format`` ``png`` or ``jpeg``). Encoded as
+    ``foxglove.CompressedImage``; ``data`` is the file's bytes."""
+
+    schema_name = "foxglove.CompressedImage"
+    encoding = "foxglove.CompressedImage"
+
+    frame_id: str = "camera_optical"
+    format: str = "png"
+    data: bytes
+
+
+class RawImage(KflogMessage):
+    """An uncompressed image. Encoded as ``foxglove.RawImage``.
+
+    ``encoding`` as ROS names it: ``16UC1`` is a depth image in millimetres (0 where
+    invalid), ``rgb8`` 3 bytes per pixel; rows are ``step`` bytes apart, top row first.
+    """
+
+    schema_name = "foxglove.RawImage"
+    encoding = "foxglove.RawImage"
+
+    frame_id: str = "camera_optical"
+    width: U32
+    height: U32
+    image_encoding: str = Field("16UC1", description="ROS image encoding, e.g. 16UC1, rgb8")
+    step: U32
+    data: bytes
+
+    @model_validator(mode="after")
+    def _size(self) -> RawImage:
+        if len(self.data) != self.step * self.height:
+            raise ValueError(f"data has {len(self.data)} bytes but step * height = "
+                             f"{self.step * self.height}")
+        return self
+
+    def to_array(self) -> np.ndarray:
+        """The pixels: (height, width) for ``16UC1`` / ``32FC1``, (height, width, 3) for
+        ``rgb8``."""
+        dtype = {"16UC1": "<u2", "32FC1": "<f4", "rgb8": np.uint8, "mono8": np.uint8}.get(
+            self.image_encoding)
+        if dtype is None:
+            raise ValueError(f"unsupported image encoding {self.image_encoding!r}")
+        rows = np.frombuffer(self.data, dtype=np.uint8).reshape(self.height, self.step)
+        a = rows.view(dtype) if np.dtype(dtype).itemsize > 1 else rows
+        channels = 3 if self.image_encoding == "rgb8" else 1
+        a = a[:, : self.width * channels]
+        return a.reshape(self.height, self.width, 3) if channels == 3 else a
+
+
+class CameraCalibration(KflogMessage):
+    """A pinhole camera's intrinsics, as ROS ``sensor_msgs/CameraInfo`` has them. Encoded
+    as ``foxglove.CameraCalibration``.
+
+    ``K`` (3x3, row-major) maps points of ``frame_id`` (an optical frame: x right, y
+    down, z forward) to pixels whose centres are at integer coordinates; ``P`` is 3x4,
+    ``R`` 3x3 (identity for a monocular camera), ``D`` empty without distortion.
+    """
+
+    schema_name = "foxglove.CameraCalibration"
+    encoding = "foxglove.CameraCalibration"
+
+    frame_id: str = "camera_optical"
+    width: U32
+    height: U32
+    distortion_model: str = ""
+    D: list[Finite] = Field(default_factory=list)
+    K: Annotated[list[Finite], Field(min_length=9, max_length=9)]
+    R: Annotated[list[Finite], Field(min_length=9, max_length=9)] = [
+        1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+    P: Annotated[list[Finite], Field(min_length=12, max_length=12)]
+
+
+Rgba = Annotated[list[Annotated[float, Field(ge=0.0, le=1.0)]], Field(min_length=4, max_length=4)]
+
+
+class SphereMarker(BaseModel):
+    """A sphere (``size`` its x, y, z diameters, m) in a scene entity's frame."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    pose: Pose
+    size: Vec3
+    color: Rgba
+
+
+class TextMarker(BaseModel):
+    """A label at ``pose``, facing the viewer, ``font_size`` in pixels."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    pose: Pose
+    text: str
+    font_size: Finite = 14.0
+    color: Rgba
+
+
+class SceneEntity(BaseModel):
+    """One marker entity: spheres and labels in ``frame_id``, replaced by a later entity of
+    the same ``id``, shown until deleted."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    id: str
+    frame_id: str = "object"
+    spheres: list[SphereMarker] = Field(default_factory=list)
+    texts: list[TextMarker] = Field(default_factory=list)
+
+
+class SceneUpdate(KflogMessage):
+    """Markers for Foxglove's 3D panel (the keyframes). Encoded as ``foxglove.SceneUpdate``
+    with the subset of its fields kflog writes (spheres and texts, frame locked, no
+    lifetime); other primitives of a foreign SceneUpdate are dropped when read."""
+
+    schema_name = "foxglove.SceneUpdate"
+    encoding = "foxglove.SceneUpdate"
+
+    entities: list[SceneEntity]
+
+
 __all__ = [
+    "CameraCalibration",
+    "CompressedImage",
     "EndEffectorPose",
     "FrameNames",
     "FrameTransform",
     "GoalFeatures",
+    "JointState",
     "Keyframe",
     "ObjectGroundTruth",
     "PointCloud",
+    "RawImage",
+    "SceneEntity",
+    "SceneUpdate",
     "SessionInfo",
     "SessionKind",
     "SourceInfo",
+    "SphereMarker",
+    "TextMarker",
     "Vec3",
 ]

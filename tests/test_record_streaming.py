@@ -25,7 +25,8 @@ from kflog.constants import Topic
 from kflog.log import LogReader, LogWriter
 from kflog.record import demo_filename, record_demonstrations, write_demonstration
 from kflog.record.demonstrations import _demonstrate
-from kflog.record.frames import scene_frames
+from kflog.record.frames import robot_links, scene_frames
+from kflog.robot import robot_joint_names
 from kflog.sim.camera import CameraConfig
 from kflog.sim.env import PandaTaskEnv
 
@@ -121,7 +122,8 @@ _CLOUDS = (Topic.OBJECT_CLOUD, Topic.KEYFRAME_CLOUD)
 
 def test_streamed_log_holds_the_messages_of_the_after_the_fact_writer(tmp_path):
     cam = CameraConfig(width=80, height=60)
-    (r,) = record_demonstrations("close-box-1", "expert", 1, 4, tmp_path / "a", camera=cam)
+    (r,) = record_demonstrations("close-box-1", "expert", 1, 4, tmp_path / "a", camera=cam,
+                                 images_hz=None)  # the after-the-fact writer has no images
     assert not list((tmp_path / "a").glob("*.partial"))
     streamed = LogReader(r.path)
     # the same demonstration, simulated then written after the fact (the old route)
@@ -130,11 +132,16 @@ def test_streamed_log_holds_the_messages_of_the_after_the_fact_writer(tmp_path):
         batch = tmp_path / "b.mcap"
         _, camera, hand_offset = scene_frames(env)
         write_demonstration(batch, streamed.session, env.object_pose_world, ex, labels, t0,
-                            camera_pose_world=camera, hand_offset=hand_offset)
+                            camera_pose_world=camera, hand_offset=hand_offset,
+                            links=robot_links(env, hand_offset),
+                            joint_names=robot_joint_names(env))
     a, b = _raw(r.path), _raw(batch)
-    # per sample: tool pose, hand frame, ground truth, cloud; per keyframe: the keyframe
-    # and its cloud; the session and the world -> object, world -> camera frames
-    assert len(a) == len(b) == len(ex.t_ns) * 4 + 2 * len(ex.commanded) + 3
+    # per sample: tool pose, hand frame, ground truth, cloud, joint states and the 9
+    # movable links (7 arm joints, 2 fingers); per keyframe: the keyframe, its cloud and
+    # its Foxglove marker;
+    # the session, the world -> object, world -> camera frames, and at t = 0 the arm's
+    # base and its 2 fixed links (panda_link8, panda_grasptarget)
+    assert len(a) == len(b) == len(ex.t_ns) * 14 + 3 * len(ex.commanded) + 3 + 3
     # identical bytes on every topic but the clouds (open3d's RANSAC is not seeded: a
     # cloud can differ by a point between two runs of the same seed)
     assert sorted(x for x in a if x[0] not in _CLOUDS) == sorted(
@@ -144,7 +151,7 @@ def test_streamed_log_holds_the_messages_of_the_after_the_fact_writer(tmp_path):
     order = [x[0] for x in a]
     for i in (i for i, t in enumerate(order) if t == Topic.KEYFRAME):
         assert order[i - 1] == Topic.OBJECT_CLOUD and order[i + 1] == Topic.KEYFRAME_CLOUD
-    assert order.index(Topic.KEYFRAME) < len(order) - 2 * len(ex.commanded)
+    assert order.index(Topic.KEYFRAME) < len(order) - 3 * len(ex.commanded)
 
 
 def test_a_demonstration_that_raises_stays_partial(tmp_path, monkeypatch):

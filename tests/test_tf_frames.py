@@ -184,3 +184,127 @@ def test_the_foxglove_layout_reads_fields_the_logs_have(logs):
         return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
 
     assert sorted(leaves(layout["layout"])) == sorted(panels)
+
+
+def _matrix(tr, q) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    m = np.eye(4)
+    m[:3, :3] = Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix()
+    m[:3, 3] = _xyz(tr)
+    return m
+
+
+@pytest.mark.parametrize("kind", ["demonstration", "execute", "improve"])
+def test_joint_states_at_every_sample_and_links_that_reach_the_hand(logs, kind):
+    from kflog.sim.world import JOINT_NAMES
+    from kflog.urdf import RobotModel, panda_urdf
+
+    messages = decode(logs[kind])
+    ee = [t for topic, t, _ in messages if topic == "/robot/ee_pose"]
+    joints = [(t, pb) for topic, t, pb in messages if topic == "/robot/joint_states"]
+    assert [t for t, _ in joints] == ee and len(ee) > 10  # one per 10 Hz sample
+    assert all(list(pb.names) == list(JOINT_NAMES) for _, pb in joints)
+    assert all(len(pb.velocities) == len(pb.efforts) == 9 for _, pb in joints)
+    # the arm moves: its joints change over the execution
+    q = np.array([list(pb.positions) for _, pb in joints])
+    assert np.ptp(q[:, :7], axis=0).max() > 0.1
+    # each frame has one parent, and the link chain world -> panda_link0 -> ... -> panda_link8
+    # composed with the URDF's fixed hand joint is where the end-effector stream puts the
+    # hand (object -> panda_hand)
+    parents: dict[str, set[str]] = defaultdict(set)
+    latest: dict[str, tuple[str, np.ndarray]] = {}
+    hand = next(j for j in RobotModel.from_urdf(panda_urdf()).joints if j.child == "panda_hand")
+    checked = 0
+    by_time: dict[int, list] = defaultdict(list)
+    for topic, t, pb in messages:
+        if topic == "/tf":
+            by_time[t].append(pb)
+    for t in sorted(by_time):
+        for pb in by_time[t]:
+            parents[pb.child_frame_id].add(pb.parent_frame_id)
+            latest[pb.child_frame_id] = (pb.parent_frame_id, _matrix(pb.translation, pb.rotation))
+
+        def world(frame: str) -> np.ndarray:
+            m = np.eye(4)
+            while frame != "world":
+                parent, tf = latest[frame]
+                m, frame = tf @ m, parent
+            return m
+
+        if "panda_link7" in latest and "panda_hand" in latest and t > 0:
+            a, b = world("panda_link8") @ hand.transform(0.0), world("panda_hand")
+            np.testing.assert_allclose(a, b, atol=1e-5)
+            checked += 1
+    assert checked >= len(ee) - 1  # every sample (but one at t = 0, before the links)
+    assert all(len(p) == 1 for p in parents.values()), {
+        c: p for c, p in parents.items() if len(p) > 1}
+    assert parents["panda_link0"] == {"world"} and parents["panda_link3"] == {"panda_link2"}
+
+
+DEMO_LAYOUT = LAYOUT.parent / "kflog_demo_layout.json"
+
+
+def test_the_demonstration_layout_reads_what_a_demonstration_log_has(logs, tmp_path):
+    import json
+
+    from kflog.urdf import RobotModel, write_panda_urdf
+
+    layout = json.loads(DEMO_LAYOUT.read_text())
+    messages = decode(logs["demonstration"])
+    by_topic: dict[str, list] = defaultdict(list)
+    for topic, _, pb in messages:
+        by_topic[topic].append(pb)
+    panels = layout["configById"]
+    for plot in (c for k, c in panels.items() if k.startswith("Plot!")):
+        for p in plot["paths"]:
+            topic, _, rest = p["value"].partition(".")
+            assert by_topic[topic], f"{p['value']}: no {topic} in the log"
+            assert all(isinstance(_resolve(pb, rest), float) for pb in by_topic[topic][:5])
+    images = [c["imageMode"] for k, c in panels.items() if k.startswith("Image!")]
+    assert {i["imageTopic"] for i in images} == {"/camera/rgb", "/camera/depth"}
+    for i in images:
+        assert by_topic[i["imageTopic"]] and len(by_topic[i["calibrationTopic"]]) == 1
+    three_d = panels["3D!demo"]
+    assert all(by_topic[t] for t in three_d["topics"])
+    # the URDF layer's robot: the file python -m kflog.urdf writes; Foxglove places each
+    # of its links by /tf, so every link with a visual needs a frame there
+    urdf = next(v for v in three_d["layers"].values() if v["layerId"] == "foxglove.Urdf")
+    assert urdf["sourceType"] == "filePath" and urdf["framePrefix"] == ""
+    path = write_panda_urdf(tmp_path / Path(urdf["filePath"]).name)
+    text = path.read_text()
+    assert "package://" not in text and "file:///" in text
+    for url in {u.split('"')[0] for u in text.split('filename="file://')[1:]}:
+        assert Path(url).is_file(), url
+    frames = {pb.child_frame_id for pb in by_topic["/tf"]} | {pb.parent_frame_id
+                                                              for pb in by_topic["/tf"]}
+    model = RobotModel.from_urdf(path)
+    assert set(model.links) <= frames
+    assert three_d["followTf"] in frames
+    leaves = []
+
+    def walk(node):
+        if isinstance(node, str):
+            leaves.append(node)
+        else:
+            walk(node["first"])
+            walk(node["second"])
+
+    walk(layout["layout"])
+    assert sorted(leaves) == sorted(panels)
+
+
+@pytest.mark.parametrize("kind", ["demonstration", "execute"])
+def test_keyframes_as_foxglove_markers(logs, kind):
+    messages = decode(logs[kind])
+    keyframes = [(t, pb) for topic, t, pb in messages if topic == "/demo/keyframe"]
+    markers = [(t, pb) for topic, t, pb in messages if topic == "/demo/keyframe_markers"]
+    assert len(markers) == len(keyframes) >= 3
+    for (tk, kf), (tm, m) in zip(keyframes, markers, strict=True):
+        assert tk == tm and m.DESCRIPTOR.full_name == "foxglove.SceneUpdate"
+        (e,) = m.entities
+        assert e.frame_id == "object" and e.id == f"keyframe {kf.index}" and e.frame_locked
+        (sphere,) = e.spheres
+        np.testing.assert_allclose(_xyz(sphere.pose.position), list(kf.pose.position))
+        (text,) = e.texts
+        assert text.text == f"kf {kf.index + 1}" + (f" {kf.label}" if kf.label else "")

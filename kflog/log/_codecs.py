@@ -17,11 +17,17 @@ from dataclasses import dataclass
 from functools import cache
 
 import numpy as np
+from foxglove_schemas_protobuf.CameraCalibration_pb2 import (
+    CameraCalibration as PbCameraCalibration,
+)
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage as PbCompressedImage
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform as PbFrameTransform
 from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
 from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud as PbPointCloud
 from foxglove_schemas_protobuf.Pose_pb2 import Pose as PbPose
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame as PbPoseInFrame
+from foxglove_schemas_protobuf.RawImage_pb2 import RawImage as PbRawImage
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate as PbSceneUpdate
 from google.protobuf.descriptor_pb2 import FileDescriptorSet
 from google.protobuf.message import Message
 from google.protobuf.timestamp_pb2 import Timestamp
@@ -274,6 +280,76 @@ def _decode_cloud(data: bytes | memoryview) -> s.PointCloud:
     )
 
 
+def _encode_compressed(m: s.CompressedImage, t: int) -> bytes:
+    pb = PbCompressedImage(frame_id=m.frame_id, format=m.format, data=m.data)
+    _set_stamp(pb.timestamp, t)
+    return pb.SerializeToString()
+
+
+def _decode_compressed(data: bytes) -> s.CompressedImage:
+    pb = PbCompressedImage.FromString(data)
+    return s.CompressedImage(frame_id=pb.frame_id, format=pb.format, data=pb.data)
+
+
+def _encode_raw_image(m: s.RawImage, t: int) -> bytes:
+    pb = PbRawImage(frame_id=m.frame_id, width=m.width, height=m.height,
+                    encoding=m.image_encoding, step=m.step, data=m.data)
+    _set_stamp(pb.timestamp, t)
+    return pb.SerializeToString()
+
+
+def _decode_raw_image(data: bytes) -> s.RawImage:
+    pb = PbRawImage.FromString(data)
+    return s.RawImage(frame_id=pb.frame_id, width=pb.width, height=pb.height,
+                      image_encoding=pb.encoding, step=pb.step, data=pb.data)
+
+
+def _encode_calibration(m: s.CameraCalibration, t: int) -> bytes:
+    pb = PbCameraCalibration(frame_id=m.frame_id, width=m.width, height=m.height,
+                             distortion_model=m.distortion_model, D=m.D, K=m.K, R=m.R, P=m.P)
+    _set_stamp(pb.timestamp, t)
+    return pb.SerializeToString()
+
+
+def _decode_calibration(data: bytes) -> s.CameraCalibration:
+    pb = PbCameraCalibration.FromString(data)
+    return s.CameraCalibration(frame_id=pb.frame_id, width=pb.width, height=pb.height,
+                               distortion_model=pb.distortion_model, D=list(pb.D), K=list(pb.K),
+                               R=list(pb.R), P=list(pb.P))
+
+
+def _encode_scene(m: s.SceneUpdate, t: int) -> bytes:
+    pb = PbSceneUpdate()
+    for e in m.entities:
+        pe = pb.entities.add(frame_id=e.frame_id, id=e.id, frame_locked=True)
+        _set_stamp(pe.timestamp, t)
+        for sp in e.spheres:
+            ps = pe.spheres.add()
+            _set_pose(ps.pose, sp.pose)
+            ps.size.x, ps.size.y, ps.size.z = sp.size
+            ps.color.r, ps.color.g, ps.color.b, ps.color.a = sp.color
+        for tx in e.texts:
+            pt = pe.texts.add(billboard=True, font_size=tx.font_size, scale_invariant=True,
+                              text=tx.text)
+            _set_pose(pt.pose, tx.pose)
+            pt.color.r, pt.color.g, pt.color.b, pt.color.a = tx.color
+    return pb.SerializeToString()
+
+
+def _decode_scene(data: bytes) -> s.SceneUpdate:
+    pb = PbSceneUpdate.FromString(data)
+
+    def rgba(c) -> list[float]:
+        return [min(max(v, 0.0), 1.0) for v in (c.r, c.g, c.b, c.a)]
+
+    return s.SceneUpdate(entities=[s.SceneEntity(
+        id=e.id, frame_id=e.frame_id,
+        spheres=[s.SphereMarker(pose=_get_pose(p.pose), size=[p.size.x, p.size.y, p.size.z],
+                                color=rgba(p.color)) for p in e.spheres],
+        texts=[s.TextMarker(pose=_get_pose(p.pose), text=p.text, font_size=p.font_size,
+                            color=rgba(p.color)) for p in e.texts]) for e in pb.entities])
+
+
 def _kflog_encoder(model: type[s.KflogMessage]) -> Callable[[s.KflogMessage, int], bytes]:
     cls = _proto.message_class(model)
 
@@ -289,6 +365,10 @@ _FOXGLOVE: dict[str, tuple[type[Message], Callable, Callable]] = {
     "foxglove.PoseInFrame": (PbPoseInFrame, _encode_pose_in_frame, _decode_pose_in_frame),
     "foxglove.FrameTransform": (PbFrameTransform, _encode_transform, _decode_transform),
     "foxglove.PointCloud": (PbPointCloud, _encode_cloud, _decode_cloud),
+    "foxglove.CompressedImage": (PbCompressedImage, _encode_compressed, _decode_compressed),
+    "foxglove.RawImage": (PbRawImage, _encode_raw_image, _decode_raw_image),
+    "foxglove.CameraCalibration": (PbCameraCalibration, _encode_calibration, _decode_calibration),
+    "foxglove.SceneUpdate": (PbSceneUpdate, _encode_scene, _decode_scene),
 }
 
 

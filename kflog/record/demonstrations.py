@@ -9,7 +9,15 @@ A log holds (topics from ``kflog.constants.Topic``):
   PointCloud per keyframe, at the instant the robot reached it. The measured tool pose
   at that instant is on ``EE_POSE`` (it differs by a few mm where the tool presses on
   the object, e.g. a lid that is already shut);
-- ``EE_POSE``, ``OBJECT_CLOUD``, ``GROUND_TRUTH``: the 10 Hz streams (object frame).
+- ``EE_POSE``, ``OBJECT_CLOUD``, ``GROUND_TRUTH``: the 10 Hz streams (object frame);
+- ``JOINT_STATES``: the arm's joints at each 10 Hz sample, and on ``TF`` each URDF link
+  in its parent link (movable joints at 10 Hz, fixed ones and ``world -> panda_link0``
+  at t = 0; :class:`kflog.record.frames.LinkFrames`);
+- ``CAMERA_RGB``, ``CAMERA_DEPTH`` (and ``CAMERA_CALIBRATION`` once): the camera's images
+  at each keyframe and at ``images_hz`` between them (:mod:`kflog.record.images`;
+  ``images_hz=None``, ``kflog record --images off``: none);
+- ``KEYFRAME_MARKERS``: each keyframe as a ``foxglove.SceneUpdate`` entity (a small
+  sphere and its label, object frame), for Foxglove's 3D panel.
 
 Log times are nanoseconds of simulated time since the demonstration started. Demo ``d``
 of a recording with seed ``s`` uses :func:`demo_seed` ``(s, d)`` for both the teacher
@@ -38,8 +46,9 @@ from kflog._files import PARTIAL_SUFFIX, publish
 from kflog.constants import Frame, Topic
 from kflog.errors import InputError
 from kflog.log import LogWriter
-from kflog.record.frames import hand_poses, scene_frames
-from kflog.robot import Execution
+from kflog.record.frames import LinkFrames, hand_poses, robot_links, scene_frames
+from kflog.record.images import IMAGE_HZ, ImageStream
+from kflog.robot import Execution, joint_states
 from kflog.sim.camera import CameraConfig
 from kflog.sim.env import PandaTaskEnv
 from kflog.sim.tasks import TCP_OFFSET, get_task
@@ -47,11 +56,16 @@ from kflog.sim.teachers import TEACHERS
 from schemas import (
     EndEffectorPose,
     FrameTransform,
+    JointState,
     Keyframe,
     ObjectGroundTruth,
     PointCloud,
     Pose,
+    SceneEntity,
+    SceneUpdate,
     SessionInfo,
+    SphereMarker,
+    TextMarker,
 )
 
 if TYPE_CHECKING:
@@ -95,6 +109,24 @@ def demo_filename(task: str, teacher: str, seed: int, demo_index: int) -> str:
     return f"{task}_{teacher}_s{seed}_d{demo_index:02d}.mcap"
 
 
+#: Colour (r, g, b, a in [0, 1]) and diameter (m) of a keyframe marker, the viewer's orange.
+_MARKER_RGBA = [205 / 255, 105 / 255, 0.0, 1.0]
+_MARKER_M = 0.012
+
+
+def keyframe_marker(k: int, pose: np.ndarray, label: str) -> SceneUpdate:
+    """Keyframe ``k`` (pose (7,), object frame) as a Foxglove marker: a sphere and the label
+    ``kf k+1 label`` 2 cm above it (entity ``keyframe k``; a later one of that id replaces it)."""
+    p = Pose.from_array(pose)
+    above = Pose(position=[p.position[0], p.position[1], p.position[2] + 0.02],
+                 orientation=p.orientation)
+    text = f"kf {k + 1}" + (f" {label}" if label else "")
+    return SceneUpdate(entities=[SceneEntity(
+        id=f"keyframe {k}", frame_id=Frame.OBJECT.value,
+        spheres=[SphereMarker(pose=p, size=[_MARKER_M] * 3, color=_MARKER_RGBA)],
+        texts=[TextMarker(pose=above, text=text, font_size=14.0, color=_MARKER_RGBA)])])
+
+
 def _cloud(points: np.ndarray) -> PointCloud:
     return PointCloud(frame_id=Frame.OBJECT.value, points=points)
 
@@ -115,12 +147,19 @@ class DemoStream:
     and ``on_keyframe``. ``t0_ns`` (the session clock when the demonstration started)
     is subtracted from every sample time. ``live``: flush to disk at least every
     ``_STREAM_FLUSH_S`` of wall time (the demonstration is being recorded now).
+    ``links``: the robot's URDF links, written on ``TF`` from each sample's joints.
+    ``joint_names``: the robot's (:func:`kflog.robot.robot_joint_names`), for
+    :meth:`chunk` to read the joints of an Execution. ``images``: writes the camera's
+    images at the samples and keyframes (:class:`kflog.record.images.ImageStream`).
     """
 
     def __init__(self, w: LogWriter, object_pose_world: np.ndarray, labels: list[str],
                  t0_ns: int, *, live: bool = False, camera_pose_world: np.ndarray | None = None,
-                 hand_offset: float | None = None) -> None:
+                 hand_offset: float | None = None, links: LinkFrames | None = None,
+                 joint_names: list[str] | None = None, images: ImageStream | None = None,
+                 ) -> None:
         self._w = w
+        self._images = images
         self._labels = labels
         self._t0 = int(t0_ns)
         self._live = live
@@ -137,14 +176,23 @@ class DemoStream:
                 translation=np.asarray(camera_pose_world)[:3].tolist(),
                 rotation=np.asarray(camera_pose_world)[3:].tolist()), 0)
         self._hand_offset = hand_offset
+        self._links = links
+        self._joint_names = joint_names
+        for tf in links.static() if links is not None else ():
+            w.write(Topic.TF, tf, 0)
 
     def sample(self, t_ns: int, ee_pose: np.ndarray, ground_truth: ObjectGroundTruth | None,
-               cloud: np.ndarray | None) -> None:
-        """One 10 Hz sample: tool pose (7,), ground truth, object cloud (n, 3) or None."""
+               cloud: np.ndarray | None, joints: JointState | None = None) -> None:
+        """One 10 Hz sample: tool pose (7,), ground truth, object cloud (n, 3) or None,
+        the robot's joints or None."""
         t = int(t_ns) - self._t0
         self._times.append(t)
         self._w.write(Topic.EE_POSE, EndEffectorPose(frame_id=Frame.OBJECT.value,
                                                      pose=Pose.from_array(ee_pose)), t)
+        if joints is not None:
+            self._w.write(Topic.JOINT_STATES, joints, t)
+            for tf in self._links.moving(joints) if self._links is not None else ():
+                self._w.write(Topic.TF, tf, t)
         if self._hand_offset is not None:  # object -> panda_hand follows the tool
             hand = hand_poses(np.asarray(ee_pose)[None], self._hand_offset)[0]
             self._w.write(Topic.TF, FrameTransform(
@@ -154,6 +202,8 @@ class DemoStream:
             self._w.write(Topic.GROUND_TRUTH, ground_truth, t)
         if cloud is not None:
             self._w.write(Topic.OBJECT_CLOUD, _cloud(cloud), t)
+        if self._images is not None:
+            self._images.sample(t)
         if self._live and time.monotonic() - self._flushed >= _STREAM_FLUSH_S:
             self._w.flush()
             self._flushed = time.monotonic()
@@ -167,15 +217,20 @@ class DemoStream:
                                                label=self._labels[k]), t)
         if cloud is not None:
             self._w.write(Topic.KEYFRAME_CLOUD, _cloud(cloud), t)
+        self._w.write(Topic.KEYFRAME_MARKERS, keyframe_marker(k, commanded, self._labels[k]), t)
+        if self._images is not None:
+            self._images.keyframe(t)
 
     def chunk(self, ex: Execution, skip: int) -> None:
         """One motion chunk of a skill's execution, as :func:`kflog.execution.run_chunks`
         reports it (``on_chunk``): its samples after the first ``skip``, then its
         keyframes, numbered on from the previous chunks'."""
         base = len(self._times) - skip
+        joints = joint_states(ex, self._joint_names)
         for i in range(skip, len(ex.t_ns)):
             self.sample(int(ex.t_ns[i]), ex.ee_pose[i], ex.ground_truth[i],
-                        ex.clouds[i] if ex.clouds else None)
+                        ex.clouds[i] if ex.clouds else None,
+                        None if joints is None else joints[i])
         for j, i in enumerate(ex.keyframe_sample):
             self.keyframe(self._keyframes, base + int(i), ex.commanded[j],
                           ex.keyframe_clouds[j] if ex.keyframe_clouds else None)
@@ -185,27 +240,32 @@ class DemoStream:
 def write_demonstration(path: Path, session: SessionInfo, object_pose_world: np.ndarray,
                         ex: Execution, labels: list[str], t0_ns: int, *,
                         overwrite: bool = False, camera_pose_world: np.ndarray | None = None,
-                        hand_offset: float | None = None) -> None:
+                        hand_offset: float | None = None, links: LinkFrames | None = None,
+                        joint_names: list[str] | None = None) -> None:
     """Write one demonstration's execution to an MCAP log at ``path``, after the fact.
 
     ``t0_ns`` (the session clock when the demonstration started) is subtracted from
     every sample time. The messages are those :func:`record_demonstration` streams
     (the samples first, then the keyframes). An existing ``path`` raises InputError
-    unless ``overwrite``.
+    unless ``overwrite``. ``links`` and ``joint_names``: as :class:`DemoStream`'s.
     """
     with LogWriter(path, session=session, overwrite=overwrite) as w:
         stream = DemoStream(w, object_pose_world, labels, t0_ns,
-                            camera_pose_world=camera_pose_world, hand_offset=hand_offset)
+                            camera_pose_world=camera_pose_world, hand_offset=hand_offset,
+                            links=links, joint_names=joint_names)
+        joints = joint_states(ex, joint_names)
         for i, t in enumerate(ex.t_ns):
             stream.sample(int(t), ex.ee_pose[i], ex.ground_truth[i],
-                          ex.clouds[i] if ex.clouds else None)
+                          ex.clouds[i] if ex.clouds else None,
+                          None if joints is None else joints[i])
         for k, i in enumerate(ex.keyframe_sample):
             stream.keyframe(k, int(i), ex.commanded[k],
                             ex.keyframe_clouds[k] if ex.keyframe_clouds else None)
 
 
 def record_demonstration(env: PandaTaskEnv, path: str | Path, *, teacher: str, seed: int,
-                         demo_index: int, overwrite: bool = False) -> DemoResult:
+                         demo_index: int, overwrite: bool = False,
+                         images_hz: float | None = IMAGE_HZ) -> DemoResult:
     """Reset ``env``, let ``teacher`` demonstrate once, streaming the log to ``path``.
 
     The log is written as ``path.partial`` while the robot moves (flushed to disk at
@@ -223,6 +283,9 @@ def record_demonstration(env: PandaTaskEnv, path: str | Path, *, teacher: str, s
     demo_index : int
     overwrite : bool
         Replace an existing ``path`` (otherwise InputError, before anything moves).
+    images_hz : float or None
+        Rate (Hz) of the camera's images between keyframes (every keyframe has them);
+        None: no images.
     """
     if teacher not in TEACHERS:
         raise InputError(f"unknown teacher {teacher!r}; choose one of {', '.join(TEACHERS)}")
@@ -237,8 +300,11 @@ def record_demonstration(env: PandaTaskEnv, path: str | Path, *, teacher: str, s
     with LogWriter(path, session=session, overwrite=overwrite) as w:  # refuses an old log
         poses, labels, t0 = _start_demo(env, teacher, seed, demo_index)
         _, camera, hand_offset = scene_frames(env)
+        images = None if not images_hz else ImageStream(
+            w, env.camera.last_images, env.camera.intrinsics(), hz=images_hz)
         stream = DemoStream(w, env.object_pose_world, labels, t0, live=True,
-                            camera_pose_world=camera, hand_offset=hand_offset)
+                            camera_pose_world=camera, hand_offset=hand_offset,
+                            links=robot_links(env, hand_offset), images=images)
         ex = env.execute(poses, on_sample=stream.sample, on_keyframe=stream.keyframe)
     final = ex.final_ground_truth
     return DemoResult(path=path, keyframes=ex.commanded, measured=ex.keyframe_ee_pose,
@@ -251,7 +317,7 @@ def record_demonstrations(task: str, teacher: str, n_demos: int, seed: int,
                           gui: bool = False,
                           on_demo: Callable[[DemoResult], None] | None = None,
                           redo_failed: int = 0, overwrite: bool = False,
-                          ) -> list[DemoResult]:
+                          images_hz: float | None = IMAGE_HZ) -> list[DemoResult]:
     """Record ``n_demos`` demonstrations of ``task`` into ``out_dir``.
 
     Parameters
@@ -276,6 +342,9 @@ def record_demonstrations(task: str, teacher: str, n_demos: int, seed: int,
         Replace the logs of an earlier recording with the same task, teacher and seed.
         Without it, any such log in ``out_dir`` or ``out_dir/rejected/`` (or a
         ``.partial`` one left by a crash) raises InputError before anything is recorded.
+    images_hz : float or None
+        Rate (Hz) of the camera's images between keyframes (default ``IMAGE_HZ``, 2 Hz;
+        every keyframe has them); None: no images (smaller logs).
     """
     spec = get_task(task)
     _check_counts(n_demos, redo_failed, teacher)
@@ -292,7 +361,7 @@ def record_demonstrations(task: str, teacher: str, n_demos: int, seed: int,
         def attempt(d: int) -> DemoResult:
             return record_demonstration(env, out / demo_filename(task, teacher, seed, d),
                                         teacher=teacher, seed=seed, demo_index=d,
-                                        overwrite=overwrite)
+                                        overwrite=overwrite, images_hz=images_hz)
 
         def reject(r: DemoResult) -> None:
             _reject(r.path, overwrite=overwrite)

@@ -9,7 +9,14 @@ from kflog.app.cli import _types as ty
 from kflog.app.cli._camera import add_camera_noise_argument
 from kflog.app.cli._grammar import add_json, add_out, add_quiet
 from kflog.app.cli._live import add_live_argument, live_file, live_session
-from kflog.constants import CAMERA_HEIGHT, CAMERA_WIDTH, N_DEMOS, TASK_NAMES, TEACHER_NAMES
+from kflog.constants import (
+    CAMERA_HEIGHT,
+    CAMERA_WIDTH,
+    IMAGE_HZ,
+    N_DEMOS,
+    TASK_NAMES,
+    TEACHER_NAMES,
+)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -43,6 +50,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--overwrite", action="store_true",
                    help="replace the logs of an earlier recording with the same task, teacher "
                    "and seed in OUT (default: refuse, naming them)")
+    p.add_argument("--images", choices=("on", "off"), default="on",
+                   help="the camera's RGB and depth images on /camera/rgb and /camera/depth, "
+                   "at every keyframe and at --image-hz between them (default on; off for "
+                   "small logs)")
+    p.add_argument("--image-hz", type=ty.float_in(0.1, 10.0), default=IMAGE_HZ, metavar="HZ",
+                   help=f"rate of the images between keyframes (default {IMAGE_HZ:g} Hz)")
     p.add_argument("--gui", action="store_true", help="show the pybullet GUI")
     add_json(p, "the recorded logs")
     add_quiet(p)
@@ -73,7 +86,8 @@ def run(args: argparse.Namespace) -> int:
                                         camera=camera, gui=args.gui,
                                         on_demo=lambda _r: bar.update(1),
                                         redo_failed=args.redo_failed,
-                                        overwrite=args.overwrite)
+                                        overwrite=args.overwrite,
+                                        images_hz=args.image_hz if args.images == "on" else None)
     if args.json:
         import json
 

@@ -15,7 +15,7 @@ import pytest
 from kflog.app.cli import build_parser
 
 #: Metavars of main inputs.
-INPUT_KINDS = {"LOG", "SKILL", "BAG"}
+INPUT_KINDS = {"LOG", "SKILL", "BAG", "DIR"}
 #: Options that write a file or folder (only --out, plus a named second output).
 OUTPUT_OPTIONS = {"--out", "--learn-log"}
 #: Old spellings, hidden.
@@ -23,7 +23,8 @@ DEPRECATED = {"--log", "--save", "--skill", "--no-progress"}
 #: Commands without a positional input, and why.
 NO_INPUT = {"record": "it makes demonstrations", "experiment": "it makes whole cases"}
 #: Commands without --out, and why.
-NO_OUTPUT = {"info": "it only reads", "reupdate": "it only reads and recomputes"}
+NO_OUTPUT = {"info": "it only reads", "reupdate": "it only reads and recomputes",
+             "compare": "it only reads results folders"}
 #: Commands whose --out is not replaced by --overwrite, and why.
 NO_OVERWRITE = {"experiment": "its --out folder is resumed, never replaced"}
 #: Long-running commands, which show progress and take --quiet.

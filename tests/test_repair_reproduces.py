@@ -27,6 +27,10 @@ from learners.policy_search import library_method, samplers
 
 GOLDEN = json.loads((Path(__file__).parent / "data" / "repair_558b771.json").read_text())
 
+#: Result fields renamed since the run was recorded (recorded name -> current name):
+#: 558b771's ``success`` was the method's own assessment, now ``assessed_success``.
+RENAMED = {"success": "assessed_success"}
+
 
 def _logged(path: Path) -> tuple[list[dict], list[dict]]:
     reader = LogReader(path)
@@ -66,6 +70,7 @@ def test_kflog_rules_reproduce_the_recorded_repair_run(tmp_path, method, monkeyp
         assert got == exp
     res = result.to_json()
     for key, value in want["result"].items():
+        key = RENAMED.get(key, key)
         assert res[key] == value, key
     assert res["rules"] == "kflog"
     assert "rules=kflog" in LogReader(out).session.notes

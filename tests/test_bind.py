@@ -120,6 +120,7 @@ def test_kflog_view_binds_the_given_loopback_address(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("ray")  # one Ray node of the tests' at a time (conftest.py)
 def test_a_ray_node_kflog_starts_listens_on_loopback_only_and_dies_with_it():
     pytest.importorskip("ray")
     script = textwrap.dedent("""

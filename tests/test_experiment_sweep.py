@@ -7,9 +7,15 @@ import pytest
 from kflog.app.experiment import ExperimentConfig, run_sweep, write_report
 from kflog.app.experiment.config import Case
 
-TINY = dict(tasks=("close-box-1",), seeds=(0,), n_demos=2, max_episodes=1)
+#: One case, two demonstrations at 40 x 30, one episode per sub-goal of two rollouts (the
+#: sweep's files, resume and crash isolation are checked here, not the repair).
+TINY = dict(tasks=("close-box-1",), seeds=(0,), n_demos=2, max_episodes=1,
+            camera_width=40, camera_height=30,
+            method_settings={"bo-pi2": {"rollouts_per_episode": 2},
+                             "pi2-es-cov": {"rollouts_per_episode": 2}})
 
 
+@pytest.mark.slow
 def test_local_sweep_resumes_and_isolates_crashes(tmp_path):
     config = ExperimentConfig(**TINY)
     outcomes = run_sweep(config, tmp_path, jobs=2, show_progress=False)
@@ -48,9 +54,13 @@ def test_settings_change_is_refused(tmp_path):
                   show_progress=False)
 
 
-def test_ray_backend_runs_the_same_sweep(tmp_path):
+@pytest.mark.slow
+def test_ray_backend_runs_the_same_sweep(tmp_path, ray_head):
     ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    from kflog.app.experiment.runner import start_ray
+
+    _, address = ray_head  # the tests' one cluster (conftest.py); Ray is initialised first
+    assert start_ray(address, 1)
     try:
         outcomes = run_sweep(ExperimentConfig(**TINY), tmp_path, backend="ray", show_progress=False)
     finally:
@@ -102,6 +112,7 @@ def test_the_rule_presets_of_the_cli_are_the_learners():
         ExperimentConfig(rules="fast")
 
 
+@pytest.mark.slow
 def test_a_sweep_with_replay_resets_records_them(tmp_path):
     config = ExperimentConfig(**{**TINY, "reset": "replay"})
     assert [o.status for o in run_sweep(config, tmp_path, jobs=1, show_progress=False)] == ["done"]

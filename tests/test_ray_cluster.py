@@ -1,22 +1,17 @@
 """``kflog experiment --backend ray --ray-address``: a sweep on a cluster with no shared disk.
 
-The head is started by the test on 127.0.0.1 (``ray start --head --block``, stopped by
-SIGTERM, which stops only this head, where ``ray stop`` would stop every Ray on the
-machine). The tasks send their files back to the driver, which writes them.
+The head is started on 127.0.0.1 (``ray start --head --block``, the ``ray_head`` fixture of
+conftest.py, shared with the other tests that use a cluster, stopped by SIGTERM, which
+stops only this head, where ``ray stop`` would stop every Ray on the machine). The tasks
+send their files back to the driver, which writes them.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import signal
-import socket
 import subprocess
 import sys
-import tempfile
 import time
-from pathlib import Path
 
 import psutil
 import pytest
@@ -25,45 +20,11 @@ from kflog.app.experiment.config import Case
 from kflog.app.experiment.remote import pack_case, run_case_remote, unpack_case
 
 CASE = Case("expert", "close-box-1", 0)
+#: One case, two demonstrations, one episode per sub-goal of two rollouts (the files and
+#: the resume are checked here, not the repair).
 TINY_ARGS = ["--tasks", "close-box-1", "--seeds", "1", "--demos", "2", "--max-episodes", "1",
-             "--no-rrd"]
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-@pytest.fixture(scope="module")
-def ray_head():
-    pytest.importorskip("ray")
-    ray_exe = Path(sys.executable).with_name("ray")
-    port = _free_port()
-    temp = tempfile.mkdtemp(prefix="kfr", dir="/tmp")  # short: Ray's socket paths are long
-    env = {**os.environ, "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0"}  # keep the node on 127.0.0.1
-    head = subprocess.Popen(
-        [str(ray_exe), "start", "--head", "--node-ip-address", "127.0.0.1", "--port", str(port),
-         "--include-dashboard=false", "--num-cpus", "1", "--temp-dir", temp, "--block"],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
-    try:
-        lines = []
-        for line in head.stdout:
-            lines.append(line)
-            if "Ray runtime started" in line:
-                break
-        else:
-            pytest.fail("ray start --head failed:\n" + "".join(lines[-20:]))
-        yield head, f"127.0.0.1:{port}"
-    finally:
-        head.send_signal(signal.SIGTERM)
-        try:
-            head.wait(timeout=60)
-        except subprocess.TimeoutExpired:
-            head.kill()
-            head.wait()
-        head.stdout.close()
-        shutil.rmtree(temp, ignore_errors=True)
+             "--no-rrd", "--set", "bo-pi2.rollouts_per_episode=2",
+             "--set", "pi2-es-cov.rollouts_per_episode=2"]
 
 
 @pytest.mark.slow

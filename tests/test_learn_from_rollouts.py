@@ -3,7 +3,7 @@
 import pytest
 
 from kflog.app.cli import main
-from kflog.app.pipeline import learn_skill_from_logs, record_demonstrations, repair_skill
+from kflog.app.pipeline import repair_skill
 from kflog.constants import Topic
 from kflog.errors import InputError
 from kflog.log import LogReader
@@ -11,14 +11,11 @@ from kflog.skill import load_skill
 from kflog.skill.demos import read_demonstration
 
 
-@pytest.fixture(scope="module")
-def learned(tmp_path_factory):
-    """Six recorded close-box-1 expert demos and the skill learned from them."""
-    root = tmp_path_factory.mktemp("learned")
-    logs = record_demonstrations(task="close-box-1", teacher="expert", n_demos=6, seed=0,
-                                 out_dir=root / "demos", show_progress=False)
-    learn_skill_from_logs(logs, out=root / "skill.json", random_state=0)
-    return logs, root / "skill.json"
+@pytest.fixture
+def learned(learned_skill):
+    """Six recorded close-box-1 expert demos and the skill learned from them (seed 0; made
+    once per test run, conftest.py)."""
+    return learned_skill("close-box-1", 0)
 
 
 def test_refit_from_a_repaired_rollout_log(learned, tmp_path):

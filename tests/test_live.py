@@ -197,15 +197,14 @@ def test_record_live_streams_the_demonstration(tmp_path: Path) -> None:
     assert len(ee) == 1 and len(ee[0].rows) > 10
 
 
-def test_a_real_repair_streamed_live_holds_what_view_shows(tmp_path: Path) -> None:
+def test_a_real_repair_streamed_live_holds_what_view_shows(tmp_path: Path, sim_skill) -> None:
     """`kflog.repair.session` with the sink attached: the real order of writes (rollouts after
     their stream, failures after the assessment)."""
-    from kflog.record import learn_sim_skill
     from kflog.repair.session import improve
     from kflog.sim.teachers import PAPER_PERTURBATIONS
 
     task = "close-box-1"
-    skill = learn_sim_skill(task, seed=0, n_demos=4)
+    skill = sim_skill(task, seed=0, n_demos=4)  # learn_sim_skill's, learned once (conftest)
     target = open_target(str(tmp_path / "live.rrd"))
     sink = LiveSink(target.rec, label="bo-pi2")
     log = tmp_path / "bo_pi2.mcap"

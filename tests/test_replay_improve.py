@@ -26,13 +26,12 @@ TASK = "close-box-1"
 
 
 @pytest.fixture(scope="module")
-def improve_log(tmp_path_factory) -> tuple[Path, list]:
-    from kflog.record import learn_sim_skill
+def improve_log(tmp_path_factory, sim_skill) -> tuple[Path, list]:
     from kflog.repair.session import improve
     from kflog.sim.teachers import PAPER_PERTURBATIONS
 
     path = tmp_path_factory.mktemp("improve") / "bo_pi2.mcap"
-    skill = learn_sim_skill(TASK, seed=0, n_demos=4)
+    skill = sim_skill(TASK, seed=0, n_demos=4)  # learn_sim_skill's, learned once (conftest)
     improve(
         skill,
         TASK,

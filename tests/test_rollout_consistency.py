@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 
 from kflog.execution import prepare
-from kflog.record import learn_sim_skill
 from kflog.repair import RepairLog, RobotRunner
 from kflog.sim.camera import learning_camera
 from kflog.sim.env import PandaTaskEnv
@@ -22,10 +21,10 @@ from learners.policy_search.samplers import Proposal
 
 
 @pytest.fixture(scope="module", params=["snapshot", "replay"])
-def runner(request):
+def runner(request, sim_skill):
     cam = learning_camera()
     task = "close-box-2"
-    skill = learn_sim_skill(task, seed=1, camera=cam)
+    skill = sim_skill(task, seed=1, camera=cam)  # learn_sim_skill's, learned once (conftest)
     ready = prepare(skill, dict(get_task(task).perturbations))
     env = PandaTaskEnv(task, camera=cam)
     r = RobotRunner(ready.executor, env, RepairLog(None), seed=1, rollouts_per_episode=6,

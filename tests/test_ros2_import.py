@@ -22,7 +22,6 @@ from kflog.constants import Topic
 from kflog.errors import InputError
 from kflog.execution.execute import execute_skill
 from kflog.log import LogReader
-from kflog.record import record_demonstrations
 from kflog.ros2 import (
     BagLayout,
     ImportConfig,
@@ -55,11 +54,10 @@ PANDA = BagLayout(base_frame="panda_link0", hand_frame="panda_hand", ee_frame="p
 
 
 @pytest.fixture(scope="module")
-def demos(tmp_path_factory) -> list[Path]:
-    """Six expert demonstrations of close-box-1 at the learning camera (80 x 60)."""
-    out = tmp_path_factory.mktemp("demos")
-    return [r.path for r in record_demonstrations(TASK, "expert", 6, 0, out,
-                                                  camera=learning_camera())]
+def demos(recorded_demos) -> list[Path]:
+    """Six expert demonstrations of close-box-1 at the learning camera (80 x 60), seed 0
+    (recorded once per test run, conftest.py; read only)."""
+    return recorded_demos(TASK, 0)
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,9 @@ The only changes made to what the help prints, to keep the test fast, are the va
 :data:`SMALLER`: an option given there is lowered to that value (or added with it when
 the line does not give it), e.g. two demonstrations at 80 x 60 instead of six at
 160 x 120; two repair episodes of three rollouts (one episode makes no update for
-``kflog reupdate`` to recompute); one task and one seed in the experiment.
+``kflog reupdate`` to recompute, nor do two of two rollouts); one task and one seed in the
+experiment, its repairs of two rollouts an episode (``--set``, given once per value:
+:data:`REPEATED`).
 """
 
 from __future__ import annotations
@@ -41,8 +43,14 @@ SMALLER: dict[str, dict[str, list[str]]] = {
     "record": {"--demos": ["2"], "--width": ["80"], "--height": ["60"]},
     "improve": {"--max-episodes": ["2"], "--rollouts": ["3"]},
     "experiment": {"--seeds": ["1"], "--tasks": ["close-box-1"], "--max-episodes": ["1"],
-                   "--demos": ["2"], "--jobs": ["1"]},
+                   "--demos": ["2"], "--jobs": ["1"],
+                   "--set": ["bo-pi2.rollouts_per_episode=2",
+                             "pi2-es-cov.rollouts_per_episode=2"]},
 }
+
+#: Options given once per value (argparse "append"): each of their :data:`SMALLER` values
+#: is added as ``OPTION VALUE``.
+REPEATED = {"--set"}
 
 #: Exit codes an example may end with besides 0: `kflog execute` exits 3 when the
 #: (perturbed) skill fails the task, `kflog replay --check` when the outcome differs.
@@ -86,6 +94,10 @@ def smaller(command: str, argv: list[str]) -> list[str]:
     """``argv`` with the :data:`SMALLER` values of ``command``."""
     argv = list(argv)
     for option, values in SMALLER.get(command, {}).items():
+        if option in REPEATED:
+            for value in values:
+                argv += [option, value]
+            continue
         if option not in argv:
             argv += [option, *values]
             continue

@@ -25,9 +25,11 @@ from kflog.app.experiment.safety import (
 )
 from kflog.errors import InputError
 
-#: The smallest real sweep: one case, two demonstrations, one episode per sub-goal.
+#: The smallest real sweep: one case, two demonstrations, one episode per sub-goal of two
+#: rollouts.
 TINY_ARGS = ["--tasks", "close-box-1", "--seeds", "1", "--demos", "2", "--max-episodes", "1",
-             "--jobs", "1", "--no-rrd"]
+             "--jobs", "1", "--no-rrd", "--set", "bo-pi2.rollouts_per_episode=2",
+             "--set", "pi2-es-cov.rollouts_per_episode=2"]
 
 
 def _hold_lock(out) -> subprocess.Popen:

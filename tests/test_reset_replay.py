@@ -51,6 +51,7 @@ def test_a_plugged_in_robot_without_snapshots_repairs_with_replay(tmp_path, caps
     save_skill(tmp_path / "skill.json", skill)
     args = ["improve", "--skill", str(tmp_path / "skill.json"), "--task", GOLDEN["task"],
             "--robot", "scene_reset_robot:ResetOnlyPanda", "--max-episodes", "1",
+            "--rollouts", "2",  # the plumbing is checked here, not the repair
             "--method", "pi2-es-cov", "--seed", str(GOLDEN["seed"]), "--json"]
     assert main([*args, "--reset", "snapshot", "--out", str(tmp_path / "snap.mcap")]) == 1
     assert "use --reset replay" in capsys.readouterr().err
@@ -84,8 +85,10 @@ def test_every_execution_on_a_resettable_robot_starts_with_a_reset():
     try:
         r = improve(skill, GOLDEN["task"], dict(get_task(GOLDEN["task"]).perturbations),
                     "pi2-es-cov", GOLDEN["seed"], max_episodes=1,
+                    settings={"rollouts_per_episode": 2},  # K=2 counts as well as 6
                     show_progress=False, reset="replay", robot=robot)
         k = int(r.settings.get("rollouts_per_episode", 6))
+        assert k == 2
         assert robot.resets == 1 + r.episodes * (k + 1)  # the first, then K rollouts + mean
         assert r.robot == "reset_only_panda" and r.reset == "replay"
     finally:

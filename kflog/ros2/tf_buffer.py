@@ -185,9 +185,10 @@ class TfBuffer:
                              "quaternion")
         far = beyond_workspace(np.asarray(translation, dtype=float))
         if far is not None:
-            raise InputError(
-                f"{where}: translation {'xyz'[far[0]]} = {far[1]:.6g} m is beyond the "
-                f"workspace bound of +-{WORKSPACE_BOUND_M:g} m (schemas.WORKSPACE_BOUND_M)")
+            raise InputError(  # frame names repr-quoted: escaped, as read from the bag
+                f"{self.source}: {topic}: transform {parent!r} -> {child!r} at {stamp_ns} ns: "
+                f"translation {'xyz'[far[0]]} = {far[1]:.6g} m is beyond the workspace bound "
+                f"of +-{WORKSPACE_BOUND_M:g} m (schemas.WORKSPACE_BOUND_M)")
         edge = self._edges.get(child)
         if edge is None:
             edge = self._edges[child] = _Edge(parent=parent, static=static, topic=topic)

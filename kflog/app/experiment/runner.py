@@ -160,8 +160,9 @@ def _ray_keeps_loopback() -> Iterator[None]:
 #: Longest the TCP connection to ``--ray-address`` may take (s).
 RAY_CONNECT_TIMEOUT_S = 5.0
 #: Hard limit (s) of the GCS probe, a child process asking the head for its cluster id
-#: (ray's own client retries for 10 s and more, whatever its timeout argument says).
-GCS_PROBE_TIMEOUT_S = 12.0
+#: (ray's own client retries for 10 s and more, whatever its timeout argument says; a loaded
+#: machine needs several seconds just to import ray in the child).
+GCS_PROBE_TIMEOUT_S = 20.0  # with the TCP check, a wrong address fails within 30 s
 _GCS_PROBE = """
 import sys
 try:

@@ -16,6 +16,7 @@ import sys
 import textwrap
 import time
 import warnings
+from collections import Counter
 from pathlib import Path
 
 import pytest
@@ -88,7 +89,8 @@ def small_skill(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.mark.slow
 def test_sigkill_mid_improve_loses_at_most_a_second(tmp_path, small_skill, capsys):
     out, side = tmp_path / "run.mcap", tmp_path / "side.txt"
-    args = ["improve", "--skill", str(small_skill), "--task", "close-box-1", "--out", str(out),
+    args = ["improve", str(small_skill), "--task", "close-box-1", "--perturb", "paper",
+            "--out", str(out),
             "--rollouts", "3", "--max-episodes", "4", "--width", "32", "--height", "24",
             "--no-progress"]
     proc = subprocess.Popen([sys.executable, "-c", _CHILD, str(side), *args],
@@ -119,8 +121,14 @@ def test_sigkill_mid_improve_loses_at_most_a_second(tmp_path, small_skill, capsy
         warnings.simplefilter("error")  # the recovered log is complete and indexed
         r = LogReader(out)
     on_disk = [(m.topic, m.log_time_ns) for m in r.messages()]
-    kept = set(on_disk)
-    lost = [w for w in writes if (w[1], w[2]) not in kept]
+    # several messages share a topic and a log time (the arm's links on /tf): count them
+    kept = Counter(on_disk)
+    lost = []
+    for w in writes:
+        if kept[(w[1], w[2])] > 0:
+            kept[(w[1], w[2])] -= 1
+        else:
+            lost.append(w)
     assert len(on_disk) >= len(writes) - len(lost) > 0
     if lost:  # what is lost is the tail, written in the last second
         first = writes.index(lost[0])

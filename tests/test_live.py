@@ -109,7 +109,12 @@ def test_viewer_going_away_mid_run_fails_nothing(tmp_path: Path) -> None:
         log = tmp_path / "bo.mcap"
 
         def viewer_closes() -> None:
-            time.sleep(0.3)  # let some data reach it
+            # let some data reach it: on a loaded machine that takes more than a moment
+            sink_file, until = tmp_path / "sink.rrd", time.monotonic() + 15
+            while time.monotonic() < until and not (
+                    sink_file.exists() and sink_file.stat().st_size > 0):
+                time.sleep(0.1)
+            time.sleep(0.3)
             proc.kill()
             proc.wait(10)
 
@@ -119,7 +124,7 @@ def test_viewer_going_away_mid_run_fails_nothing(tmp_path: Path) -> None:
         stats = sink.close(timeout_s=10)
         target.close()
         assert time.monotonic() - t_closing <= 2.0  # a dead viewer is not waited for
-        assert time.monotonic() - t0 < 30
+        assert time.monotonic() - t0 < 45
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -10,11 +10,12 @@ of the run shares; the others wait for it and read it. Tests must not write into
 A Ray head (:func:`ray_head`) is started once for the tests that use it, which run one
 after another (group ``ray``), and stopped after the last of them.
 
-Scheduling (``make test`` runs ``-n auto --dist loadgroup``): the tests of a module that
-share a module-scoped fixture of that module run on one worker (an ``xdist_group`` named
-after the module is added to them here, unless they name a group themselves), so the
-fixture is built once; modules with a test marked ``slow`` are collected first, so the
-long runs start first and the workers finish together.
+Scheduling (``make test`` runs ``-n auto --dist loadgroup``), by ``xdist_group`` markers
+added here to tests that name no group themselves: the tests of a module that share a
+module-scoped fixture of that module run on one worker, so the fixture is built once;
+so do the users of each once-per-run fixture above (:data:`SHARED`), so that no worker
+waits for another to make it. Modules with a test marked ``slow`` are collected first, so
+the long runs start first and the workers finish together.
 """
 
 from __future__ import annotations
@@ -183,6 +184,42 @@ def sim_skill(shared_dir: Path) -> Callable[..., object]:
     return get
 
 
+@pytest.fixture(scope="session")
+def small_repairs(shared_dir: Path) -> dict:
+    """Small real logs of close-box-1, made once per test run (read only): three expert
+    demonstrations (seed 0) at 40 x 30 (``"demos"``), the skill ``learn_skill`` fits to
+    them with 3 goal states (``"skill"``, a new copy per call, and ``"summary"``) and its
+    learn log (``"learn"``), and the repairs of the paper's perturbation by each method
+    (``"bo-pi2"``, ``"pi2-es-cov"``: seed 0, one episode of two rollouts, 40 x 30)."""
+    from kflog.sim.camera import CameraConfig
+
+    camera = CameraConfig(width=40, height=30)
+    task = "close-box-1"
+
+    def make(d: Path) -> None:
+        from kflog.record import record_demonstrations
+        from kflog.repair.session import improve
+        from kflog.sim.teachers import PAPER_PERTURBATIONS
+        from kflog.skill.demos import read_demonstration
+        from kflog.skill.learn import learn_skill, write_learn_log
+
+        recorded = record_demonstrations(task, "expert", 3, 0, d / "demos", camera=camera)
+        demos = [read_demonstration(r.path) for r in recorded]
+        skill, summary = learn_skill(demos, n_goal_states=3)
+        write_learn_log(d / "learn.mcap", skill, demos, summary)
+        (d / "skill.pickle").write_bytes(pickle.dumps((skill, summary)))
+        for method in ("bo-pi2", "pi2-es-cov"):
+            improve(skill, task, dict(PAPER_PERTURBATIONS[task]), method, 0,
+                    out=str(d / f"{method}.mcap"), camera=camera, show_progress=False,
+                    settings={"rollouts_per_episode": 2}, max_episodes=1)
+
+    d = _made_once(shared_dir / "small-repairs-close-box-1", make)
+    skill, summary = pickle.loads((d / "skill.pickle").read_bytes())
+    return {"demos": sorted((d / "demos").glob("*.mcap")), "skill": skill, "summary": summary,
+            "learn": d / "learn.mcap", "bo-pi2": d / "bo-pi2.mcap",
+            "pi2-es-cov": d / "pi2-es-cov.mcap"}
+
+
 # --- one Ray head for the tests that use it ----------------------------------------------
 
 #: The running head: (process, "127.0.0.1:PORT", its temporary folder), or None.
@@ -263,26 +300,56 @@ def pytest_sessionfinish(session: pytest.Session) -> None:
 # --- scheduling over xdist workers ---------------------------------------------------------
 
 
+#: Fixtures made once per run and shared across modules: the tests using one of them (or a
+#: module fixture of a module that does) run on one worker, one after another, so none
+#: waits for another worker to make it. In this order: ``learned_skill`` users also use
+#: ``recorded_demos`` and join its group.
+SHARED = ("recorded_demos", "sim_skill", "small_repairs")
+
+
+def _module(item: pytest.Item) -> str:
+    return item.nodeid.split("::", 1)[0]
+
+
+def _uses_module_fixture(item: pytest.Item) -> bool:
+    """True if ``item`` uses a module-scoped fixture defined in its own module."""
+    info = getattr(item, "_fixtureinfo", None)
+    defs = info.name2fixturedefs if info is not None else {}
+    return any(fd.scope == "module" and fd.baseid == _module(item)
+               for fixturedefs in defs.values() for fd in fixturedefs)
+
+
+def _shared_group(item: pytest.Item) -> str | None:
+    return next((f"shared-{name}" for name in SHARED if name in item.fixturenames), None)
+
+
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Group the users of a module's own module-scoped fixtures, and the Ray head's users
-    (next to one another, where the first is); slow modules first."""
+    """xdist groups: the Ray head's users ("ray", next to one another where the first is),
+    the users of a :data:`SHARED` fixture, the users of a module's own module-scoped
+    fixtures (with the module's shared group if it has one, else one named after it).
+    Modules with a slow test are moved first."""
+    module_group: dict[str, str] = {}
+    for item in items:
+        group = _shared_group(item)
+        if group is not None:
+            module_group.setdefault(_module(item), group)
     slow_modules = set()
     for item in items:
-        module = item.nodeid.split("::", 1)[0]
+        module = _module(item)
         if item.get_closest_marker("slow") is not None:
             slow_modules.add(module)
         if "ray_head" in item.fixturenames:
             item.add_marker(pytest.mark.xdist_group("ray"))
         if item.get_closest_marker("xdist_group") is not None:
             continue
-        defs = getattr(item, "_fixtureinfo", None)
-        defs = defs.name2fixturedefs if defs is not None else {}
-        if any(fd.scope == "module" and fd.baseid == module
-               for fixturedefs in defs.values() for fd in fixturedefs):
-            item.add_marker(pytest.mark.xdist_group(module))
+        group = _shared_group(item)
+        if group is None and _uses_module_fixture(item):
+            group = module_group.get(module, module)
+        if group is not None:
+            item.add_marker(pytest.mark.xdist_group(group))
     # a stable sort: modules stay whole and keep their order within each half
-    items.sort(key=lambda item: item.nodeid.split("::", 1)[0] not in slow_modules)
+    items.sort(key=lambda item: _module(item) not in slow_modules)
     head_users = [item for item in items if "ray_head" in item.fixturenames]
     if head_users:
         at = items.index(head_users[0])

@@ -1,7 +1,8 @@
 """Every kind of kflog log carries /tf, so Foxglove can place every message.
 
-The logs (demonstration, learn, execute, improve) are written small in tmp_path by the
-real pipeline and decoded with plain ``mcap`` + ``mcap_protobuf``, not kflog's reader.
+The logs (demonstration, learn, execute, improve) are written small by the real pipeline
+(all but the execute log once per run: conftest.py's ``small_repairs``) and decoded with
+plain ``mcap`` + ``mcap_protobuf``, not kflog's reader.
 """
 
 from __future__ import annotations
@@ -18,30 +19,20 @@ from kflog.sim import TCP_OFFSET
 from kflog.sim.camera import CameraConfig
 
 CAMERA = CameraConfig(width=40, height=30)
-TASK = "close-box-1"
 
 
 @pytest.fixture(scope="module")
-def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+def logs(tmp_path_factory: pytest.TempPathFactory, small_repairs) -> dict[str, Path]:
+    """A demonstration, learn, execute and improve log of close-box-1 at 40 x 30 (the
+    recording, skill, learn log and bo-pi2 repair made once per run: ``small_repairs`` of
+    conftest.py; three demonstrations, 3 goal states, one episode of two rollouts)."""
     from kflog.execution.execute import execute_skill
-    from kflog.record import record_demonstrations
-    from kflog.repair.session import improve
-    from kflog.sim.teachers import PAPER_PERTURBATIONS
-    from kflog.skill.demos import read_demonstration
-    from kflog.skill.learn import learn_skill, write_learn_log
 
     d = tmp_path_factory.mktemp("tf")
-    recorded = record_demonstrations(TASK, "expert", 3, 0, d / "demos", camera=CAMERA)
-    demos = [read_demonstration(r.path) for r in recorded]
-    skill, summary = learn_skill(demos, n_goal_states=3)
-    write_learn_log(d / "learn.mcap", skill, demos, summary)
-    execute_skill(skill, seed=0, width=CAMERA.width, height=CAMERA.height,
+    execute_skill(small_repairs["skill"], seed=0, width=CAMERA.width, height=CAMERA.height,
                   log_path=d / "execute.mcap")
-    improve(skill, TASK, dict(PAPER_PERTURBATIONS[TASK]), "bo-pi2", 0,
-            out=str(d / "improve.mcap"), camera=CAMERA, show_progress=False,
-            settings={"rollouts_per_episode": 2}, max_episodes=1)
-    return {"demonstration": recorded[0].path, "learn": d / "learn.mcap",
-            "execute": d / "execute.mcap", "improve": d / "improve.mcap"}
+    return {"demonstration": small_repairs["demos"][0], "learn": small_repairs["learn"],
+            "execute": d / "execute.mcap", "improve": small_repairs["bo-pi2"]}
 
 
 def decode(path: Path) -> list[tuple[str, int, object]]:

@@ -14,34 +14,18 @@ import pytest
 
 from kflog.constants import Topic
 from kflog.log import LogReader
-from kflog.sim.camera import CameraConfig
 from replay.blueprint import Layout, build_blueprint, choose_layout, short_names
 from replay.rrd_read import read_rrd
 from replay.view import log_files, new_stream
 from schemas import StepReward
 
-CAMERA = CameraConfig(width=40, height=30)
-TASK = "close-box-1"
-
 
 @pytest.fixture(scope="module")
-def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    from kflog.record import record_demonstrations
-    from kflog.repair.session import improve
-    from kflog.sim.teachers import PAPER_PERTURBATIONS
-    from kflog.skill.demos import read_demonstration
-    from kflog.skill.learn import learn_skill
-
-    d = tmp_path_factory.mktemp("readable")
-    recorded = record_demonstrations(TASK, "expert", 3, 0, d / "demos", camera=CAMERA)
-    skill, _ = learn_skill([read_demonstration(r.path) for r in recorded], n_goal_states=3)
-    out = {"demos": [r.path for r in recorded]}
-    for method in ("bo-pi2", "pi2-es-cov"):
-        out[method] = d / f"{method}.mcap"
-        improve(skill, TASK, dict(PAPER_PERTURBATIONS[TASK]), method, 0, out=str(out[method]),
-                camera=CAMERA, show_progress=False,
-                settings={"rollouts_per_episode": 2}, max_episodes=1)
-    return out
+def logs(small_repairs) -> dict[str, Path]:
+    """Three close-box-1 demonstrations at 40 x 30 and the repairs of the skill learned
+    from them by each method (one episode of two rollouts): ``small_repairs`` of
+    conftest.py, made once per run."""
+    return {k: small_repairs[k] for k in ("demos", "bo-pi2", "pi2-es-cov")}
 
 
 def view(paths: list[Path], tmp_path: Path) -> tuple[list, dict]:

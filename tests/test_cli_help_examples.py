@@ -112,6 +112,7 @@ def smaller(command: str, argv: list[str]) -> list[str]:
     return argv
 
 
+@pytest.mark.slow
 def test_every_command_has_runnable_examples(tmp_path: Path,
                                              monkeypatch: pytest.MonkeyPatch) -> None:
     """Run every example, in order, in one folder; each must succeed."""

@@ -18,6 +18,8 @@ from kflog.log import LogReader
 from kflog.sim.teachers import PAPER_PERTURBATIONS
 from kflog.skill import load_skill
 
+pytestmark = pytest.mark.slow
+
 TASKS = ["close-box-1", "close-box-2", "open-box-2", "open-drawer"]
 
 

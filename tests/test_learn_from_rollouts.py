@@ -18,6 +18,7 @@ def learned(learned_skill):
     return learned_skill("close-box-1", 0)
 
 
+@pytest.mark.slow
 def test_refit_from_a_repaired_rollout_log(learned, tmp_path):
     logs, skill_path = learned
     r = repair_skill(skill_path=skill_path, task="close-box-1", method="bo-pi2",
@@ -38,7 +39,8 @@ def test_refit_from_a_repaired_rollout_log(learned, tmp_path):
 def test_failed_repair_is_not_a_demonstration(learned, tmp_path):
     _, skill_path = learned
     r = repair_skill(skill_path=skill_path, task="close-box-1", method="pi2-es-cov",
-                     seed=0, out=tmp_path / "pi2.mcap", max_episodes=1)
+                     seed=0, out=tmp_path / "pi2.mcap", max_episodes=1,
+                     settings={"rollouts_per_episode": 2})  # six repaired it: skipped
     if r["subgoal_success"]:
         pytest.skip("one PI2-ES-Cov episode already repaired the skill")
     with pytest.raises(InputError, match=r"pi2\.mcap: the repair .* did not succeed"):

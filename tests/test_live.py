@@ -197,6 +197,7 @@ def test_record_live_streams_the_demonstration(tmp_path: Path) -> None:
     assert len(ee) == 1 and len(ee[0].rows) > 10
 
 
+@pytest.mark.slow
 def test_a_real_repair_streamed_live_holds_what_view_shows(tmp_path: Path, sim_skill) -> None:
     """`kflog.repair.session` with the sink attached: the real order of writes (rollouts after
     their stream, failures after the assessment)."""

@@ -27,11 +27,24 @@ TINY_ARGS = ["--tasks", "close-box-1", "--seeds", "1", "--demos", "2", "--max-ep
              "--set", "pi2-es-cov.rollouts_per_episode=2"]
 
 
+def _listening_ips(pid: int) -> list[str]:
+    """The addresses of the listening TCP sockets of ``pid``'s descendants. A process that
+    exits while they are listed (a worker of an earlier job on the shared head, still
+    shutting down) listens on nothing and is passed over."""
+    ips = []
+    for p in psutil.Process(pid).children(recursive=True):
+        try:
+            conns = p.net_connections(kind="tcp")
+        except (psutil.NoSuchProcess, psutil.ZombieProcess):
+            continue
+        ips += [c.laddr.ip for c in conns if c.status == psutil.CONN_LISTEN]
+    return ips
+
+
 @pytest.mark.slow
 def test_a_sweep_on_an_existing_cluster_writes_its_files_on_the_driver(ray_head, tmp_path):
     head, address = ray_head
-    listening = [c.laddr.ip for p in psutil.Process(head.pid).children(recursive=True)
-                 for c in p.net_connections(kind="tcp") if c.status == psutil.CONN_LISTEN]
+    listening = _listening_ips(head.pid)
     assert listening and set(listening) <= {"127.0.0.1", "::ffff:127.0.0.1"}, listening
 
     cmd = [sys.executable, "-m", "kflog", "experiment", "--backend", "ray", "--ray-address",

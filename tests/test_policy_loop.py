@@ -71,6 +71,8 @@ def _means(key: int, offset: float) -> np.ndarray:
 
 
 BO = GPUCBSampler(n_candidates=32, gp_restarts=0)
+#: The paper's rules with the fixed first covariance: the toy runners have no DBN
+PAPER_FIXED = dataclasses.replace(RULES["paper"], exploration="fixed")
 
 
 @pytest.mark.parametrize("sampler", [BO, GaussianSampler()])
@@ -259,7 +261,7 @@ def test_cycle_from_the_runner_upstream_states():
 
     assert _cycle(R(), (4, 5), 5, _cfg()) == ((5, 4, 3), (1, 0))
     assert _cycle(R(), (4, 5), 5, _cfg(upstream=False)) == ((5, 4), ())
-    assert _cycle(R(), (4, 5), 5, SearchConfig(rules=RULES["paper"])) == ((5, 4), ())
+    assert _cycle(R(), (4, 5), 5, SearchConfig(rules=PAPER_FIXED)) == ((5, 4), ())
 
 
 def test_flat_means_no_rollout_beats_the_mean_by_the_threshold():
@@ -389,7 +391,7 @@ def test_the_paper_rules_update_every_episode_and_toggle_s_and_e():
     runner = FlatRunner()
     rec = Recorder()
     cfg = SearchConfig(rollouts_per_episode=400, max_episodes=4, position_std=0.04,
-                       rules=RULES["paper"])
+                       rules=PAPER_FIXED)
     result = run_search(runner, GaussianSampler(), _means(2, 0.05), config=cfg,
                         observer=rec, seed=3)
     assert [e.state for e in rec.episodes] == [2, 1, 2, 1]
@@ -401,7 +403,7 @@ def test_the_paper_rules_update_every_episode_and_toggle_s_and_e():
 
 
 def test_the_paper_rules_ignore_upstream_states_and_the_goal_return():
-    paper = SearchConfig(rollouts_per_episode=4, max_episodes=4, rules=RULES["paper"])
+    paper = SearchConfig(rollouts_per_episode=4, max_episodes=4, rules=PAPER_FIXED)
     rec = Recorder()
     run_search(UpstreamToyRunner(key=0), BO, _means(0, 0.05), config=paper, observer=rec,
                seed=1)
@@ -412,8 +414,33 @@ def test_the_paper_rules_ignore_upstream_states_and_the_goal_return():
                        config=_cfg(rollouts_per_episode=5, position_std=0.03))
     pap = run_search(GoalFirstRunner(), GaussianSampler(), _means(2, 0.06), seed=0,
                      config=SearchConfig(rollouts_per_episode=5, position_std=0.03,
-                                         rules=RULES["paper"]))
+                                         rules=PAPER_FIXED))
     assert kflog.success and not pap.success and pap.episodes > kflog.episodes
+
+
+def test_the_paper_rules_draw_first_rollouts_from_the_emission_covariance():
+    # each state's first rollouts come from its own emission covariance, which is also
+    # the ceiling of its updates; kflog's preset keeps the fixed 4 cm
+    runner = FlatRunner()
+    rec = Recorder()
+    stds = np.array([0.002, 0.01, 0.02])
+    emission = np.stack([np.diag([sd**2] * 3 + [1e-6] * 4) for sd in stds])
+    cfg = SearchConfig(rollouts_per_episode=400, max_episodes=2, position_std=0.04,
+                       rules=RULES["paper"])
+    run_search(runner, GaussianSampler(), _means(2, 0.05), config=cfg, observer=rec, seed=3,
+               emission_covariances=emission)
+    assert [e.state for e in rec.episodes] == [2, 1]
+    got = [float(np.std(np.asarray(runner.thetas[k]) - _means(2, 0.05)[s, :3]))
+           for k, s in enumerate([2, 1])]
+    np.testing.assert_allclose(got, [0.02, 0.01], rtol=0.1)
+    floor = SearchConfig().cov_floor
+    for u in rec.updates:  # floored at cov_floor, so state 0's 2 mm would become 5 mm
+        np.testing.assert_allclose(u.cov_ceiling[:3, :3],
+                                   np.diag([max(stds[u.state] ** 2, floor)] * 3), atol=1e-12)
+    with pytest.raises(ValueError, match="emission_covariances"):
+        run_search(FlatRunner(), GaussianSampler(), _means(2, 0.05), config=cfg)
+    with pytest.raises(ValueError, match="exploration"):
+        dataclasses.replace(RULES["kflog"], exploration="wide")
 
 
 def test_rule_presets_have_names():

@@ -2,6 +2,8 @@
 and random search own their update, run through the same state selection and budget,
 improve the return, and are a function of the seed."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -23,7 +25,9 @@ CFG = dict(rollouts_per_episode=6, position_std=0.04)
 
 def _config(method: str, rules: str = "paper") -> SearchConfig:
     overrides = {} if METHODS[method].owns_update else {"h": 10.0}
-    return METHODS[method].search_config({**CFG, **overrides}, rules=rules, max_episodes=8)
+    cfg = METHODS[method].search_config({**CFG, **overrides}, rules=rules, max_episodes=8)
+    # the toy runner has no DBN: the paper's rules with CFG's fixed first covariance
+    return dataclasses.replace(cfg, rules=dataclasses.replace(cfg.rules, exploration="fixed"))
 
 
 def _sampler(method: str):

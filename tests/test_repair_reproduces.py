@@ -15,6 +15,7 @@ replays it with the floor at 0.
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from kflog.constants import Topic
@@ -93,9 +94,16 @@ def test_the_paper_rules_run_the_same_repair_their_own_way(tmp_path):
     assert result.rules == "paper" and "rules=paper" in LogReader(out).session.notes
     rollouts, updates = _logged(out)
     kflog = GOLDEN["runs"]["pi2-es-cov"]
-    # the same first execution and first episode's rollouts (same sampler, same seed) ...
+    # the same first execution and updated state, but the first episode's rollouts are
+    # drawn from the state's emission covariance (the DBN's spread), not kflog's 4 cm ...
     assert result.initial_return == kflog["result"]["initial_return"]
-    assert rollouts[:6] == kflog["rollouts"][:6]
+    first = rollouts[:6]
+    assert [r["state"] for r in first] == [r["state"] for r in kflog["rollouts"][:6]]
+    cov = skill.action_covariances()[first[0]["state"]]
+    std = max(np.sqrt(np.diag(cov)[:3]).max(), 0.005)  # floored at 5 mm (cov_floor)
+    theirs = np.ptp([r["parameters"][:3] for r in first], axis=0)
+    ours = np.ptp([r["parameters"][:3] for r in kflog["rollouts"][:6]], axis=0)
+    assert theirs.max() < 8 * std < ours.max()
     # ... but every episode updates (kflog held episodes 4 and 6), and only s or e
     assert [u["episode"] for u in updates] == sorted({r["episode"] for r in rollouts})
     assert all(r["state"] in r["subgoal"] for r in rollouts)

@@ -311,7 +311,7 @@ def improve(
             result = run_search(runner, sampler, ready.means, config=cfg,
                                 observer=_Observer(log, ready.skill, cfg.rollouts_per_episode,
                                                    bar),
-                                seed=seed)
+                                seed=seed, emission_covariances=skill.action_covariances())
         finally:
             bar.close()
             if writer is not None:

@@ -20,7 +20,7 @@ from kflog import __version__
 from kflog import _json as strict_json
 from kflog._files import write_text
 from kflog.errors import InputError, describe_validation_error
-from learners.dbn import KeyframeDBN, Trajectory
+from learners.dbn import KeyframeDBN, Trajectory, full_covars
 from learners.features import GoalFeatureModel, PointCloudEncoder, make_encoder
 from learners.progress import ProgressAxis, axis_states, fit_progress_axis
 from schemas import Matrix
@@ -95,6 +95,14 @@ class Skill:
         final = None if self.final_goal_states is None else np.array(self.final_goal_states)
         return self.dbn.generate_trajectory(random_state=self.generation_seed,
                                             final_states=final)
+
+    def action_covariances(self) -> np.ndarray:
+        """The action states' emission covariances, array of shape (l_A, 7, 7).
+
+        Full matrices whatever the DBN's ``covariance_type``; ``--rules paper`` draws a
+        state's first rollouts from them (docs/algorithms.md §9.4).
+        """
+        return full_covars(self.dbn.covars_action_, self.dbn.covariance_type)
 
     def progress_axis(self) -> ProgressAxis | None:
         """Progress from the trajectory's first to its last expected goal state.

@@ -28,12 +28,16 @@ from learners.policy_search.distribution import (
     SearchDistribution,
     initial_covariance,
 )
-from learners.policy_search.pi2 import update
+from learners.policy_search.pi2 import floor_covariance, update
 from learners.policy_search.samplers import Proposal, Sampler, UpdatingSampler
 from learners.quaternion import angle
 from learners.subgoals import Assessment
 
 Pair = tuple[int, int]
+
+
+#: Sources of a state's first search covariance (``Rules.exploration``).
+EXPLORATIONS = ("fixed", "emission")
 
 
 @dataclass(frozen=True)
@@ -66,6 +70,11 @@ class Rules:
     goal_return : float or None
         Stop the repair once the mean skill's return reaches this (§9.2.6). None: only
         Alg. 1 reporting no failure ends it.
+    exploration : {"fixed", "emission"}
+        Where a state's first search covariance comes from (§7, §9.4): ``"fixed"``, the
+        diagonal of ``SearchConfig.position_std`` and ``quaternion_std``; ``"emission"``,
+        the action state's emission covariance in the skill's DBN (the paper's choice),
+        its eigenvalues floored at ``SearchConfig.cov_floor``.
     """
 
     upstream: bool = True
@@ -75,8 +84,12 @@ class Rules:
     max_widen: float = 2.25
     give_up_flat: bool = True
     goal_return: float | None = 245.0
+    exploration: str = "fixed"
 
     def __post_init__(self) -> None:
+        if self.exploration not in EXPLORATIONS:
+            raise ValueError(f"Rules.exploration must be one of {EXPLORATIONS} "
+                             f"(got {self.exploration!r})")
         if not 1.0 <= self.widen <= self.max_widen:
             raise ValueError(f"Rules need 1 <= widen <= max_widen (got widen "
                              f"{self.widen!r}, max_widen {self.max_widen!r})")
@@ -94,7 +107,7 @@ class Rules:
 RULES: dict[str, Rules] = {
     "kflog": Rules(),
     "paper": Rules(upstream=False, hold_flat=False, skip_flat=False, widen=1.0, max_widen=1.0,
-                   give_up_flat=False, goal_return=None),
+                   give_up_flat=False, goal_return=None, exploration="emission"),
 }
 
 
@@ -432,8 +445,9 @@ class _Search:
     def __init__(self, runner: SegmentRunner, sampler: Sampler | UpdatingSampler,
                  config: SearchConfig,
                  observer: SearchObserver | None, rng: np.random.Generator,
-                 means: np.ndarray) -> None:
+                 means: np.ndarray, exploration: np.ndarray | None = None) -> None:
         self.runner, self.sampler, self.config = runner, sampler, config
+        self.exploration = exploration  # per-state first covariances, or None: fixed
         self.observer, self.rng = observer, rng
         self.means = np.array(means, dtype=float)
         self.latest: MeanExecution | None = None  # the latest mean execution
@@ -446,13 +460,15 @@ class _Search:
         self.sampler_states: dict[tuple[Pair, int], object] = {}
         self.episode = 0
 
-    @property
-    def initial_cov(self) -> np.ndarray:
-        return initial_covariance(self.config.position_std, self.config.quaternion_std)
+    def initial_cov(self, state: int) -> np.ndarray:
+        """The first search covariance of ``state`` (``Rules.exploration``), (7, 7)."""
+        if self.exploration is None:
+            return initial_covariance(self.config.position_std, self.config.quaternion_std)
+        return floor_covariance(self.exploration[state], self.config.cov_floor)
 
     def distribution(self, state: int) -> SearchDistribution:
         if state not in self.dists:
-            self.dists[state] = SearchDistribution(self.means[state], self.initial_cov)
+            self.dists[state] = SearchDistribution(self.means[state], self.initial_cov(state))
         return self.dists[state]
 
     def sampling(self, state: int) -> SearchDistribution:
@@ -504,7 +520,7 @@ class _Search:
             return
         new, weights = told
         self.commit(UpdateRecord(self.episode, ps.pair, ps.state, old, new, weights, returns,
-                                 0.0, 0.0, self.initial_cov))
+                                 0.0, 0.0, self.initial_cov(ps.state)))
 
     def commit(self, record: UpdateRecord) -> None:
         """Make ``record.new`` the state's distribution and its mean the policy's."""
@@ -527,9 +543,10 @@ class _Search:
             self.own_update(ps, old, thetas, returns)
         else:
             self.scale.pop(ps.state, None)
-            new, weights = update(old, thetas, returns, cfg.h, cfg.cov_floor, self.initial_cov)
+            ceiling = self.initial_cov(ps.state)
+            new, weights = update(old, thetas, returns, cfg.h, cfg.cov_floor, ceiling)
             self.commit(UpdateRecord(self.episode, ps.pair, ps.state, old, new, weights,
-                                     returns, cfg.h, cfg.cov_floor, self.initial_cov))
+                                     returns, cfg.h, cfg.cov_floor, ceiling))
         focus = Focus(ps.pair, ps.state, self.sampler.name, ps.keyframe)
         result = self.runner.execute_mean(self.episode, self.means.copy(), focus)
         self.latest = result
@@ -568,6 +585,7 @@ def run_search(
     config: SearchConfig | None = None,
     observer: SearchObserver | None = None,
     seed: int = 0,
+    emission_covariances: np.ndarray | None = None,
 ) -> SearchResult:
     """Repair a skill: assess, then per failed sub-goal run episodes until it succeeds.
 
@@ -585,6 +603,9 @@ def run_search(
     observer : SearchObserver, optional
     seed : int
         Seeds the sampler's generator.
+    emission_covariances : array of shape (l_A, 7, 7), optional
+        The action states' emission covariances in the skill's DBN; needed (and only
+        used) when ``config.rules.exploration == "emission"``.
 
     Returns
     -------
@@ -592,7 +613,17 @@ def run_search(
     """
     cfg = config or SearchConfig()
     initial = np.array(initial_means, dtype=float)
-    search = _Search(runner, sampler, cfg, observer, np.random.default_rng(seed), initial)
+    exploration = None
+    if cfg.rules.exploration == "emission":
+        if emission_covariances is None:
+            raise ValueError("Rules.exploration 'emission' needs the action states' "
+                             "emission_covariances")
+        exploration = np.asarray(emission_covariances, dtype=float)
+        if exploration.shape != (len(initial), *initial.shape[1:], initial.shape[1]):
+            raise ValueError(f"emission_covariances must have shape ({len(initial)}, 7, 7) "
+                             f"(got {exploration.shape})")
+    search = _Search(runner, sampler, cfg, observer, np.random.default_rng(seed), initial,
+                     exploration)
     first = runner.execute_mean(-1, initial.copy())  # paper Alg. 2 line 1
     search.latest = first
     search.history.append(first)

@@ -44,9 +44,12 @@ def beyond_workspace(values: np.ndarray | list[float]) -> tuple[int, float] | No
     if a.size == 0:
         return None
     if a.ndim == 2 and not a.flags.c_contiguous:  # a view of interleaved cloud data
-        cols = [a[:, j] for j in range(a.shape[1])]
-        if all(-WORKSPACE_BOUND_M <= np.fmin.reduce(c) and np.fmax.reduce(c)
-               <= WORKSPACE_BOUND_M for c in cols):
+        whole = _whole_rows(a)
+        if whole is not None:
+            if not _float32_beyond(whole, a.shape[1]):
+                return None
+        elif all(-WORKSPACE_BOUND_M <= np.fmin.reduce(c) and np.fmax.reduce(c)
+                 <= WORKSPACE_BOUND_M for c in (a[:, j] for j in range(a.shape[1]))):
             return None
     else:
         flat = a.reshape(-1)
@@ -59,6 +62,44 @@ def beyond_workspace(values: np.ndarray | list[float]) -> tuple[int, float] | No
         return None
     i = int(bad[0])
     return i, float(a.reshape(-1)[i])
+
+
+#: Bits of float32 100.0 (``WORKSPACE_BOUND_M``) and of +inf: for |x| as bits (sign
+#: cleared), ``_BOUND_BITS < bits < _INF_BITS`` means finite and beyond the bound.
+_BOUND_BITS = int(np.float32(WORKSPACE_BOUND_M).view(np.uint32))
+_INF_BITS = 0x7F800000
+
+
+def _whole_rows(a: np.ndarray) -> np.ndarray | None:
+    """The rows of a strided float32 (n, k) view, padding included, as one contiguous
+    (n, stride / 4) array over the same memory; None when that would read outside the
+    memory ``a`` comes from (then the caller takes the slow, column-wise way)."""
+    from numpy.lib.array_utils import byte_bounds
+
+    if a.dtype != np.float32 or a.strides[1] != 4 or a.strides[0] % 4 or a.shape[0] < 1:
+        return None
+    width = a.strides[0] // 4
+    if width < a.shape[1]:
+        return None
+    base = a
+    while isinstance(base.base, np.ndarray):
+        base = base.base
+    wide = np.lib.stride_tricks.as_strided(a, shape=(a.shape[0], width),
+                                           strides=(a.strides[0], 4), writeable=False)
+    lo, hi = byte_bounds(wide)
+    b_lo, b_hi = byte_bounds(base)
+    if lo < b_lo or hi > b_hi or not wide.flags.c_contiguous:
+        return None
+    return wide
+
+
+def _float32_beyond(wide: np.ndarray, k: int) -> bool:
+    """True if a finite value of the first ``k`` columns of ``wide`` (n, w) float32
+    (contiguous) is beyond the bound; the other columns (colours) are ignored. Works on
+    the bits, in contiguous passes: ~10x faster than reducing a strided view."""
+    bits = wide.view(np.uint32) & np.uint32(0x7FFFFFFF)
+    bits[:, k:] = 0
+    return bool(np.any((bits > _BOUND_BITS) & (bits < _INF_BITS)))
 
 
 def check_in_workspace(values: np.ndarray | list[float], what: str, *,

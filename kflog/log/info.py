@@ -4,9 +4,11 @@ By default every record is read: each chunk is decompressed and its CRC32 checke
 message indexes are compared with the messages of their chunk, the summary (chunk
 indexes, statistics, schemas, channels, metadata indexes) with the data section, and
 the session metadata is validated by ``schemas.SessionInfo`` and compared with the
-``/kflog/session`` message. ``check=False`` reads only the footer, the summary, the
-message indexes and the metadata (the summary CRC and the statistics are still
-compared with the message indexes). Nothing is trusted and nothing raises: every
+``/kflog/session`` message; then every kflog message is decoded and validated as
+``LogReader`` does (a pose beyond ``schemas.WORKSPACE_BOUND_M`` is a problem).
+``check=False`` reads only the footer, the summary, the message indexes and the
+metadata (the summary CRC and the statistics are still compared with the message
+indexes). Nothing is trusted and nothing raises: every
 disagreement is a :class:`Problem` with the byte offset where it is.
 """
 

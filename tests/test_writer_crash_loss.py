@@ -30,7 +30,8 @@ from kflog.log import LogReader, LogWriter, RecoveredLogWarning
 _MAX_LOSS_S = 1.0
 
 # The real CLI in a child process. "W wall topic log_time" after every write that
-# returned; "F wall n" after every flush to the OS, n = messages handed over so far.
+# returned; "F wall n" after every flush to the OS, n = messages handed over so far;
+# "S wall n" when the robot has returned n new samples of a logged execution.
 _CHILD = textwrap.dedent(
     """
     import sys, time
@@ -46,6 +47,14 @@ _CHILD = textwrap.dedent(
         flush(self)
         side.write(f"F {time.time():.4f} {self._n_messages}\\n")
     _mcap_out.ChunkedMcapWriter.flush = noted_flush
+    from kflog.execution import executor
+    run_chunks = executor.run_chunks
+    def noted_run_chunks(robot, chunks, *, on_chunk=None, **kw):
+        def noted_chunk(ex, skip):  # the robot has made these samples: note, then log
+            side.write(f"S {time.time():.4f} {len(ex.t_ns) - skip}\\n")
+            on_chunk(ex, skip)
+        return run_chunks(robot, chunks, on_chunk=noted_chunk if on_chunk else None, **kw)
+    executor.run_chunks = noted_run_chunks
     from kflog.app.cli import main
     sys.exit(main(sys.argv[2:]))
     """
@@ -61,6 +70,16 @@ def _side(path: Path) -> tuple[list[tuple[float, str, int]], list[tuple[float, i
         elif parts[:1] == ["F"] and len(parts) == 3:
             flushes.append((float(parts[1]), int(parts[2])))
     return writes, flushes
+
+
+def _samples(path: Path) -> list[tuple[float, int]]:
+    """The "S wall n" lines: when the robot returned n new samples of a logged run."""
+    out = []
+    for line in path.read_text().splitlines():
+        parts = line.split()
+        if parts[:1] == ["S"] and len(parts) == 3:
+            out.append((float(parts[1]), int(parts[2])))
+    return out
 
 
 def _worst_unflushed_age(writes: list[tuple[float, str, int]],
@@ -97,11 +116,13 @@ def test_sigkill_mid_improve_loses_at_most_a_second(tmp_path, small_skill, capsy
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 120
-        while time.monotonic() < deadline:  # until some rollouts are in, then mid-burst
+        while time.monotonic() < deadline:  # some rollouts in, then deep in an execution
             writes = _side(side)[0] if side.exists() else []
-            rollouts = sum(1 for w in writes if w[1] == Topic.ROLLOUT)
-            if rollouts >= 2 and time.time() - writes[-1][0] < 0.05:
-                break  # it is writing right now: the worst moment for a crash
+            rollouts = [w[0] for w in writes if w[1] == Topic.ROLLOUT]
+            moving = [t for t, _ in (_samples(side) if rollouts else []) if t > rollouts[-1]]
+            if (len(rollouts) >= 2 and moving and moving[-1] - moving[0] > 0.6
+                    and time.time() - writes[-1][0] < 0.05):
+                break  # the arm is mid-execution and it is writing: the worst moment
             assert proc.poll() is None, "kflog improve ended before the kill"
             time.sleep(0.01)
         assert proc.poll() is None, "kflog improve ended before the kill"
@@ -137,6 +158,10 @@ def test_sigkill_mid_improve_loses_at_most_a_second(tmp_path, small_skill, capsy
             f"{len(lost)} messages written {killed_at - lost[0][0]:.2f} s before the kill lost")
     # whenever the kill had come, no written message waited more than 1 s for its flush
     assert flushes and _worst_unflushed_age(writes, flushes) <= _MAX_LOSS_S
+    # and every sample the arm made more than 1 s before the kill is in the file, the
+    # execution in flight included (its samples are written as the arm moves)
+    made = sum(n for t, n in _samples(side) if t < killed_at - _MAX_LOSS_S)
+    assert 0 < made <= sum(1 for topic, _ in on_disk if topic == Topic.EE_POSE)
 
 
 def _hold_gil_for(seconds: float) -> None:

@@ -646,7 +646,8 @@ def execute_mean(executor: SkillExecutor, robot: Robot, means: np.ndarray, *,
 
 def execute_rollout(executor: SkillExecutor, robot: Robot, mean: MeanRun,
                     window: RolloutWindow, poses: np.ndarray, *, reset: str,
-                    reset_seed: int | None) -> Run:
+                    reset_seed: int | None,
+                    on_chunk: Callable[[Execution, int], None] | None = None) -> Run:
     """Put the robot at the window's start, execute ``poses`` one chunk each, observe.
 
     The robot reaches keyframe ``window.start`` of ``mean`` by restoring the snapshot
@@ -667,6 +668,8 @@ def execute_rollout(executor: SkillExecutor, robot: Robot, mean: MeanRun,
     reset : {"snapshot", "replay"}
     reset_seed : int or None
         Seed of the scene's reset, when there is one.
+    on_chunk : callable, optional
+        :func:`run_chunks`'s, for the rollout's own poses (not the replayed prefix).
 
     Returns
     -------
@@ -686,7 +689,7 @@ def execute_rollout(executor: SkillExecutor, robot: Robot, mean: MeanRun,
         robot.reset(seed=reset_seed)
     # one chunk per pose, as the mean skill is executed: each segment starts from the
     # *measured* pose, which differs from the commanded one where contact stops the arm
-    return executor.run(robot, np.asarray(poses), prior=prior)
+    return executor.run(robot, np.asarray(poses), prior=prior, on_chunk=on_chunk)
 
 
 def reset_seed(seed: int, reset: str, episode: int, index: int) -> int:

@@ -34,6 +34,7 @@ class SessionClock:
 
     def __init__(self) -> None:
         self.now_ns = 0
+        self._base, self._t0 = 0, None
 
     def place(self, t_ns: np.ndarray) -> np.ndarray:
         """Shift an execution's times (ns from its own start) to follow the last one."""
@@ -41,6 +42,22 @@ class SessionClock:
         out = t - (t[0] if t.size else 0) + self.now_ns + STREAM_PERIOD_NS
         if out.size:
             self.now_ns = int(out[-1])
+        return out
+
+    def begin(self) -> None:
+        """Start an execution placed chunk by chunk (:meth:`place_next`)."""
+        self._base, self._t0 = self.now_ns, None
+
+    def place_next(self, t_ns: np.ndarray) -> np.ndarray:
+        """Place the next samples of the execution :meth:`begin` started: the chunks
+        together get the times :meth:`place` gives the whole execution."""
+        t = np.asarray(t_ns, dtype=np.int64)
+        if not t.size:
+            return t
+        if self._t0 is None:
+            self._t0 = int(t[0])
+        out = t - self._t0 + self._base + STREAM_PERIOD_NS
+        self.now_ns = int(out[-1])
         return out
 
     def tick(self) -> int:
@@ -133,6 +150,12 @@ class RepairLog:
                 self._w(Topic.JOINT_STATES, joints[i], t)
                 for tf in self.links.moving(joints[i]) if self.links is not None else ():
                     self._w(Topic.TF, tf, t)
+
+    def chunk_stream(self) -> ChunkStream:
+        """A :func:`kflog.execution.run_chunks` ``on_chunk`` that writes each chunk's
+        samples as the robot reports them, so a killed repair loses at most the chunk
+        in flight and the writer's flush period (docs/reliability.md)."""
+        return ChunkStream(self)
 
     def keyframes(self, t_ns: np.ndarray, poses: np.ndarray, clouds: list,
                   action_states: np.ndarray) -> None:
@@ -270,3 +293,38 @@ class RepairLog:
             task_success=None if gt is None else bool(gt.success),
             progress=None if gt is None else float(gt.progress)),
             int(t_ns[-1]) if len(t_ns) else None)
+
+
+def cloud_msgs(clouds: list) -> list:
+    """Object clouds (N_i, 3) as PointCloud messages in the object frame (None if empty)."""
+    return [s.PointCloud(frame_id="object", points=np.asarray(c, dtype=np.float32))
+            if len(c) else None for c in clouds]
+
+
+class ChunkStream:
+    """Writes one execution's samples chunk by chunk (:meth:`RepairLog.chunk_stream`).
+
+    Attributes
+    ----------
+    times : array of shape (T,)
+        The log times of the samples written so far, the execution's :meth:`SessionClock.place`.
+    """
+
+    def __init__(self, log: RepairLog) -> None:
+        self.log = log
+        self._times: list[np.ndarray] = []
+        log.clock.begin()
+
+    def chunk(self, ex: Execution, skip: int) -> None:
+        """``on_chunk(ex, skip)``: write ``ex``'s samples after the first ``skip``."""
+        log = self.log
+        t = log.clock.place_next(ex.t_ns[skip:])
+        joints = log.joint_states(ex)
+        log.stream(t, np.asarray(ex.ee_pose)[skip:], cloud_msgs(list(ex.clouds)[skip:]),
+                   list(ex.ground_truth)[skip:], None if joints is None else joints[skip:])
+        self._times.append(t)
+
+    @property
+    def times(self) -> np.ndarray:
+        return (np.concatenate(self._times) if self._times
+                else np.zeros(0, dtype=np.int64))

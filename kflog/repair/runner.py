@@ -19,7 +19,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-import schemas as s
 from kflog.constants import RESET_MODES
 from kflog.errors import InputError
 from kflog.execution import (
@@ -33,7 +32,7 @@ from kflog.execution import (
     upstream_states,
     window_poses,
 )
-from kflog.repair.log import RepairLog
+from kflog.repair.log import RepairLog, cloud_msgs
 from kflog.robot import ResettableRobot, SnapshotRobot, robot_workspace
 from learners import quaternion as quat
 from learners.policy_search import Focus, MeanExecution, RolloutContext
@@ -115,27 +114,26 @@ class RobotRunner:
                      focus: Focus | None = None) -> MeanExecution:
         """Execute the whole mean skill, assess it and log it (episode -1: initial)."""
         logged = episode + 1
+        stream = self.log.chunk_stream()  # samples are written while the arm moves
         mean = execute_mean(self.executor, self.env, means,
                             reset_seed=reset_seed(self.seed, self.reset, logged, self.k),
-                            snapshots=self.reset == "snapshot")
+                            snapshots=self.reset == "snapshot", on_chunk=stream.chunk)
         assessment = mean.judgement.assessment
         seg = {pair: self._return_at(mean.run, j)
                for pair, j in zip(assessment.pairs, assessment.pair_keyframes, strict=True)}
         if focus is not None:
             seg[focus.pair] = self._return_at(mean.run, focus.keyframe)
-        self._log_mean(logged, mean, means, seg, focus)
+        self._log_mean(logged, mean, means, seg, focus, stream.times)
         return MeanExecution(assessment, seg, normalised_return(mean.run.rewards),
                              world=MeanState(logged, mean))
 
     def _log_mean(self, episode: int, mean: MeanRun, means: np.ndarray, seg: dict,
-                  focus: Focus | None) -> None:
+                  focus: Focus | None, t: np.ndarray) -> None:
+        """Log what follows the streamed samples (placed at ``t``) of a mean execution."""
         log, run, judged, poses = self.log, mean.run, mean.judgement, mean.poses
-        t = log.clock.place(run.t_ns)
-        clouds = self._cloud_msgs(run.clouds)
-        log.stream(t, run.ee, clouds, run.ground_truth, log.joint_states(run.execution))
         kf = run.kf_sample.astype(int)
-        log.keyframes(t[kf], quat.normalize_poses(np.asarray(poses)), [clouds[i] for i in kf],
-                      self.traj.action_states)
+        log.keyframes(t[kf], quat.normalize_poses(np.asarray(poses)),
+                      cloud_msgs([run.clouds[i] for i in kf]), self.traj.action_states)
         log.rewards(episode, self.k, t, run.rewards, run.beliefs)
         log.estimate(f"episode {episode} mean skill", goal_belief=run.beliefs[-1],
                      viterbi=(judged.decoded_action, judged.decoded_goal),
@@ -151,11 +149,6 @@ class RobotRunner:
         log.execution(episode=episode, index=self.k, is_mean=True, reset_seed=mean.reset_seed,
                       start_episode=None, window=None, commanded=poses,
                       chunk_sizes=[1] * len(poses), means=mean.means, t_ns=t, run=run)
-
-    @staticmethod
-    def _cloud_msgs(clouds: list) -> list:
-        return [s.PointCloud(frame_id="object", points=np.asarray(c, dtype=np.float32))
-                if len(c) else None for c in clouds]
 
     # ------------------------------------------------------------ rollouts
     def rollout(self, context: RolloutContext, means: np.ndarray, theta: np.ndarray) -> float:
@@ -174,18 +167,17 @@ class RobotRunner:
         episode = context.episode + 1
         seed = (None if self.reset == "snapshot" and window.start >= 0
                 else reset_seed(self.seed, self.reset, episode, context.rollout_index))
+        stream = self.log.chunk_stream()
         run = execute_rollout(self.executor, self.env, start.mean, window, poses,
-                              reset=self.reset, reset_seed=seed)
+                              reset=self.reset, reset_seed=seed, on_chunk=stream.chunk)
         self._log_rollout(context, theta, poses, run, normalised_return(run.rewards), start,
-                          window, seed)
+                          window, seed, stream.times)
         return run
 
     def _log_rollout(self, ctx: RolloutContext, theta, commanded, run: Run, ret: float,
-                     start: MeanState, window, seed: int | None) -> None:
+                     start: MeanState, window, seed: int | None, t: np.ndarray) -> None:
+        """Log what follows the streamed samples (placed at ``t``) of a rollout."""
         log, episode = self.log, ctx.episode + 1
-        t = log.clock.place(run.t_ns)
-        log.stream(t, run.ee, self._cloud_msgs(run.clouds), run.ground_truth,
-                   log.joint_states(run.execution))
         log.rewards(episode, ctx.rollout_index, t, run.rewards, run.beliefs)
         kf = np.concatenate([[0], run.kf_sample])  # the start keyframe, then the reached ones
         poses = np.concatenate([run.ee[:1], commanded])

@@ -153,3 +153,54 @@ def test_every_command_has_runnable_examples(tmp_path: Path,
     assert not (tmp_path / "crashed.mcap.partial").exists()
     assert "bo-pi2" in "".join(printed) and "bo_pi2" not in "".join(printed)  # one spelling
     assert (tmp_path / "compare.rrd").stat().st_size > 0
+
+
+#: Options whose value is a file or folder a command writes.
+WRITES = ("--out", "--learn-log")
+
+
+def _written(words: list[str]) -> set[str]:
+    """The paths a kflog example line writes (``--out``-like options, ``> FILE``)."""
+    out = {words[i + 1] for i, w in enumerate(words[:-1]) if w in WRITES}
+    return out
+
+
+def _read(words: list[str], parser: argparse.ArgumentParser) -> list[str]:
+    """The positional arguments of a kflog example line that name files or folders."""
+    takes_value = {o for a in parser._actions if a.nargs != 0 for o in a.option_strings}
+    out, skip = [], False
+    for w in words:
+        if skip:
+            skip = False
+        elif w.startswith("-"):
+            skip = w in takes_value
+        elif "/" in w or re.search(r"\.(json|mcap|rrd|partial)$", w):
+            out.append(w)
+    return out
+
+
+def _made_by(path: str, written: set[str]) -> bool:
+    """``path`` (or glob) is one of ``written`` or lies in a written folder."""
+    return any(path == w or (w.endswith("/") and path.startswith(w)) for w in written)
+
+
+@pytest.mark.parametrize("name", [n for n in ORDER if n])
+def test_every_help_block_makes_the_files_it_reads(name: str) -> None:
+    """Each ``--help``'s examples run pasted into an empty folder: every file or folder
+    a kflog line reads is written by an earlier line of the same block (``--out``, a
+    shell redirection), so no block needs another command's files."""
+    by_name = parsers(build_parser())
+    written: set[str] = set()
+    for line in help_examples(by_name[name].format_help()):
+        code = line.split("#")[0]
+        if not code.startswith("kflog "):  # e.g. `head -c N IN > OUT`
+            written |= set(re.findall(r">\s*(\S+)", code))
+            continue
+        words = shlex.split(code)[1:]
+        command = next(n for n in sorted(ORDER, key=len, reverse=True)
+                       if n and " ".join(words).startswith(n))
+        for path in _read(words[len(command.split()):], by_name[command]):
+            assert _made_by(path, written), (
+                f"kflog {name} --help: `{line}` reads {path}, which no earlier line of the "
+                "block writes")
+        written |= _written(words)

@@ -15,6 +15,7 @@ from kflog.errors import InputError
 
 EXAMPLE = """\
 examples:
+  kflog experiment --suite expert --seeds 10 --jobs 2 --out results/   # ~17 min on 2 cores
   kflog compare results/                  # every pair of methods of one sweep
   kflog compare results/ --power --json   # and the cases needed for a 20% difference
 

@@ -201,6 +201,34 @@ def axis_states(expected_goal: np.ndarray,
     return start, (others[0] if others else start)
 
 
+def keyframe_met(axis: ProgressAxis | None, expected_goal: np.ndarray, index: int,
+                 observed_goal: int, goal_obs: np.ndarray) -> bool:
+    """Whether keyframe ``index`` of a trajectory meets its sub-goal, as the assessment
+    judges its last keyframe: the decoded goal state is the expected one (or, with an
+    axis, lies past it), and its progress reaches the keyframe's floor.
+
+    Parameters
+    ----------
+    axis : ProgressAxis or None
+        None: the paper's comparison of goal states alone.
+    expected_goal : int array of shape (m,)
+        The trajectory's expected goal states (the floors depend on the whole of it).
+    index : int
+        The keyframe, 0 <= index < m.
+    observed_goal : int
+        The goal state decoded there.
+    goal_obs : array of shape (d,)
+        The goal features observed there.
+    """
+    expected = np.asarray(expected_goal, dtype=int)
+    if axis is None:
+        return int(observed_goal) == int(expected[index])
+    state_ok = (int(observed_goal) == int(expected[index])
+                or bool(axis.ahead(np.array([observed_goal]), expected[index:index + 1])[0]))
+    floor = float(axis.keyframe_floors(expected)[index])
+    return state_ok and float(axis.progress(np.asarray(goal_obs)[None])[0]) >= floor
+
+
 def assess_with_progress(
     axis: ProgressAxis | None,
     expected_goal: np.ndarray,
@@ -230,4 +258,4 @@ def assess_with_progress(
 
 
 __all__ = ["GOAL_SLACK", "MAX_FINAL_SLACK", "MIN_SLACK", "N_STD", "ProgressAxis",
-           "assess_with_progress", "axis_states", "fit_progress_axis"]
+           "assess_with_progress", "axis_states", "fit_progress_axis", "keyframe_met"]

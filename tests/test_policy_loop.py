@@ -10,6 +10,7 @@ from learners.policy_search import (
     GaussianSampler,
     GPUCBSampler,
     MeanExecution,
+    RolloutOutcome,
     Rules,
     SearchConfig,
     run_search,
@@ -450,3 +451,48 @@ def test_rule_presets_have_names():
     assert dataclasses.replace(RULES["kflog"], widen=1.0).name == "custom"
     with pytest.raises(ValueError, match="unknown rules"):
         rules_preset("fast")
+
+
+class PassingRunner(ToyRunner):
+    """ToyRunner whose rollouts also say whether their window passed (within 2 cm)."""
+
+    def rollout(self, context, means, theta):
+        ret = super().rollout(context, means, theta)
+        pos = theta[:3] if context.state == self.key else means[self.key, :3]
+        return RolloutOutcome(ret, bool(np.linalg.norm(pos - TARGET[self.key]) < 0.02))
+
+
+@pytest.mark.parametrize("method", ["gaussian", "cma-es"])
+def test_accept_ends_the_episode_at_the_first_passing_rollout(method):
+    # the lean preset: the first rollout that passes becomes the state's mean, the
+    # episode's mean execution confirms it, and the rollouts after it are never run
+    from learners.policy_search import METHODS
+
+    sampler = (GaussianSampler() if method == "gaussian"
+               else METHODS["cma-es"].make_sampler({"rollouts_per_episode": 40}))
+    cfg = SearchConfig(rollouts_per_episode=40, max_episodes=4, position_std=0.02,
+                       rules=RULES["lean"])
+    runner, rec = PassingRunner(), Recorder()
+    result = run_search(runner, sampler, _means(2, 0.03), config=cfg, observer=rec, seed=2)
+    assert result.success
+    last = rec.updates[-1]
+    k = int(np.argmax(last.weights))
+    assert last.weights[k] == 1.0 and len(last.weights) == k + 1 < 40  # stopped there
+    np.testing.assert_array_equal(result.means[2], last.new.mean)
+    assert np.linalg.norm(result.means[2, :3] - TARGET[2]) < 0.02
+    np.testing.assert_array_equal(last.new.covariance, last.old.covariance)
+    # the same search without the rule runs every rollout of its episodes
+    full = Recorder()
+    run_search(PassingRunner(), sampler, _means(2, 0.03), observer=full, seed=2,
+               config=dataclasses.replace(cfg, rules=RULES["kflog"]))
+    assert all(len(u.returns) == 40 for u in full.updates)
+    assert sum(len(u.returns) for u in rec.updates) < sum(len(u.returns) for u in full.updates)
+
+
+def test_a_plain_float_return_never_accepts():
+    # runners that return only a float (no sub-goal test) run the whole episode
+    cfg = SearchConfig(rollouts_per_episode=8, max_episodes=2, position_std=0.02,
+                       rules=RULES["lean"])
+    rec = Recorder()
+    run_search(ToyRunner(), GaussianSampler(), _means(2, 0.03), config=cfg, observer=rec, seed=2)
+    assert rec.updates and all(len(u.returns) == 8 for u in rec.updates)

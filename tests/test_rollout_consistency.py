@@ -73,8 +73,8 @@ def test_rollout_logs_upstream_means_whose_quaternion_is_off_unit(runner):
     means[pair[0], 3:] *= 0.997  # s is commanded after theta (the update of p)
     mean = runner.execute_mean(0, means, Focus(pair, p, "test", j_e))
     ctx = RolloutContext(0, 0, pair, p, Proposal(means[p].copy()), "test", j_e, mean=mean)
-    ret = runner.rollout(ctx, means, means[p].copy())
-    assert 0.0 <= ret <= 250.0
+    out = runner.rollout(ctx, means, means[p].copy())
+    assert 0.0 <= out.normalised_return <= 250.0 and isinstance(out.subgoal_passed, bool)
 
 
 @pytest.mark.parametrize("reset", ["snapshot", "replay"])

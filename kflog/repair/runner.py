@@ -35,7 +35,8 @@ from kflog.execution import (
 from kflog.repair.log import RepairLog, cloud_msgs
 from kflog.robot import ResettableRobot, SnapshotRobot, robot_workspace
 from learners import quaternion as quat
-from learners.policy_search import Focus, MeanExecution, RolloutContext
+from learners.policy_search import Focus, MeanExecution, RolloutContext, RolloutOutcome
+from learners.progress import keyframe_met
 from learners.reward import normalised_return
 
 
@@ -151,12 +152,20 @@ class RobotRunner:
                       chunk_sizes=[1] * len(poses), means=mean.means, t_ns=t, run=run)
 
     # ------------------------------------------------------------ rollouts
-    def rollout(self, context: RolloutContext, means: np.ndarray, theta: np.ndarray) -> float:
-        """Execute one segment rollout from the context's mean execution; its return."""
-        return normalised_return(self.run_rollout(context, means, theta).rewards)
+    def rollout(self, context: RolloutContext, means: np.ndarray,
+                theta: np.ndarray) -> RolloutOutcome:
+        """Execute one segment rollout from the context's mean execution: its return and
+        whether its window passed the sub-goal test at the pair's keyframe."""
+        run, passed = self._rollout(context, means, theta)
+        return RolloutOutcome(normalised_return(run.rewards), passed)
 
     def run_rollout(self, context: RolloutContext, means: np.ndarray, theta: np.ndarray) -> Run:
         """Execute and log one segment rollout (:meth:`rollout`); the run itself."""
+        return self._rollout(context, means, theta)[0]
+
+    def _rollout(self, context: RolloutContext, means: np.ndarray,
+                 theta: np.ndarray) -> tuple[Run, bool]:
+        """Execute and log one rollout: the run, and whether its window passed."""
         if context.mean is None or not isinstance(context.mean.world, MeanState):
             raise ValueError("RobotRunner.rollout needs the mean execution it starts from "
                              "(RolloutContext.mean, from RobotRunner.execute_mean)")
@@ -170,13 +179,14 @@ class RobotRunner:
         stream = self.log.chunk_stream()
         run = execute_rollout(self.executor, self.env, start.mean, window, poses,
                               reset=self.reset, reset_seed=seed, on_chunk=stream.chunk)
-        self._log_rollout(context, theta, poses, run, normalised_return(run.rewards), start,
-                          window, seed, stream.times)
-        return run
+        passed = self._log_rollout(context, theta, poses, run, normalised_return(run.rewards),
+                                   start, window, seed, stream.times)
+        return run, passed
 
     def _log_rollout(self, ctx: RolloutContext, theta, commanded, run: Run, ret: float,
-                     start: MeanState, window, seed: int | None, t: np.ndarray) -> None:
-        """Log what follows the streamed samples (placed at ``t``) of a rollout."""
+                     start: MeanState, window, seed: int | None, t: np.ndarray) -> bool:
+        """Log what follows the streamed samples (placed at ``t``) of a rollout; whether
+        its window passed the sub-goal test at the pair's keyframe."""
         log, episode = self.log, ctx.episode + 1
         log.rewards(episode, ctx.rollout_index, t, run.rewards, run.beliefs)
         kf = np.concatenate([[0], run.kf_sample])  # the start keyframe, then the reached ones
@@ -185,6 +195,9 @@ class RobotRunner:
         # that a later call changed
         dbn = self.executor.dbn_with_means(start.mean.means)
         _, va, vg = dbn.decode(poses, run.features[kf])
+        # the window's end is the pair's keyframe: judged as the assessment judges it
+        passed = keyframe_met(self.executor.axis, self.traj.goal_states, window.end,
+                              int(vg[-1]), run.features[kf[-1]])
         log.estimate(f"episode {episode} rollout {ctx.rollout_index}",
                      goal_belief=run.beliefs[-1], viterbi=(va, vg), t=int(t[-1]))
         prop = ctx.proposal
@@ -195,3 +208,4 @@ class RobotRunner:
         log.execution(episode=episode, index=ctx.rollout_index, is_mean=False, reset_seed=seed,
                       start_episode=start.episode, window=window, commanded=commanded,
                       chunk_sizes=[1] * len(commanded), means=None, t_ns=t, run=run)
+        return passed

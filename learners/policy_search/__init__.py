@@ -38,6 +38,7 @@ _WHERE = {
     "QUATERNION_STD": "learners.policy_search.defaults",
     "RULES": "learners.policy_search.loop",
     "RolloutContext": "learners.policy_search.loop",
+    "RolloutOutcome": "learners.policy_search.loop",
     "Rules": "learners.policy_search.loop",
     "SAMPLER_SETTINGS": "learners.policy_search.methods",
     "SETTINGS": "learners.policy_search.methods",

@@ -26,5 +26,5 @@ ALPHA = 1.0
 ROLLOUTS_PER_EPISODE = 6
 MAX_EPISODES = 8
 #: The rule presets' names (:data:`learners.policy_search.RULES`), the default first.
-RULE_NAMES: tuple[str, ...] = ("kflog", "paper")
+RULE_NAMES: tuple[str, ...] = ("kflog", "paper", "lean")
 DEFAULT_RULES = RULE_NAMES[0]

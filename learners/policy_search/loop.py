@@ -70,6 +70,11 @@ class Rules:
     goal_return : float or None
         Stop the repair once the mean skill's return reaches this (§9.2.6). None: only
         Alg. 1 reporting no failure ends it.
+    accept : bool
+        A rollout whose window passes the sub-goal test (the runner says so,
+        :class:`RolloutOutcome`) ends its episode at once and becomes the state's mean;
+        the episode's mean execution confirms it (§9.2.7). False: every episode runs
+        all K rollouts and updates from them.
     exploration : {"fixed", "emission"}
         Where a state's first search covariance comes from (§7, §9.4): ``"fixed"``, the
         diagonal of ``SearchConfig.position_std`` and ``quaternion_std``; ``"emission"``,
@@ -84,6 +89,7 @@ class Rules:
     max_widen: float = 2.25
     give_up_flat: bool = True
     goal_return: float | None = 245.0
+    accept: bool = False
     exploration: str = "fixed"
 
     def __post_init__(self) -> None:
@@ -103,9 +109,11 @@ class Rules:
         return next((k for k, v in RULES.items() if v == self), "custom")
 
 
-#: The rule presets (docs/algorithms.md §9.3): kflog's loop and the paper's.
+#: The rule presets (docs/algorithms.md §9.3): kflog's loop, the paper's, and kflog's with
+#: the rules that save robot executions (§9.2.7).
 RULES: dict[str, Rules] = {
     "kflog": Rules(),
+    "lean": Rules(accept=True),
     "paper": Rules(upstream=False, hold_flat=False, skip_flat=False, widen=1.0, max_widen=1.0,
                    give_up_flat=False, goal_return=None, exploration="emission"),
 }
@@ -166,6 +174,27 @@ class SearchConfig:
         if self.max_episodes < 0:
             raise ValueError(f"SearchConfig.max_episodes must be >= 0 (got "
                              f"{self.max_episodes!r})")
+
+
+@dataclass(frozen=True)
+class RolloutOutcome:
+    """What a rollout showed, when the runner can say more than its return.
+
+    Attributes
+    ----------
+    normalised_return : float
+        The rollout's return (what :meth:`SegmentRunner.rollout` returns otherwise).
+    subgoal_passed : bool
+        The rollout's window passed the sub-goal test: the goal state decoded at the
+        keyframe the pair ends at is the expected one, with its progress floor met.
+    """
+
+    normalised_return: float
+    subgoal_passed: bool = False
+
+
+def _outcome(out: float | RolloutOutcome) -> RolloutOutcome:
+    return out if isinstance(out, RolloutOutcome) else RolloutOutcome(float(out))
 
 
 @dataclass(frozen=True)
@@ -246,9 +275,11 @@ class SegmentRunner(Protocol):
     holds (e.g. the simulator states saved during the latest mean execution).
     """
 
-    def rollout(self, context: RolloutContext, means: np.ndarray, theta: np.ndarray) -> float:
+    def rollout(self, context: RolloutContext, means: np.ndarray,
+                theta: np.ndarray) -> float | RolloutOutcome:
         """Run segment context.pair with state context.state at pose theta (7,); means is
-        (l_A, 7); return the normalised return."""
+        (l_A, 7); return the normalised return, or a :class:`RolloutOutcome` that also
+        says whether the window passed the sub-goal test (used by ``Rules.accept``)."""
         ...
 
     def execute_mean(self, episode: int, means: np.ndarray,
@@ -495,7 +526,9 @@ class _Search:
         pos = np.asarray(xs).reshape(-1, 3)
         return self.sampler.propose(dist, pos, np.asarray(ys, dtype=float), self.rng)
 
-    def rollouts(self, ps: _PairState) -> tuple[np.ndarray, np.ndarray]:
+    def rollouts(self, ps: _PairState) -> tuple[np.ndarray, np.ndarray, int | None]:
+        """The episode's rollouts: thetas (k, 7), returns (k,), and the index of the one
+        accepted (``Rules.accept``; it is the last, k - 1), or None."""
         dist = self.sampling(ps.state)
         xs, ys = self.gp_data.setdefault((ps.pair, ps.state), ([], []))
         thetas, returns = [], []
@@ -503,12 +536,27 @@ class _Search:
             prop = self.propose(ps, dist, xs, ys)
             ctx = RolloutContext(self.episode, k, ps.pair, ps.state, prop, self.sampler.name,
                                  ps.keyframe, mean=self.latest)
-            ret = float(self.runner.rollout(ctx, self.means, prop.theta))
+            out = _outcome(self.runner.rollout(ctx, self.means, prop.theta))
+            ret = float(out.normalised_return)
             xs.append(prop.theta[:3].copy())
             ys.append(ret)  # paper Alg. 2 line 9: update GP
             thetas.append(prop.theta)
             returns.append(ret)
-        return np.asarray(thetas), np.asarray(returns)
+            if self.config.rules.accept and out.subgoal_passed:
+                return np.asarray(thetas), np.asarray(returns), k
+        return np.asarray(thetas), np.asarray(returns), None
+
+    def accept(self, ps: _PairState, old: SearchDistribution, thetas: np.ndarray,
+               returns: np.ndarray, k: int) -> None:
+        """Make rollout ``k``'s theta the state's mean, its covariance unchanged
+        (``Rules.accept``, docs/algorithms.md §9.2.7); a sampler that owns its update
+        starts again from there."""
+        new = SearchDistribution(thetas[k], old.covariance)
+        weights = np.zeros(len(returns))
+        weights[k] = 1.0
+        self.sampler_states.pop((ps.pair, ps.state), None)
+        self.commit(UpdateRecord(self.episode, ps.pair, ps.state, old, new, weights, returns,
+                                 0.0, 0.0, self.initial_cov(ps.state)))
 
     def own_update(self, ps: _PairState, old: SearchDistribution, thetas: np.ndarray,
                    returns: np.ndarray) -> None:
@@ -531,10 +579,13 @@ class _Search:
 
     def episode_step(self, ps: _PairState, initial: np.ndarray) -> EpisodeRecord:
         cfg = self.config
-        thetas, returns = self.rollouts(ps)
+        thetas, returns, accepted = self.rollouts(ps)
         old = self.distribution(ps.state)
         rules = cfg.rules
-        if rules.hold_flat and _flat(returns, ps.last_return, cfg):
+        if accepted is not None:
+            self.scale.pop(ps.state, None)
+            self.accept(ps, old, thetas, returns, accepted)
+        elif rules.hold_flat and _flat(returns, ps.last_return, cfg):
             # no update; the state's next rollouts are drawn wider
             scale = self.scale.get(ps.state, 1.0) * rules.widen
             self.scale[ps.state] = min(scale, rules.max_widen)

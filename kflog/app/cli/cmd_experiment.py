@@ -76,7 +76,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="repeat a demonstration that fails the physical test up to N times, as "
                    "a teacher who sees the result would (default 0: keep every one)")
     p.add_argument("--rules", choices=RULE_PRESETS, default=RULE_PRESETS[0],
-                   help="the repair loop's rules for both methods: 'kflog' or the paper's "
+                   help="the repair loop's rules for every method: 'kflog', the paper's "
+                        "or 'lean' (kflog's, and accepting a rollout that meets the sub-goal) "
                         f"(docs/algorithms.md §9.3; default {RULE_PRESETS[0]})")
     p.add_argument("--reset", choices=RESET_MODES, default=RESET_MODES[0],
                    help="how rollouts reach their window: restore a simulator 'snapshot' or "

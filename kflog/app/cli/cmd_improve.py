@@ -113,8 +113,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         f"(its sampler and settings) (default {DEFAULT_METHOD})")
     p.add_argument("--rules", choices=RULE_NAMES, default=DEFAULT_RULES,
                    help="the loop's rules: 'kflog' (upstream states, flat-episode holding, "
-                        "widening, leaving a flat sub-goal, the goal-return stop) or 'paper' "
-                        "(s <-> e switching only); docs/algorithms.md §9 "
+                        "widening, leaving a flat sub-goal, the goal-return stop), 'paper' "
+                        "(s <-> e switching only, exploration from the demonstrations' "
+                        "spread) or 'lean' (kflog's, and a rollout that meets the sub-goal "
+                        "ends its episode); docs/algorithms.md §9 "
                         f"(default {DEFAULT_RULES})")
     p.add_argument("--reset", choices=RESET_MODES, default=None,
                    help="how a rollout reaches the start of its window: 'snapshot' restores "

@@ -81,7 +81,7 @@ class ExperimentConfig:
     redo_failed_demos : int
         Repeat a demonstration that fails the physical test up to this many times
         (:func:`kflog.record.record_demonstrations`); 0 keeps every demonstration.
-    rules : {"kflog", "paper"}
+    rules : {"kflog", "paper", "lean"}
         The repair loop's rule preset (``learners.policy_search.RULES``), the same for
         every method. Configs saved before it existed load as "kflog", which they ran.
     execution : int

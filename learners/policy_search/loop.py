@@ -113,9 +113,9 @@ class Rules:
 #: the rules that save robot executions (§9.2.7).
 RULES: dict[str, Rules] = {
     "kflog": Rules(),
-    "lean": Rules(accept=True),
     "paper": Rules(upstream=False, hold_flat=False, skip_flat=False, widen=1.0, max_widen=1.0,
                    give_up_flat=False, goal_return=None, exploration="emission"),
+    "lean": Rules(accept=True),
 }
 
 

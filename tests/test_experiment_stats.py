@@ -78,6 +78,10 @@ def test_primary_metric_counts_every_execution_and_a_failure_as_budget_plus_one(
     s = scored(old, 8)
     assert (s["executions"], s["executions_to_task_success"], s["primary_executions"]) == (
         16, None, 42)
+    # episodes that ran fewer rollouts (the lean rules' accept) count what they ran
+    lean = {**_scored_run("c", "m", [False, False, True]), "rollouts_run": [6, 2]}
+    assert run_executions(lean) == executions_to_task_success(lean) == 1 + 7 + 3 == 11
+    assert execution_budget(lean) == 1 + 8 * 1 * 7  # the budget is still K's
 
 
 def test_holm_known_values():

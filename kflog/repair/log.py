@@ -221,7 +221,8 @@ class RepairLog:
             old_covariance=s.Matrix.from_array(rec.old.covariance),
             new_covariance=s.Matrix.from_array(rec.new.covariance),
             weights=rec.weights.tolist(), returns=rec.returns.tolist(),
-            rollout_indices=list(range(rollouts)), h=rec.h, covariance_floor=rec.cov_floor))
+            rollout_indices=list(range(len(rec.returns))), h=rec.h,
+            covariance_floor=rec.cov_floor))
 
     def failures(self, episode: int, assessment: Assessment, expected: np.ndarray,
                  observed_goal: np.ndarray, observed_action: np.ndarray,

@@ -97,6 +97,12 @@ def _check_pi2(path: Path, method: str) -> None:
                          "PI2-ES-Cov update that reupdate recomputes (docs/algorithms.md §8)")
 
 
+def _accepted(u: s.PolicyUpdate) -> bool:
+    """An update made by ``Rules.accept``: h 0 and all the weight on the last rollout."""
+    w = np.asarray(u.weights, dtype=float)
+    return u.h == 0.0 and w.size > 0 and w[-1] == 1.0 and not w[:-1].any()
+
+
 def _recomputed_return(key: tuple[int, int], rewards: dict) -> float:
     steps = sorted(rewards.get(key, []))
     return normalised_return(np.array([r for _, r in steps], dtype=float))
@@ -142,7 +148,12 @@ def reupdate(path: str | Path) -> ReupdateReport:
         samples = np.array([r.parameters for r in used], dtype=float)
         returns = np.array([_recomputed_return((u.episode, i), rewards)
                             for i in u.rollout_indices])
-        new, weights = update(old, samples, returns, u.h, u.covariance_floor, ceiling)
+        if _accepted(u):  # Rules.accept: the passing rollout became the mean (§9.2.7)
+            k = int(np.argmax(u.weights))
+            new = SearchDistribution(samples[k], old.covariance)
+            weights = np.eye(len(returns))[k]
+        else:
+            new, weights = update(old, samples, returns, u.h, u.covariance_floor, ceiling)
         current[u.updated_state] = new
         report.checks.append(UpdateCheck(
             episode=u.episode, state=u.updated_state,

@@ -101,6 +101,9 @@ class ImproveResult:
         metric counts executions and budgets with, docs/algorithms.md §10.8).
     camera_noise : float or None
         The simulated camera's depth noise (m at 1 m); None on a user's robot.
+    rollouts_run : list of int
+        The rollouts each episode ran: K, or fewer when ``Rules.accept`` ended it
+        (§9.2.7); each episode also made one mean execution.
     """
 
     assessed_success: bool
@@ -126,6 +129,7 @@ class ImproveResult:
     rollouts_per_episode: int | None = None
     max_episodes: int | None = None
     camera_noise: float | None = None
+    rollouts_run: list[int] | None = None
 
     def to_json(self) -> dict:
         """JSON-serialisable dict of the result."""
@@ -338,4 +342,5 @@ def improve(
         task_success_per_episode=[bool(r.task_success) for r in runs],
         episodes_to_task_success=passed[0] if passed else None,
         settings=resolved, rollouts_per_episode=int(cfg.rollouts_per_episode),
-        max_episodes=int(cfg.max_episodes), camera_noise=noise)
+        max_episodes=int(cfg.max_episodes), camera_noise=noise,
+        rollouts_run=[int(r.rollouts) for r in result.episode_records])

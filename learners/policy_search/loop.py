@@ -330,6 +330,7 @@ class EpisodeRecord:
     euclidean_displacement: float
     angular_displacement: float
     assessment: Assessment
+    rollouts: int = 0  # rollouts the episode ran (K, or fewer with Rules.accept)
 
 
 class SearchObserver(Protocol):
@@ -610,7 +611,7 @@ class _Search:
         rec = EpisodeRecord(
             self.episode, ps.pair, ps.state, mean_ret, float(returns.max()),
             ps.pair not in result.assessment.pairs, goal_reached(result, cfg),
-            result.skill_return, euc, ang, result.assessment)
+            result.skill_return, euc, ang, result.assessment, len(returns))
         if self.observer is not None:
             self.observer.on_episode(rec)
         self.episode += 1

@@ -54,6 +54,7 @@ RESULT_FIELDS = {
     "reset": "how rollouts reached their window: 'snapshot' or 'replay' (kflog.robot)",
     "robot": "what ran the skill (SessionInfo.robot)",
     "rollouts_per_episode": "K, rollouts per episode the run had",
+    "rollouts_run": "rollouts each episode ran (K, or fewer when the lean rules accepted one)",
     "max_episodes": "the run's episode budget per sub-goal",
     "camera_noise": "the simulated camera's depth noise (m, std at 1 m; 0 noise-free)",
     "executions": "every robot execution the run made: 1 + episodes (K + 1) (the first "

@@ -91,15 +91,25 @@ def rollouts_of(run: dict) -> int:
     return int(k)
 
 
+def _episode_executions(run: dict, episodes: int) -> int:
+    """Robot executions of the run's first ``episodes`` episodes: per episode its
+    rollouts (``rollouts_run``; K for results without it) and one mean execution."""
+    ran = run.get("rollouts_run")
+    if ran is not None:
+        return sum(int(r) + 1 for r in ran[:episodes])
+    return episodes * (rollouts_of(run) + 1)
+
+
 def run_executions(run: dict) -> int:
-    """Every robot execution the run made: the first one, then K rollouts and one mean
-    execution per episode, ``1 + episodes (K + 1)``."""
-    return 1 + int(run["episodes"]) * (rollouts_of(run) + 1)
+    """Every robot execution the run made: the first one, then per episode its rollouts
+    and one mean execution (``1 + episodes (K + 1)`` when every episode ran K)."""
+    return 1 + _episode_executions(run, int(run["episodes"]))
 
 
 def executions_to_task_success(run: dict) -> int | None:
     """Executions up to and including the first mean execution that passes the physical
-    test, ``1 + e (K + 1)`` for the first passing episode e (0: the perturbed skill); None
+    test, ``1 + e (K + 1)`` for the first passing episode e (0: the perturbed skill; fewer
+    when episodes ran fewer rollouts, ``rollouts_run``); None
     when none passes, or when the run has no ``task_success_per_episode`` and no
     ``episodes_to_task_success`` (results that predate both)."""
     per = run.get("task_success_per_episode")
@@ -107,7 +117,7 @@ def executions_to_task_success(run: dict) -> int | None:
         first = next((e for e, ok in enumerate(per) if ok), None)
     else:
         first = run.get("episodes_to_task_success")
-    return None if first is None else 1 + int(first) * (rollouts_of(run) + 1)
+    return None if first is None else 1 + _episode_executions(run, int(first))
 
 
 def execution_budget(run: dict, max_episodes: int | None = None) -> int:

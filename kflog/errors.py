@@ -74,6 +74,19 @@ def printable(text: str) -> str:
     return "".join(out)
 
 
+def shown(name: str) -> str:
+    """A name read from a file (a frame, a field) as an unquoted list in a message shows
+    it: as it is, or quoted and escaped (``repr``) when it is empty or has a space, a
+    quote, a comma or a control character, so that a line break read from a bag cannot
+    split a one-line error and an empty name is still seen.
+
+    >>> shown("fr3_hand"), shown("tag 0"), shown("")
+    ('fr3_hand', "'tag 0'", "''")
+    """
+    plain = name.isprintable() and not any(c.isspace() or c in "'\"," for c in name)
+    return name if name and plain else repr(name)
+
+
 class DataWarning(UserWarning):
     """Data kflog reads but doubts, and what it did about it (e.g. keyframes that share a
     stamp, merged into one); the message names the file, topic and values."""

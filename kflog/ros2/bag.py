@@ -107,8 +107,10 @@ _LIBRARY_ERRORS = (AnyReaderError, ReaderError, SerdeError, OSError, ValueError,
 
 
 def _reason(exc: Exception) -> str:
-    """``exc`` as a reason: rosbags' own errors as they read, others with their type."""
-    return str(exc) if isinstance(exc, _LIBRARY_ERRORS) else f"{type(exc).__name__}: {exc}"
+    """``exc`` as a reason on one line: rosbags' own errors as they read, others with
+    their type (a YAML parser's error spans lines: they are joined)."""
+    text = " ".join(str(exc).split())
+    return text if isinstance(exc, _LIBRARY_ERRORS) else f"{type(exc).__name__}: {text}"
 
 
 class Bag:

@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -79,6 +79,12 @@ TF_TOPICS = ("/tf", "/tf_static")
 #: kflog's frames in an imported log; a bag frame of the same name gets the prefix.
 KFLOG_FRAMES = frozenset({Frame.WORLD.value, Frame.OBJECT.value, Frame.CAMERA.value})
 BAG_FRAME_PREFIX = "ros2/"
+#: The longest demonstration one bag may hold (s). The end-effector stream is sampled at
+#: 10 Hz over its tf, so keyframes or end-effector transforms stamped further apart (a
+#: stamp on another clock, decades away) are refused, not allocated; joint states and
+#: stream clouds further than this from the keyframes are left out, with a warning.
+MAX_DEMONSTRATION_S = 24 * 3600
+_MAX_DEMONSTRATION_NS = MAX_DEMONSTRATION_S * 1_000_000_000
 
 
 @dataclass(frozen=True)
@@ -254,7 +260,34 @@ class _Importer:
                     if o.keyframe_button is not None else "none marks a keyframe")
             raise InputError(f"{self.where}: no keyframes on {o.keyframe_topic} ({kf_type}): "
                              f"{marks.n_messages} message(s), {what}")
+        first, last = int(marks.times_ns[0]), int(marks.times_ns[-1])
+        if last - first > _MAX_DEMONSTRATION_NS:
+            raise InputError(
+                f"{self.where}: {o.keyframe_topic}: the keyframes are stamped from "
+                f"{self.at(first)} to {self.at(last)}, {(last - first) / 1e9:.6g} s apart; one "
+                f"demonstration lasts at most {MAX_DEMONSTRATION_S // 3600} h (is a "
+                "publisher's clock unset, or another clock than the bag's?)")
         return marks
+
+    def window(self, marks: Marks) -> tuple[int, int]:
+        """The instants (ns) the log may hold: from :data:`MAX_DEMONSTRATION_S` before the
+        first keyframe (but not before 1970) to as long after the last."""
+        return (max(0, int(marks.times_ns[0]) - _MAX_DEMONSTRATION_NS),
+                int(marks.times_ns[-1]) + _MAX_DEMONSTRATION_NS)
+
+    def within(self, samples: list[tuple[int, Any]], window: tuple[int, int], topic: str,
+               what: str, doubts: list[str]) -> list[tuple[int, Any]]:
+        """The ``(stamp, message)`` samples inside ``window``; a warning in ``doubts``
+        counts the others."""
+        keep = [r for r in samples if window[0] <= r[0] <= window[1]]
+        if len(keep) < len(samples):
+            far = next(r[0] for r in samples if not window[0] <= r[0] <= window[1])
+            doubts.append(
+                f"{self.where}: {topic}: {len(samples) - len(keep)} {what} stamped more than "
+                f"{MAX_DEMONSTRATION_S // 3600} h from the keyframes or before 1970 (the first "
+                f"at {self.at(far)}) left out of the log (is a publisher's clock unset, or "
+                "another clock than the keyframes'?)")
+        return keep
 
     def _add_config_object_pose(self) -> None:
         op = self.cfg.object_pose
@@ -282,8 +315,10 @@ class _Importer:
         self.tf.chain(base, self.object)
         return base
 
-    def joint_states(self) -> list[tuple[int, JointState]]:
-        """The joint-state topic's messages, at most about 10 Hz: (stamp ns, JointState)."""
+    def joint_states(self, window: tuple[int, int], doubts: list[str]
+                     ) -> list[tuple[int, JointState]]:
+        """The joint-state topic's messages in ``window``, at most about 10 Hz: (stamp ns,
+        JointState); a warning in ``doubts`` counts those outside it."""
         topic = self.opts.joint_states_topic
         if not topic:
             return []
@@ -298,10 +333,13 @@ class _Importer:
                     names=names, positions=[float(v) for v in msg.position],
                     velocities=[float(v) for v in msg.velocity] if len(msg.velocity) == n else [],
                     efforts=[float(v) for v in msg.effort] if len(msg.effort) == n else [])))
-            except ValueError as exc:  # pydantic: NaN, or positions not one per name
+            except ValidationError as exc:  # NaN, or positions not one per name
+                from kflog.log.reader import validation_reasons
+
                 raise InputError(f"{self.where}: {topic} at {self.at(t)}: not a usable joint "
-                                 f"state ({str(exc).splitlines()[-1].strip()})") from None
-        rows.sort(key=lambda r: r[0])
+                                 f"state ({validation_reasons(exc)})") from None
+        rows = self.within(sorted(rows, key=lambda r: r[0]), window, topic, "joint state(s)",
+                           doubts)
         keep = subsample(np.array([t for t, _ in rows], dtype=np.int64))
         return [rows[int(i)] for i in keep]
 
@@ -336,9 +374,33 @@ class _Importer:
                              f"keyframe pose in {self.object!r} (from {mode})")
         return poses, mode
 
-    def ee_stream(self, marks: Marks) -> tuple[np.ndarray, np.ndarray]:
-        """Stream times (n,) and EE poses (n, 7): 10 Hz over the EE's span, plus keyframes."""
-        span = self.tf.span(self.object, self.ee_source) or (self.bag.start_ns, self.bag.end_ns)
+    def ee_stream(self, marks: Marks, window: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+        """Stream times (n,) and EE poses (n, 7): 10 Hz over the EE's span within
+        ``window``, plus keyframes.
+
+        Raises
+        ------
+        InputError
+            When the EE's transforms (or, for an all-static chain, the bag's receive
+            times) span more than :data:`MAX_DEMONSTRATION_S`.
+        """
+        span = self.tf.span(self.object, self.ee_source)
+        if span is not None and span[1] - span[0] > _MAX_DEMONSTRATION_NS:
+            parent, child, topic, first, last = max(
+                self.tf.dynamic_edges(self.object, self.ee_source), key=lambda e: e[4] - e[3])
+            raise InputError(
+                f"{self.where}: {topic}: the transforms {parent!r} -> {child!r} are stamped from "
+                f"{self.at(first)} to {self.at(last)}, {(last - first) / 1e9:.6g} s apart; "
+                f"one demonstration lasts at most {MAX_DEMONSTRATION_S // 3600} h (is a "
+                "publisher's clock unset, or another clock than the bag's?)")
+        if span is None:
+            span = (self.bag.start_ns, self.bag.end_ns)
+            if span[1] - span[0] > _MAX_DEMONSTRATION_NS:
+                raise InputError(
+                    f"{self.where}: the bag's messages were received over "
+                    f"{(span[1] - span[0]) / 1e9:.6g} s; one demonstration lasts at most "
+                    f"{MAX_DEMONSTRATION_S // 3600} h")
+        span = (max(span[0], window[0]), min(span[1], window[1]))
         grid = np.arange(span[0], span[1] + 1, STREAM_PERIOD_NS, dtype=np.int64)
         kf = marks.times_ns[(marks.times_ns >= span[0]) & (marks.times_ns <= span[1])]
         times = np.union1d(grid, kf)
@@ -422,14 +484,15 @@ def bag_frame_name(frame: str, merge_world: bool = False) -> str:
     return frame
 
 
-def bag_transforms(tf: TfBuffer, base: str, origin_ns: int,
-                   link_ns: int) -> list[tuple[int, FrameTransform]]:
+def bag_transforms(tf: TfBuffer, base: str, origin_ns: int, link_ns: int, *,
+                   end_ns: int | None = None) -> list[tuple[int, FrameTransform]]:
     """The bag's own ``/tf`` and ``/tf_static`` as ``(log time ns, FrameTransform)``.
 
     Every frame keeps its bag name (see :func:`bag_frame_name`). A ``/tf_static`` edge is
     written once at t = 0 (its latest value); a ``/tf`` edge at its stamps minus
     ``origin_ns``, subsampled to about :data:`kflog.constants.STREAM_HZ` (10 Hz) when it is
-    published faster (:func:`subsample`); stamps before the log's time 0 are dropped. One
+    published faster (:func:`subsample`); stamps before the log's time 0 (or after
+    ``end_ns``, the end of the demonstration's window) are dropped. One
     static ``world -> <root of the base frame's tree>`` at t = 0 hangs the bag's tree
     below kflog's world (= the base frame, as at the first keyframe, ``link_ns``), so the
     viewers show it with the keyframes and clouds. Edges from ``--ee-topic`` or the
@@ -438,6 +501,7 @@ def bag_transforms(tf: TfBuffer, base: str, origin_ns: int,
     edges = tf.edges()
     if not edges:
         return []
+    end = np.iinfo(np.int64).max if end_ns is None else end_ns
     root = tf.root(base) if tf.has_frame(base) else base
     merge = base == Frame.WORLD.value and root == base
     out: list[tuple[int, FrameTransform]] = []
@@ -446,7 +510,7 @@ def bag_transforms(tf: TfBuffer, base: str, origin_ns: int,
         if e.static:
             idx, times = np.array([len(e.times) - 1]), np.zeros(1, dtype=np.int64)
         else:
-            late = e.times >= origin_ns
+            late = (e.times >= origin_ns) & (e.times <= end)
             idx = np.flatnonzero(late)[subsample(e.times[late])]
             times = e.times[idx] - origin_ns
         out += [(int(t), FrameTransform(
@@ -488,19 +552,27 @@ def import_bag(bag: str | Path, out: str | Path, opts: ImportOptions, *,
         for d in doubts:
             warnings.warn(d, DataWarning, stacklevel=2)
         base = imp.check_frames()
+        window = imp.window(marks)
         poses, pose_mode = imp.keyframe_poses(marks)
-        ee_t, ee_poses = imp.ee_stream(marks)
-        joints = imp.joint_states()
+        ee_t, ee_poses = imp.ee_stream(marks, window)
+        later: list[str] = []
+        joints = imp.joint_states(window, later)
         clouds = read_clouds(CloudSegmenter(imp.tf, imp.object, imp.crop_min, imp.crop_max,
                                             opts.config, b, opts.cloud_topic, imp.at),
                              marks.times_ns)
+        clouds = replace(clouds, stream=imp.within(clouds.stream, window, opts.cloud_topic,
+                                                   "stream cloud(s)", later))
+        for d in later:
+            warnings.warn(d, DataWarning, stacklevel=2)
+        doubts += later
         world_object = imp.tf.lookup(base, imp.object, int(marks.times_ns[0]))
         world_camera = imp.tf.lookup(base, clouds.frame, clouds.keyframes[0][0])
         imp.check_positions(world_object[None, :3, 3], marks.times_ns[:1],
                             f"object pose ({imp.object!r} in {base!r})")
         imp.check_positions(world_camera[None, :3, 3], [clouds.keyframes[0][0]],
                             f"camera pose ({clouds.frame!r} in {base!r})")
-    origin = int(min([b.start_ns, int(marks.times_ns.min()), *ee_t[:1].tolist(),
+    received = [b.start_ns] if window[0] <= b.start_ns <= window[1] else []
+    origin = int(min([*received, int(marks.times_ns.min()), *ee_t[:1].tolist(),
                       *[t for t, _ in clouds.stream[:1]], *[t for t, _ in joints[:1]]]))
     source = SourceInfo(
         path=str(Path(bag).resolve()), storage=b.storage, cloud_topic=opts.cloud_topic,
@@ -513,7 +585,8 @@ def import_bag(bag: str | Path, out: str | Path, opts: ImportOptions, *,
     session = _session(opts, source, imp.object_name, demo_index, origin,
                        (b.end_ns - b.start_ns) / 1e9)
     try:
-        bag_tf = bag_transforms(imp.tf, base, origin, int(marks.times_ns[0]))
+        bag_tf = bag_transforms(imp.tf, base, origin, int(marks.times_ns[0]),
+                                end_ns=window[1])
         rows = _rows(marks, poses, ee_t, ee_poses, clouds, world_object, world_camera,
                      bag_tf, origin, joints)
     except ValidationError as exc:  # a check above missed something: still name it
@@ -654,6 +727,6 @@ def import_bags(bags: Sequence[str | Path], out_dir: str | Path, opts: ImportOpt
     return results
 
 
-__all__ = ["BAG_FRAME_PREFIX", "ImportOptions", "ImportResult", "bag_frame_name",
-           "bag_transforms", "check_options", "import_bag", "import_bags", "log_name",
-           "subsample"]
+__all__ = ["BAG_FRAME_PREFIX", "MAX_DEMONSTRATION_S", "ImportOptions", "ImportResult",
+           "bag_frame_name", "bag_transforms", "check_options", "import_bag", "import_bags",
+           "log_name", "subsample"]

@@ -29,6 +29,7 @@ import numpy as np
 
 from kflog.errors import InputError
 from kflog.ros2.pointcloud2 import stamp_ns
+from kflog.ros2.tf_buffer import quaternion_norm
 from schemas import WORKSPACE_BOUND_M, beyond_workspace
 
 JOY = "sensor_msgs/msg/Joy"
@@ -128,8 +129,10 @@ def find_marks(messages: Iterable[tuple[int, Any]], msgtype: str, *, button: int
         n += 1
         if msgtype == JOY:
             if button >= len(msg.buttons):
+                have = (f"{len(msg.buttons)} buttons (0..{len(msg.buttons) - 1})" if
+                        len(msg.buttons) else "no buttons")
                 raise InputError(f"{where}: --keyframe-button {button} but the Joy messages have "
-                                 f"{len(msg.buttons)} buttons (0..{len(msg.buttons) - 1})")
+                                 f"{have}")
             down = bool(msg.buttons[button])
             press, pressed = down and not pressed, down
             if not press:
@@ -144,7 +147,7 @@ def find_marks(messages: Iterable[tuple[int, Any]], msgtype: str, *, button: int
             repeated.add(t)
         if msgtype == POSE_STAMPED:
             pose = _pose7(msg)
-            n_q = float(np.linalg.norm(pose[3:]))
+            n_q = quaternion_norm(pose[3:])
             if not np.isfinite(pose).all() or n_q < 1e-9:
                 raise InputError(f"{where}: the PoseStamped at {t} ns is not a pose "
                                  f"(position {pose[:3].tolist()}, quaternion {pose[3:].tolist()})")

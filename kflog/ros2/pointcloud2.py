@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from kflog.constants import CLOUD_LAYOUT_NAMES
-from kflog.errors import InputError
+from kflog.errors import InputError, shown
 
 #: PointField datatype codes (sensor_msgs/msg/PointField) -> numpy type.
 DATATYPES: dict[int, str] = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4",
@@ -117,7 +117,7 @@ def decode(msg: Any, where: str) -> Cloud:
     fields = _field_map(msg, where)
     missing = [c for c in "xyz" if c not in fields]
     if missing:
-        have = ", ".join(f"{n} ({_NAMES[d]})" for n, (_, d, _) in fields.items()) or "none"
+        have = ", ".join(f"{shown(n)} ({_NAMES[d]})" for n, (_, d, _) in fields.items()) or "none"
         raise InputError(f"{where}: the cloud has no {', '.join(missing)} field(s); its fields "
                          f"are {have}")
     for c in "xyz":
@@ -127,7 +127,10 @@ def decode(msg: Any, where: str) -> Cloud:
     width, height, step = int(msg.width), int(msg.height), int(msg.point_step)
     row = int(msg.row_step) if msg.row_step else width * step
     data = np.asarray(msg.data, dtype=np.uint8).reshape(-1)
-    if row < width * step or len(data) < row * height:
+    if row < width * step:
+        raise InputError(f"{where}: the cloud's row_step {row} is less than width x "
+                         f"point_step = {width} x {step} = {width * step} bytes")
+    if len(data) < row * height:
         raise InputError(f"{where}: the cloud declares {height} x {width} points of "
                          f"{step} bytes (row_step {row}) but holds {len(data)} bytes")
     used = {n: v for n, v in fields.items()

@@ -22,13 +22,23 @@ from typing import Any, NamedTuple
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from kflog.errors import InputError
+from kflog.errors import InputError, shown
 from schemas import WORKSPACE_BOUND_M, beyond_workspace
 
 
 def strip_frame(name: str) -> str:
     """A frame name without the leading ``/`` that ROS 1 era publishers add."""
     return name.lstrip("/")
+
+
+def quaternion_norm(q: np.ndarray) -> float:
+    """The length of a quaternion, without overflow: components of 1e300 give 2e300, not
+    inf and a RuntimeWarning (NaN for a non-finite one)."""
+    q = np.asarray(q, dtype=float)
+    if not np.isfinite(q).all():
+        return float("nan")
+    m = float(np.abs(q).max())
+    return m * float(np.linalg.norm(q / m)) if m > 0 else 0.0
 
 
 def slerp(q0: np.ndarray, q1: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -176,10 +186,11 @@ class TfBuffer:
         parent, child = strip_frame(parent), strip_frame(child)
         q = np.asarray(rotation, dtype=float)
         translation = np.asarray(translation, dtype=float)
-        where = f"{self.source}: {topic}: transform {parent} -> {child} at {stamp_ns} ns"
+        where = (f"{self.source}: {topic}: transform {shown(parent)} -> {shown(child)} at "
+                 f"{stamp_ns} ns")
         if not np.isfinite(translation).all():
             raise InputError(f"{where}: translation {translation.tolist()} is not finite")
-        n = float(np.linalg.norm(q))
+        n = quaternion_norm(q)
         if not np.isfinite(n) or n < 1e-9:
             raise InputError(f"{where}: rotation {q.tolist()} is not finite or a zero "
                              "quaternion")
@@ -258,7 +269,7 @@ class TfBuffer:
     def _check(self, frame: str) -> str:
         frame = strip_frame(frame)
         if not self.has_frame(frame):
-            known = ", ".join(self.frames) or "(none: the bag has no transforms)"
+            known = ", ".join(map(shown, self.frames)) or "(none: the bag has no transforms)"
             raise InputError(f"{self.source}: frame {frame!r} is not in /tf or /tf_static; "
                              f"known frames: {known}")
         return frame
@@ -292,17 +303,23 @@ class TfBuffer:
         common = self.ancestors(source)[len(s_side)]
         return [*t_side, common, *reversed(s_side)]
 
+    def dynamic_edges(self, target: str, source: str) -> list[tuple[str, str, str, int, int]]:
+        """The dynamic edges of the chain from ``target`` to ``source``: ``(parent, child,
+        topic, first stamp ns, last stamp ns)`` of each."""
+        t_side, s_side = self._path(target, source)
+        out = []
+        for child in [*t_side, *s_side]:
+            e = self._edges[child]
+            if not e.static:
+                times = e.arrays()[0]
+                out.append((e.parent, child, e.topic, int(times[0]), int(times[-1])))
+        return out
+
     def span(self, target: str, source: str) -> tuple[int, int] | None:
         """The time range (ns) every dynamic edge of the chain covers, without the
         tolerance; None if the chain is all static."""
-        t_side, s_side = self._path(target, source)
         lo, hi = None, None
-        for child in [*t_side, *s_side]:
-            e = self._edges[child]
-            if e.static:
-                continue
-            times = e.arrays()[0]
-            a, b = int(times[0]), int(times[-1])
+        for *_, a, b in self.dynamic_edges(target, source):
             lo, hi = (a, b) if lo is None else (max(lo, a), min(hi, b))
         return None if lo is None else (lo, hi)
 
@@ -328,7 +345,8 @@ class TfBuffer:
         if bad.any():
             when = int(times[np.argmax(bad)])
             raise InputError(
-                f"{self.source}: /tf: no transform {e.parent} -> {child} at t = {when} ns; "
+                f"{self.source}: {e.topic}: no transform {shown(e.parent)} -> {shown(child)} at "
+                f"t = {when} ns; "
                 f"the bag has it from {int(t[0])} to {int(t[-1])} ns ({len(t)} stamps)")
 
     def lookup(self, target: str, source: str, times: np.ndarray | int) -> np.ndarray:
@@ -390,5 +408,5 @@ def read_tf(bag: Any, tolerance_ns: int = 0) -> TfBuffer:
     return buffer
 
 
-__all__ = ["EdgeSamples", "TfBuffer", "add_tf_message", "matrices", "read_tf", "slerp",
-           "strip_frame"]
+__all__ = ["EdgeSamples", "TfBuffer", "add_tf_message", "matrices", "quaternion_norm",
+           "read_tf", "slerp", "strip_frame"]

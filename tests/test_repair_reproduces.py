@@ -108,3 +108,29 @@ def test_the_paper_rules_run_the_same_repair_their_own_way(tmp_path):
     assert [u["episode"] for u in updates] == sorted({r["episode"] for r in rollouts})
     assert all(r["state"] in r["subgoal"] for r in rollouts)
     assert any(r["state"] not in r["subgoal"] for r in kflog["rollouts"])  # kflog: upstream
+
+
+@pytest.mark.slow
+def test_the_lean_rules_accept_a_passing_rollout_and_the_log_replays(tmp_path):
+    # the recorded repair under the lean preset: every episode that accepts a rollout
+    # runs fewer than K, its logged update puts all the weight on that rollout, and the
+    # log still recomputes (reupdate) and replays exactly (replay --check)
+    from kflog.app.cli import main
+    from kflog.repair.reupdate import reupdate
+
+    g = GOLDEN
+    skill = skill_from_json(g["skill"], source="repair_558b771.json")
+    out = tmp_path / "lean.mcap"
+    result = improve(skill, g["task"], dict(get_task(g["task"]).perturbations),
+                     library_method("pi2-es-cov"), g["seed"], out=str(out),
+                     camera=CameraConfig(*g["camera"]), max_episodes=3, rules="lean",
+                     show_progress=False)
+    assert result.rules == "lean" and len(result.rollouts_run) == result.episodes
+    _, updates = _logged(out)
+    accepted = [u for u in updates if u["weights"][-1] == 1.0 and sum(u["weights"]) == 1.0]
+    k = result.rollouts_per_episode
+    assert all(r <= k for r in result.rollouts_run)
+    for u in accepted:  # an accepted update is the episode's last rollout, taken whole
+        assert len(u["weights"]) == result.rollouts_run[u["episode"] - 1]
+    assert all(c.mean_equal and c.covariance_equal for c in reupdate(out).checks)
+    assert main(["replay", str(out), "--in-sim", "--all", "--check"]) == 0

@@ -110,7 +110,7 @@ def test_sigkill_mid_improve_loses_at_most_a_second(tmp_path, small_skill, capsy
     out, side = tmp_path / "run.mcap", tmp_path / "side.txt"
     args = ["improve", str(small_skill), "--task", "close-box-1", "--perturb", "paper",
             "--out", str(out),
-            "--rollouts", "3", "--max-episodes", "4", "--width", "32", "--height", "24",
+            "--rollouts", "4", "--max-episodes", "8", "--width", "32", "--height", "24",
             "--no-progress"]
     proc = subprocess.Popen([sys.executable, "-c", _CHILD, str(side), *args],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -120,7 +120,7 @@ def test_sigkill_mid_improve_loses_at_most_a_second(tmp_path, small_skill, capsy
             writes = _side(side)[0] if side.exists() else []
             rollouts = [w[0] for w in writes if w[1] == Topic.ROLLOUT]
             moving = [t for t, _ in (_samples(side) if rollouts else []) if t > rollouts[-1]]
-            if (len(rollouts) >= 2 and moving and moving[-1] - moving[0] > 0.6
+            if (len(rollouts) >= 2 and moving and moving[-1] - moving[0] > 0.25
                     and time.time() - writes[-1][0] < 0.05):
                 break  # the arm is mid-execution and it is writing: the worst moment
             assert proc.poll() is None, "kflog improve ended before the kill"

@@ -30,7 +30,7 @@ bench: $(STAMP)
 	for b in benchmarks/bench_*.py; do $(BIN)/python $$b || exit 1; done
 
 screenshots: $(STAMP)
-	bash scripts/screenshots.sh
+	PY=$(abspath $(BIN))/python bash scripts/screenshots.sh
 
 clean:
 	rm -rf $(VENV) build *.egg-info

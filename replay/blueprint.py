@@ -155,7 +155,7 @@ def _bars(run: RunSummary) -> rrb.BarChartView:
     title says which colour is which and the legend is hidden."""
     return rrb.BarChartView(
         origin=f"{_paths.plots(run.run)}/goal_state_bars",
-        name="Goal state per keyframe (latest assessment): expected green, observed red",
+        name="Expected (green) vs observed (red) goal state",
         plot_legend=rrb.PlotLegend(visible=False),
     )
 

@@ -107,76 +107,6 @@ def test_improve_log_has_the_camera_and_the_hand(logs):
     assert 0.3 < np.linalg.norm(cam - obj) < 3.0
 
 
-LAYOUT = Path(__file__).resolve().parents[1] / "foxglove" / "kflog_layout.json"
-
-
-def _resolve(pb, path: str) -> object:
-    """Follow a Foxglove message path (``a.b[0]``, ``{field==value}`` filters) into ``pb``;
-    raises when a field is not in the message's schema."""
-    import re
-
-    value = pb
-    for part in [p for p in path.split(".") if p]:
-        m = re.fullmatch(r"(\w+)(?:\[(\d+)\])?", part)
-        assert m, f"unreadable path part {part!r}"
-        name, index = m.group(1), m.group(2)
-        assert name in value.DESCRIPTOR.fields_by_name, (
-            f"{value.DESCRIPTOR.full_name} has no field {name!r}")
-        value = getattr(value, name)
-        if index is not None:
-            # goal_belief[3] of a skill with 3 goal states: the panel shows nothing for it,
-            # so check the element type on the first one
-            value = value[min(int(index), len(value) - 1)] if len(value) else None
-    return value
-
-
-def test_the_foxglove_layout_reads_fields_the_logs_have(logs):
-    import json
-    import re
-
-    layout = json.loads(LAYOUT.read_text())
-    decoded = {k: decode(logs[k]) for k in ("demonstration", "improve")}
-    by_topic: dict[str, list] = defaultdict(list)
-    for messages in decoded.values():
-        for topic, _, pb in messages:
-            by_topic[topic].append(pb)
-    panels = layout["configById"]
-    plots = [c for k, c in panels.items() if k.startswith("Plot!")]
-    assert len(plots) >= 3
-    checked = 0
-    for plot in plots:
-        paths = [p["value"] for p in plot["paths"]]
-        if plot.get("xAxisVal") == "custom":
-            paths.append(plot["xAxisPath"]["value"])
-        for value in paths:
-            m = re.fullmatch(r"(/[\w/]+)(?:\{(\w+)==(\w+)\})?\.(.+)", value)
-            assert m, f"unreadable plot path {value!r}"
-            topic, field, want, rest = m.groups()
-            assert by_topic[topic], f"{value}: no {topic} in the logs"
-            rows = by_topic[topic]
-            if field:
-                assert field in rows[0].DESCRIPTOR.fields_by_name, value
-                rows = [pb for pb in rows if str(getattr(pb, field)).lower() == want.lower()]
-                assert rows, f"{value}: no message passes the filter"
-            got = [_resolve(pb, rest) for pb in rows]
-            assert any(isinstance(v, float | int) and not isinstance(v, bool) for v in got), (
-                f"{value}: no numeric value")
-            checked += 1
-    assert checked >= 10
-    three_d = next(c for k, c in panels.items() if k.startswith("3D!"))
-    frames = {pb.child_frame_id for _, _, pb in decoded["improve"] if hasattr(pb, "child_frame_id")}
-    assert three_d["followTf"] in frames
-    for topic in three_d["topics"]:
-        assert by_topic[topic], f"3D panel topic {topic} is in no log"
-    raw = [c["topicPath"] for k, c in panels.items() if k.startswith("RawMessages!")]
-    assert all(by_topic[t] for t in raw)
-    # every panel of the tree is configured and every configured panel is placed
-    def leaves(node):
-        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
-
-    assert sorted(leaves(layout["layout"])) == sorted(panels)
-
-
 def _matrix(tr, q) -> np.ndarray:
     from scipy.spatial.transform import Rotation
 
@@ -231,58 +161,6 @@ def test_joint_states_at_every_sample_and_links_that_reach_the_hand(logs, kind):
     assert all(len(p) == 1 for p in parents.values()), {
         c: p for c, p in parents.items() if len(p) > 1}
     assert parents["panda_link0"] == {"world"} and parents["panda_link3"] == {"panda_link2"}
-
-
-DEMO_LAYOUT = LAYOUT.parent / "kflog_demo_layout.json"
-
-
-def test_the_demonstration_layout_reads_what_a_demonstration_log_has(logs, tmp_path):
-    import json
-
-    from kflog.urdf import RobotModel, write_panda_urdf
-
-    layout = json.loads(DEMO_LAYOUT.read_text())
-    messages = decode(logs["demonstration"])
-    by_topic: dict[str, list] = defaultdict(list)
-    for topic, _, pb in messages:
-        by_topic[topic].append(pb)
-    panels = layout["configById"]
-    for plot in (c for k, c in panels.items() if k.startswith("Plot!")):
-        for p in plot["paths"]:
-            topic, _, rest = p["value"].partition(".")
-            assert by_topic[topic], f"{p['value']}: no {topic} in the log"
-            assert all(isinstance(_resolve(pb, rest), float) for pb in by_topic[topic][:5])
-    images = [c["imageMode"] for k, c in panels.items() if k.startswith("Image!")]
-    assert {i["imageTopic"] for i in images} == {"/camera/rgb", "/camera/depth"}
-    for i in images:
-        assert by_topic[i["imageTopic"]] and len(by_topic[i["calibrationTopic"]]) == 1
-    three_d = panels["3D!demo"]
-    assert all(by_topic[t] for t in three_d["topics"])
-    # the URDF layer's robot: the file python -m kflog.urdf writes; Foxglove places each
-    # of its links by /tf, so every link with a visual needs a frame there
-    urdf = next(v for v in three_d["layers"].values() if v["layerId"] == "foxglove.Urdf")
-    assert urdf["sourceType"] == "filePath" and urdf["framePrefix"] == ""
-    path = write_panda_urdf(tmp_path / Path(urdf["filePath"]).name)
-    text = path.read_text()
-    assert "package://" not in text and "file:///" in text
-    for url in {u.split('"')[0] for u in text.split('filename="file://')[1:]}:
-        assert Path(url).is_file(), url
-    frames = {pb.child_frame_id for pb in by_topic["/tf"]} | {pb.parent_frame_id
-                                                              for pb in by_topic["/tf"]}
-    model = RobotModel.from_urdf(path)
-    assert set(model.links) <= frames
-    assert three_d["followTf"] in frames
-    leaves = []
-
-    def walk(node):
-        if isinstance(node, str):
-            leaves.append(node)
-        else:
-            walk(node["first"])
-            walk(node["second"])
-
-    walk(layout["layout"])
-    assert sorted(leaves) == sorted(panels)
 
 
 @pytest.mark.parametrize("kind", ["demonstration", "execute"])

@@ -381,7 +381,7 @@ const browser = await chromium.launch({
 let code = 1;
 let page = null;
 try {
-  // small while the data arrives (see 1. above), full size once it is in
+  // with --expect small while the data arrives (see 1. above), full size once it is in
   const full = { width: opts.width, height: opts.height };
   page = await browser.newPage({
     viewport: expect ? { width: 400, height: 250 } : full, deviceScaleFactor: opts.scale,

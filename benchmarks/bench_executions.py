@@ -24,6 +24,8 @@ import json
 import statistics
 from pathlib import Path
 
+from tune_methods import copy_cases  # benchmarks/ is on sys.path when run as a script
+
 from kflog.app.experiment import ExperimentConfig, run_sweep
 from kflog.app.experiment.config import ALL_METHODS
 from kflog.app.experiment.report import load_runs
@@ -32,19 +34,6 @@ from kflog.app.experiment.stats import primary_metric, run_executions
 #: The tuning seeds (docs/algorithms.md §10.7); no reported table uses them.
 TUNING_SEEDS = (800, 801)
 TASKS = ("close-box-1", "close-box-2", "open-box-2", "open-drawer")
-
-
-def copy_cases(src: Path, dst: Path) -> None:
-    """Share the cases prepared in ``src`` with the sweep folder ``dst``."""
-    import shutil
-
-    for case_dir in sorted(src.glob("runs/*/*/s*")):
-        to = dst / case_dir.relative_to(src)
-        if not (to / "case.json").exists():
-            to.mkdir(parents=True, exist_ok=True)
-            for f in ("case.json", "skill.json"):
-                if (case_dir / f).exists():
-                    shutil.copy2(case_dir / f, to / f)
 
 
 def summary(runs: list[dict], max_episodes: int) -> dict:

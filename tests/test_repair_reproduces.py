@@ -82,15 +82,22 @@ def test_kflog_rules_reproduce_the_recorded_repair_run(tmp_path, method, monkeyp
     assert 0.0 <= res["initial_cumulative_return"] < res["cumulative_return"] <= 250.0
 
 
-@pytest.mark.slow
-def test_the_paper_rules_run_the_same_repair_their_own_way(tmp_path):
+def _golden_repair(tmp_path: Path, rules: str):
+    """The recorded repair's skill, re-run with PI2-ES-Cov's library settings for three
+    episodes under the rule preset ``rules``: (skill, log path, ImproveResult)."""
     g = GOLDEN
     skill = skill_from_json(g["skill"], source="repair_558b771.json")
-    out = tmp_path / "paper.mcap"
+    out = tmp_path / f"{rules}.mcap"
     result = improve(skill, g["task"], dict(get_task(g["task"]).perturbations),
                      library_method("pi2-es-cov"), g["seed"], out=str(out),
-                     camera=CameraConfig(*g["camera"]), max_episodes=3, rules="paper",
+                     camera=CameraConfig(*g["camera"]), max_episodes=3, rules=rules,
                      show_progress=False)
+    return skill, out, result
+
+
+@pytest.mark.slow
+def test_the_paper_rules_run_the_same_repair_their_own_way(tmp_path):
+    skill, out, result = _golden_repair(tmp_path, "paper")
     assert result.rules == "paper" and "rules=paper" in LogReader(out).session.notes
     rollouts, updates = _logged(out)
     kflog = GOLDEN["runs"]["pi2-es-cov"]
@@ -118,13 +125,7 @@ def test_the_lean_rules_accept_a_passing_rollout_and_the_log_replays(tmp_path):
     from kflog.app.cli import main
     from kflog.repair.reupdate import reupdate
 
-    g = GOLDEN
-    skill = skill_from_json(g["skill"], source="repair_558b771.json")
-    out = tmp_path / "lean.mcap"
-    result = improve(skill, g["task"], dict(get_task(g["task"]).perturbations),
-                     library_method("pi2-es-cov"), g["seed"], out=str(out),
-                     camera=CameraConfig(*g["camera"]), max_episodes=3, rules="lean",
-                     show_progress=False)
+    _, out, result = _golden_repair(tmp_path, "lean")
     assert result.rules == "lean" and len(result.rollouts_run) == result.episodes
     _, updates = _logged(out)
     accepted = [u for u in updates if u["weights"][-1] == 1.0 and sum(u["weights"]) == 1.0]
